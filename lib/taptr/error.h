@@ -1,0 +1,15 @@
+// The one exception type of libtaptr: its message is meant for the user and
+// names the file, tensor or option at fault.
+#pragma once
+
+#include <stdexcept>
+#include <string>
+
+namespace taptr {
+
+class Error : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+}  // namespace taptr

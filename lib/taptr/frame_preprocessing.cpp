@@ -1,0 +1,24 @@
+#include "taptr/frame_preprocessing.h"
+
+#include "taptr/error.h"
+
+namespace taptr {
+
+torch::Tensor prepare_frames(const torch::Tensor& video, int64_t out_h, int64_t out_w) {
+  if (video.dim() != 4 || video.size(3) != 3 || video.scalar_type() != torch::kUInt8)
+    throw Error("frames must be uint8 [T, H, W, 3] RGB");
+  auto x = video.permute({0, 3, 1, 2}).to(torch::kFloat32) / 255.0;
+  if (x.size(2) != out_h || x.size(3) != out_w) {
+    namespace F = torch::nn::functional;
+    x = F::interpolate(x, F::InterpolateFuncOptions()
+                              .size(std::vector<int64_t>{out_h, out_w})
+                              .mode(torch::kBilinear)
+                              .align_corners(false));
+  }
+  auto opts = x.options();
+  auto mean = torch::tensor({0.485f, 0.456f, 0.406f}, opts.device(torch::kCPU)).to(opts.device()).view({1, 3, 1, 1});
+  auto std = torch::tensor({0.229f, 0.224f, 0.225f}, opts.device(torch::kCPU)).to(opts.device()).view({1, 3, 1, 1});
+  return ((x - mean) / std).contiguous();
+}
+
+}  // namespace taptr

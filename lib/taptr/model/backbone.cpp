@@ -1,0 +1,101 @@
+#include "taptr/model/backbone.h"
+
+namespace taptr {
+
+namespace {
+
+torch::nn::Conv2d conv(int64_t in, int64_t out, int64_t k, int64_t stride, int64_t pad) {
+  return torch::nn::Conv2d(torch::nn::Conv2dOptions(in, out, k).stride(stride).padding(pad).bias(false));
+}
+
+torch::nn::Sequential make_downsample(int64_t in, int64_t out, int64_t stride) {
+  torch::nn::Sequential seq;
+  seq->push_back(conv(in, out, 1, stride, 0));
+  seq->push_back(FrozenBatchNorm2d(out));
+  return seq;
+}
+
+}  // namespace
+
+BasicBlockImpl::BasicBlockImpl(int64_t in_channels, int64_t planes, int64_t stride) {
+  conv1 = register_module("conv1", conv(in_channels, planes, 3, stride, 1));
+  bn1 = register_module("bn1", FrozenBatchNorm2d(planes));
+  conv2 = register_module("conv2", conv(planes, planes, 3, 1, 1));
+  bn2 = register_module("bn2", FrozenBatchNorm2d(planes));
+  if (stride != 1 || in_channels != planes)
+    downsample = register_module("downsample", make_downsample(in_channels, planes, stride));
+}
+
+torch::Tensor BasicBlockImpl::forward(const torch::Tensor& x) {
+  auto out = torch::relu(bn1(conv1(x)));
+  out = bn2(conv2(out));
+  auto identity = downsample ? downsample->forward(x) : x;
+  return torch::relu(out + identity);
+}
+
+BottleneckImpl::BottleneckImpl(int64_t in_channels, int64_t planes, int64_t stride) {
+  const int64_t out_channels = planes * 4;
+  conv1 = register_module("conv1", conv(in_channels, planes, 1, 1, 0));
+  bn1 = register_module("bn1", FrozenBatchNorm2d(planes));
+  conv2 = register_module("conv2", conv(planes, planes, 3, stride, 1));
+  bn2 = register_module("bn2", FrozenBatchNorm2d(planes));
+  conv3 = register_module("conv3", conv(planes, out_channels, 1, 1, 0));
+  bn3 = register_module("bn3", FrozenBatchNorm2d(out_channels));
+  if (stride != 1 || in_channels != out_channels)
+    downsample = register_module("downsample", make_downsample(in_channels, out_channels, stride));
+}
+
+torch::Tensor BottleneckImpl::forward(const torch::Tensor& x) {
+  auto out = torch::relu(bn1(conv1(x)));
+  out = torch::relu(bn2(conv2(out)));
+  out = bn3(conv3(out));
+  auto identity = downsample ? downsample->forward(x) : x;
+  return torch::relu(out + identity);
+}
+
+ResNetBodyImpl::ResNetBodyImpl(const ModelConfig& config) : return_stages_(config.return_interm_indices) {
+  static const std::map<std::string, std::vector<int>> kBlocks = {
+      {"resnet18", {2, 2, 2, 2}}, {"resnet34", {3, 4, 6, 3}},
+      {"resnet50", {3, 4, 6, 3}}, {"resnet101", {3, 4, 23, 3}}};
+  const auto& blocks = kBlocks.at(config.backbone);
+  const bool bottleneck = config.backbone_is_bottleneck();
+  const int64_t width = config.backbone_base_width;
+  conv1 = register_module("conv1", conv(3, width, 7, 2, 3));
+  bn1 = register_module("bn1", FrozenBatchNorm2d(width));
+  int64_t in_channels = width;
+  for (int stage = 0; stage < 4; ++stage) {
+    const int64_t planes = width << stage;
+    const int64_t stride = stage == 0 ? 1 : 2;
+    torch::nn::Sequential layer;
+    for (int b = 0; b < blocks[stage]; ++b) {
+      const int64_t s = b == 0 ? stride : 1;
+      if (bottleneck) {
+        layer->push_back(Bottleneck(in_channels, planes, s));
+        in_channels = planes * 4;
+      } else {
+        layer->push_back(BasicBlock(in_channels, planes, s));
+        in_channels = planes;
+      }
+    }
+    layers_.push_back(register_module("layer" + std::to_string(stage + 1), layer));
+  }
+}
+
+std::vector<torch::Tensor> ResNetBodyImpl::forward(const torch::Tensor& x) {
+  auto y = torch::relu(bn1(conv1(x)));
+  y = torch::max_pool2d(y, 3, 2, 1);
+  std::vector<torch::Tensor> outs;
+  const int last = return_stages_.back();
+  for (int stage = 0; stage <= last; ++stage) {
+    y = layers_[stage]->forward(y);
+    for (int s : return_stages_)
+      if (s == stage) outs.push_back(y);
+  }
+  return outs;
+}
+
+BackboneImpl::BackboneImpl(const ModelConfig& config) {
+  body = register_module("body", ResNetBody(config));
+}
+
+}  // namespace taptr

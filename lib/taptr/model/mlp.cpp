@@ -1,0 +1,28 @@
+#include "taptr/model/mlp.h"
+
+namespace taptr {
+
+MLPImpl::MLPImpl(int64_t in_dim, int64_t hidden_dim, int64_t out_dim, int64_t num_layers) {
+  layers = register_module("layers", torch::nn::ModuleList());
+  for (int64_t i = 0; i < num_layers; ++i) {
+    const int64_t in = i == 0 ? in_dim : hidden_dim;
+    const int64_t out = i == num_layers - 1 ? out_dim : hidden_dim;
+    linears_.emplace_back(torch::nn::Linear(in, out));
+    layers->push_back(linears_.back());
+  }
+}
+
+torch::Tensor MLPImpl::forward(torch::Tensor x) {
+  for (size_t i = 0; i < linears_.size(); ++i) {
+    x = linears_[i]->forward(x);
+    if (i + 1 < linears_.size()) x = torch::relu(x);
+  }
+  return x;
+}
+
+torch::nn::Sequential two_layer_sequential(int64_t in_dim, int64_t hidden_dim, int64_t out_dim) {
+  return torch::nn::Sequential(torch::nn::Linear(in_dim, hidden_dim), torch::nn::ReLU(),
+                               torch::nn::Linear(hidden_dim, out_dim));
+}
+
+}  // namespace taptr

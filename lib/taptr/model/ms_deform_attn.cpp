@@ -1,0 +1,54 @@
+#include "taptr/model/ms_deform_attn.h"
+
+#include "taptr/error.h"
+
+namespace taptr {
+
+MSDeformAttnImpl::MSDeformAttnImpl(int64_t d_model, int64_t n_levels, int64_t n_heads, int64_t n_points)
+    : d_model_(d_model), n_levels_(n_levels), n_heads_(n_heads), n_points_(n_points) {
+  sampling_offsets = register_module("sampling_offsets", torch::nn::Linear(d_model, n_heads * n_levels * n_points * 2));
+  attention_weights = register_module("attention_weights", torch::nn::Linear(d_model, n_heads * n_levels * n_points));
+  value_proj = register_module("value_proj", torch::nn::Linear(d_model, d_model));
+  output_proj = register_module("output_proj", torch::nn::Linear(d_model, d_model));
+}
+
+torch::Tensor MSDeformAttnImpl::forward(const torch::Tensor& query, const torch::Tensor& reference,
+                                        const torch::Tensor& projected_value, const FeatureLevels& levels) {
+  namespace F = torch::nn::functional;
+  const int64_t B = query.size(0), Lq = query.size(1);
+  const int64_t M = n_heads_, L = n_levels_, P = n_points_, D = d_model_ / n_heads_;
+  if (levels.count() != L || projected_value.size(1) != levels.tokens)
+    throw Error("deformable attention: value tokens do not match the feature levels");
+
+  auto offsets = sampling_offsets(query).view({B, Lq, M, L, P, 2});
+  auto weights = torch::softmax(attention_weights(query).view({B, Lq, M, L * P}), -1);
+
+  auto opts = query.options();
+  std::vector<float> norm_data;
+  for (int64_t l = 0; l < L; ++l) {
+    norm_data.push_back(static_cast<float>(levels.widths[l]));
+    norm_data.push_back(static_cast<float>(levels.heights[l]));
+  }
+  auto normalizer = torch::tensor(norm_data, opts.device(torch::kCPU)).to(opts.device()).view({1, 1, 1, L, 1, 2});
+  auto locations = reference.view({B, Lq, 1, 1, 1, 2}) + offsets / normalizer;  // [B, Lq, M, L, P, 2]
+  auto grids = (2 * locations - 1).transpose(1, 2).flatten(0, 1);          // [B*M, Lq, L, P, 2]
+
+  auto value = projected_value.view({B, levels.tokens, M, D});
+  std::vector<torch::Tensor> sampled;
+  for (int64_t l = 0; l < L; ++l) {
+    auto v = value.narrow(1, levels.starts[l], levels.size(l))  // [B, HW, M, D]
+                 .flatten(2)
+                 .transpose(1, 2)
+                 .reshape({B * M, D, levels.heights[l], levels.widths[l]});
+    auto g = grids.select(2, l);  // [B*M, Lq, P, 2]
+    sampled.push_back(F::grid_sample(v, g,
+                                     F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kZeros).align_corners(false)));
+  }
+  // [B*M, D, Lq, L*P] weighted by [B*M, 1, Lq, L*P]
+  auto stacked = torch::stack(sampled, -2).flatten(-2);
+  auto w = weights.transpose(1, 2).reshape({B * M, 1, Lq, L * P});
+  auto out = (stacked * w).sum(-1).view({B, M * D, Lq}).transpose(1, 2);
+  return output_proj(out);
+}
+
+}  // namespace taptr

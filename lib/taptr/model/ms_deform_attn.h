@@ -1,0 +1,32 @@
+// Multi-scale deformable attention (MSDeformAttn): every query samples
+// n_points locations per head and level around its reference point, with
+// bilinear interpolation and zero padding (grid_sample, align_corners=False).
+#pragma once
+
+#include <torch/torch.h>
+
+#include "taptr/model/feature_levels.h"
+
+namespace taptr {
+
+class MSDeformAttnImpl : public torch::nn::Module {
+ public:
+  MSDeformAttnImpl(int64_t d_model, int64_t n_levels, int64_t n_heads, int64_t n_points);
+
+  // value_proj applied to value tokens [B, Len, C] (cacheable per frame).
+  torch::Tensor project_value(const torch::Tensor& value_tokens) { return value_proj(value_tokens); }
+
+  // query [B, Lq, C]; reference [B, Lq, 2] normalised (x, y), shared by all
+  // levels; projected_value [B, Len, C] from project_value. Returns [B, Lq, C].
+  torch::Tensor forward(const torch::Tensor& query, const torch::Tensor& reference,
+                        const torch::Tensor& projected_value, const FeatureLevels& levels);
+
+  torch::nn::Linear sampling_offsets{nullptr}, attention_weights{nullptr}, value_proj{nullptr},
+      output_proj{nullptr};
+
+ private:
+  int64_t d_model_, n_levels_, n_heads_, n_points_;
+};
+TORCH_MODULE(MSDeformAttn);
+
+}  // namespace taptr

@@ -1,0 +1,35 @@
+#include "taptr/model/multihead_attention.h"
+
+#include <cmath>
+#include <limits>
+
+namespace taptr {
+
+MultiheadAttentionImpl::MultiheadAttentionImpl(int64_t embed_dim, int64_t num_heads)
+    : embed_dim_(embed_dim), num_heads_(num_heads) {
+  in_proj_weight = register_parameter("in_proj_weight", torch::empty({3 * embed_dim, embed_dim}));
+  in_proj_bias = register_parameter("in_proj_bias", torch::zeros({3 * embed_dim}));
+  out_proj = register_module("out_proj", torch::nn::Linear(embed_dim, embed_dim));
+  torch::nn::init::xavier_uniform_(in_proj_weight);
+}
+
+torch::Tensor MultiheadAttentionImpl::forward(const torch::Tensor& query, const torch::Tensor& key,
+                                              const torch::Tensor& value, const torch::Tensor& forbidden) {
+  const int64_t L = query.size(0), B = query.size(1), E = embed_dim_, H = num_heads_, D = E / H;
+  auto w = in_proj_weight.chunk(3, 0);
+  auto b = in_proj_bias.chunk(3, 0);
+  auto heads = [&](const torch::Tensor& t) {  // [L, B, E] -> [B, H, L, D]
+    return t.reshape({L, B, H, D}).permute({1, 2, 0, 3});
+  };
+  auto q = heads(torch::nn::functional::linear(query, w[0], b[0])) / std::sqrt(static_cast<double>(D));
+  auto k = heads(torch::nn::functional::linear(key, w[1], b[1]));
+  auto v = heads(torch::nn::functional::linear(value, w[2], b[2]));
+  auto scores = torch::matmul(q, k.transpose(-2, -1));  // [B, H, L, L]
+  if (forbidden.defined())
+    scores = scores.masked_fill(forbidden.unsqueeze(1), -std::numeric_limits<float>::infinity());
+  auto attn = torch::softmax(scores, -1);
+  auto out = torch::matmul(attn, v).permute({2, 0, 1, 3}).reshape({L, B, E});
+  return out_proj(out);
+}
+
+}  // namespace taptr

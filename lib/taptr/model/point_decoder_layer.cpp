@@ -1,0 +1,45 @@
+#include "taptr/model/point_decoder_layer.h"
+
+#include "taptr/model/mlp.h"
+
+namespace taptr {
+
+PointDecoderLayerImpl::PointDecoderLayerImpl(const ModelConfig& c) {
+  const int64_t C = c.hidden_dim;
+  auto ln = [&] { return torch::nn::LayerNorm(torch::nn::LayerNormOptions({C})); };
+  cross_attn = register_module("cross_attn", MSDeformAttn(C, c.num_feature_levels, c.nheads, c.dec_n_points));
+  norm1 = register_module("norm1", ln());
+  self_attn = register_module("self_attn", MultiheadAttention(C, c.nheads));
+  norm2 = register_module("norm2", ln());
+  temp_self_attn = register_module("temp_self_attn", MultiheadAttention(C, c.nheads));
+  norm_temp = register_module("norm_temp", ln());
+  linear1 = register_module("linear1", torch::nn::Linear(C, c.dim_feedforward));
+  linear2 = register_module("linear2", torch::nn::Linear(c.dim_feedforward, C));
+  norm3 = register_module("norm3", ln());
+  const int64_t corr_dim = static_cast<int64_t>(c.num_feature_levels) * c.corr_samples_per_level();
+  corr_fuser = register_module("corr_fuser", two_layer_sequential(C + corr_dim, C, C));
+}
+
+torch::Tensor PointDecoderLayerImpl::forward(torch::Tensor x, const torch::Tensor& query_pos, const torch::Tensor& corr,
+                                             const torch::Tensor& reference, const torch::Tensor& ca_value,
+                                             const FeatureLevels& levels, const torch::Tensor& temporal_forbidden,
+                                             const torch::Tensor& spatial_forbidden) {
+  // Correlation fusion replaces the content (no residual).
+  x = corr_fuser->forward(torch::cat({x, corr}, -1));
+
+  // Temporal self-attention: sequence = frames, batch = points.
+  auto q = x + query_pos;
+  x = norm_temp(x + temp_self_attn(q, q, x, temporal_forbidden));
+
+  // Spatial self-attention: sequence = points, batch = frames.
+  auto xt = x.transpose(0, 1);
+  auto qt = (x + query_pos).transpose(0, 1);
+  x = norm2(x + self_attn(qt, qt, xt, spatial_forbidden).transpose(0, 1));
+
+  // Deformable cross-attention into each frame's own memory.
+  x = norm1(x + cross_attn(x + query_pos, reference, ca_value, levels));
+
+  return norm3(x + linear2(torch::relu(linear1(x))));
+}
+
+}  // namespace taptr

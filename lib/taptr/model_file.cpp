@@ -1,0 +1,126 @@
+#include "taptr/model_file.h"
+
+#include <set>
+#include <sstream>
+
+#include <sys/stat.h>
+
+#include "taptr/error.h"
+#include "taptr/safetensors.h"
+
+namespace taptr {
+
+namespace {
+
+std::string shape_str(c10::IntArrayRef s) {
+  std::ostringstream o;
+  o << "[";
+  for (size_t i = 0; i < s.size(); ++i) o << (i ? ", " : "") << s[i];
+  o << "]";
+  return o.str();
+}
+
+bool is_float_dtype(torch::ScalarType t) {
+  return t == torch::kFloat32 || t == torch::kFloat16 || t == torch::kBFloat16 || t == torch::kFloat64;
+}
+
+// All state_dict entries of a model: parameters, then buffers.
+std::vector<std::pair<std::string, torch::Tensor>> state_entries(torch::nn::Module& m) {
+  std::vector<std::pair<std::string, torch::Tensor>> out;
+  for (const auto& p : m.named_parameters(true)) out.emplace_back(p.key(), p.value());
+  for (const auto& b : m.named_buffers(true)) out.emplace_back(b.key(), b.value());
+  return out;
+}
+
+}  // namespace
+
+TaptrModel load_model_file(const std::string& path) {
+  SafetensorsFile file = read_safetensors(path);
+  auto it = file.metadata.find("taptr.config");
+  if (it == file.metadata.end())
+    throw Error(path + ": not a TAPTR model file: metadata \"taptr.config\" is missing");
+  ModelConfig config = ModelConfig::from_json_text(it->second, path);
+
+  TaptrModel model(config);
+  torch::NoGradGuard no_grad;
+  std::map<const void*, std::string> first_name_of_storage;
+  std::set<std::string> used;
+  for (auto& entry : state_entries(*model)) {
+    const std::string& name = entry.first;
+    torch::Tensor& target = entry.second;
+    auto f = file.tensors.find(name);
+    if (f == file.tensors.end())
+      throw Error(path + ": tensor \"" + name + "\" is missing (expected shape " + shape_str(target.sizes()) +
+                  " for the config in taptr.config)");
+    const torch::Tensor& src = f->second;
+    if (!is_float_dtype(src.scalar_type()))
+      throw Error(path + ": tensor \"" + name + "\": dtype " + safetensors_dtype_name(src.scalar_type()) +
+                  ", expected F32, F16 or BF16");
+    if (src.sizes() != target.sizes())
+      throw Error(path + ": tensor \"" + name + "\": shape " + shape_str(src.sizes()) + " does not match the config (expected " +
+                  shape_str(target.sizes()) + ")");
+    auto value = src.to(torch::kFloat32);
+    if (!torch::isfinite(value).all().item<bool>())
+      throw Error(path + ": tensor \"" + name + "\" holds non-finite values (NaN or Inf)");
+    used.insert(name);
+    const void* storage = target.data_ptr();
+    auto seen = first_name_of_storage.find(storage);
+    if (seen != first_name_of_storage.end()) {
+      // Aliased copy of a tensor already loaded (the duplicated heads).
+      if (!torch::equal(target, value))
+        throw Error(path + ": tensors \"" + seen->second + "\" and \"" + name +
+                    "\" must be identical (they are the same module in the model) but differ");
+      continue;
+    }
+    first_name_of_storage[storage] = name;
+    target.copy_(value);
+  }
+  for (const auto& t : file.tensors)
+    if (!used.count(t.first))
+      throw Error(path + ": unexpected tensor \"" + t.first + "\" (shape " + shape_str(t.second.sizes()) +
+                  ") is not part of the model described by taptr.config");
+  model->eval();
+  return model;
+}
+
+void save_model_file(const std::string& path, TaptrModel& model, const std::map<std::string, std::string>& extra_metadata) {
+  std::map<std::string, torch::Tensor> tensors;
+  for (auto& entry : state_entries(*model)) tensors[entry.first] = entry.second.detach().to(torch::kCPU, torch::kFloat32);
+  std::map<std::string, std::string> meta = extra_metadata;
+  meta["taptr.config"] = model->config().to_json().dump();
+  meta["format"] = "pt";
+  write_safetensors(path, tensors, meta);
+}
+
+TaptrModel random_model(const ModelConfig& config, uint64_t seed) {
+  torch::manual_seed(seed);
+  TaptrModel model(config);
+  torch::NoGradGuard no_grad;
+  // Plausible statistics for the frozen BatchNorms and non-zero heads, so a
+  // random model exercises every path with O(1) activations.
+  for (auto& b : model->named_buffers(true)) {
+    const std::string& n = b.key();
+    if (n.size() >= 11 && n.compare(n.size() - 11, 11, "running_var") == 0) b.value().uniform_(0.5, 1.5);
+    else if (n.size() >= 12 && n.compare(n.size() - 12, 12, "running_mean") == 0) b.value().uniform_(-0.1, 0.1);
+    else if (n.size() >= 6 && n.compare(n.size() - 6, 6, "weight") == 0) b.value().uniform_(0.2, 0.5);
+    else b.value().uniform_(-0.1, 0.1);
+  }
+  model->eval();
+  return model;
+}
+
+TaptrModel load_model_spec(const std::string& spec) {
+  struct stat st;
+  if (::stat(spec.c_str(), &st) == 0) return load_model_file(spec);
+  for (const auto& n : ModelConfig::names())
+    if (spec == n) return random_model(ModelConfig::named(n));
+  throw Error("model \"" + spec + "\": no such file, and not a named config (" +
+              [] {
+                std::string s;
+                for (const auto& n : ModelConfig::names()) s += (s.empty() ? "" : ", ") + n;
+                return s;
+              }() +
+              ")");
+}
+
+}  // namespace taptr

@@ -1,0 +1,31 @@
+// Model files: safetensors with the official state_dict names and the
+// architecture config as JSON in metadata "taptr.config".
+#pragma once
+
+#include <map>
+#include <string>
+
+#include "taptr/config.h"
+#include "taptr/model/taptr_model.h"
+
+namespace taptr {
+
+// Loads and validates a model file: the config must parse, every tensor the
+// config implies must be present with the right shape, nothing else may be,
+// values must be finite, and aliased copies must agree. F32, F16, BF16 and
+// F64 tensors load as float32. Errors name the file and the tensor.
+TaptrModel load_model_file(const std::string& path);
+
+// Writes a model (all state_dict entries, float32) and its config.
+void save_model_file(const std::string& path, TaptrModel& model,
+                     const std::map<std::string, std::string>& extra_metadata = {});
+
+// A model of the given config with random weights (deterministic from seed),
+// for benchmarks and tests.
+TaptrModel random_model(const ModelConfig& config, uint64_t seed = 0);
+
+// "default" or an existing file path, or a named config ("full", ...) with
+// random weights. Throws taptr::Error for anything else.
+TaptrModel load_model_spec(const std::string& spec);
+
+}  // namespace taptr

@@ -1,0 +1,47 @@
+project('gst-taptr', 'cpp', 'c',
+  version : '0.1.0',
+  license : 'LGPL-2.1-or-later',
+  meson_version : '>= 1.0.0',
+  default_options : ['cpp_std=c++17', 'buildtype=release', 'warning_level=2', 'b_ndebug=if-release'])
+
+cxx = meson.get_compiler('cpp')
+
+# LibTorch has no pkg-config file: read its flags from its CMake config
+# (Debian's, or the one under the directory given with -Dlibtorch=DIR).
+libtorch_probe = run_command(files('build-aux/libtorch-flags.sh'), get_option('libtorch'), check : false)
+if libtorch_probe.returncode() != 0
+  error('LibTorch not found: ' + libtorch_probe.stderr().strip() +
+        '\nInstall libtorch-dev, or pass -Dlibtorch=DIR (e.g. .../site-packages/torch).')
+endif
+torch_cxxflags = []
+torch_includes = []
+torch_libdir = ''
+foreach line : libtorch_probe.stdout().strip().split('\n')
+  kv = line.split('=')
+  if kv[0] == 'CXXFLAGS' and kv.length() > 1 and kv[1] != ''
+    torch_cxxflags += kv[1].split(' ')
+  elif kv[0] == 'INCLUDES' and kv.length() > 1
+    foreach inc : kv[1].split(';')
+      if inc != '' and inc != '/usr/include'
+        torch_includes += '-isystem' + inc
+      endif
+    endforeach
+  elif kv[0] == 'LIBDIR' and kv.length() > 1
+    torch_libdir = kv[1]
+  endif
+endforeach
+torch_link = ['-L' + torch_libdir, '-Wl,-rpath,' + torch_libdir, '-Wl,--no-as-needed']
+foreach lib : ['torch', 'torch_cpu', 'c10', 'torch_cuda', 'c10_cuda']
+  if cxx.find_library(lib, dirs : [torch_libdir], required : lib in ['torch', 'torch_cpu', 'c10']).found()
+    torch_link += '-l' + lib
+  endif
+endforeach
+torch_link += '-Wl,--as-needed'
+torch_dep = declare_dependency(compile_args : torch_cxxflags + torch_includes, link_args : torch_link,
+  dependencies : dependency('threads'))
+
+add_project_arguments('-Wno-unused-parameter', '-Wno-sign-compare', language : 'cpp')
+
+subdir('lib')
+subdir('tools')
+subdir('tests')
