@@ -12,6 +12,7 @@ libtaptr_sources = files(
   'taptr/model/mlp.cpp',
   'taptr/model/multihead_attention.cpp',
   'taptr/model/ms_deform_attn.cpp',
+  'taptr/model/ms_deform_attn_cpu.cpp',
   'taptr/model/deformable_encoder.cpp',
   'taptr/model/cost_volume.cpp',
   'taptr/model/point_decoder_layer.cpp',

@@ -8,3 +8,19 @@ test_args = ['-DTAPTR_TEST_DATA_DEFAULT="' + meson.current_source_dir() / 'data'
 test_parity = executable('test_parity', 'test_parity.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
 test('parity', test_parity, env : test_env, timeout : 1200, is_parallel : false)
+
+test_cli = executable('test_cli', 'test_cli.cpp',
+  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+cli_env = test_env
+cli_env.set('TAPTR_TRACK', taptr_track.full_path())
+test('taptr-track', test_cli, env : cli_env, timeout : 600, is_parallel : false, depends : taptr_track)
+
+# Debian's interpreter: it has python3-torch (a python3 earlier on PATH may not).
+python3 = find_program('/usr/bin/python3', 'python3')
+test('convert-official-checkpoint', python3,
+  args : [files('test-convert-official-checkpoint.py'), meson.project_source_root(), meson.current_build_dir() / 'scratch' / 'convert'],
+  timeout : 600, is_parallel : false)
+
+test_model_file = executable('test_model_file', 'test_model_file.cpp',
+  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+test('model-file', test_model_file, env : test_env, timeout : 300)

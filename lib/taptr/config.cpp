@@ -1,5 +1,6 @@
 #include "taptr/config.h"
 
+#include <cmath>
 #include <set>
 
 #include "taptr/error.h"
@@ -10,6 +11,13 @@ namespace {
 
 const std::set<std::string> kBackbones = {"resnet18", "resnet34", "resnet50", "resnet101"};
 
+// An integer config value that fits an int (no silent narrowing).
+int as_int32(const Json& v) {
+  const int64_t x = v.as_int();
+  if (x < -(int64_t(1) << 31) || x >= (int64_t(1) << 31)) throw JsonError("integer " + std::to_string(x) + " is out of range");
+  return static_cast<int>(x);
+}
+
 }  // namespace
 
 ModelConfig ModelConfig::from_json_text(const std::string& text, const std::string& source) {
@@ -17,7 +25,7 @@ ModelConfig ModelConfig::from_json_text(const std::string& text, const std::stri
   try {
     j = Json::parse(text);
   } catch (const JsonError& e) {
-    throw Error(source + ": model config is not valid JSON: " + e.what());
+    throw Error(source + ": model config (metadata taptr.config) is not valid JSON: " + e.what());
   }
   return from_json(j, source);
 }
@@ -30,30 +38,30 @@ ModelConfig ModelConfig::from_json(const Json& j, const std::string& source) {
     const Json& v = kv.second;
     try {
       if (k == "backbone") c.backbone = v.as_string();
-      else if (k == "backbone_base_width") c.backbone_base_width = static_cast<int>(v.as_int());
-      else if (k == "hidden_dim") c.hidden_dim = static_cast<int>(v.as_int());
-      else if (k == "dim_feedforward") c.dim_feedforward = static_cast<int>(v.as_int());
-      else if (k == "enc_layers") c.enc_layers = static_cast<int>(v.as_int());
-      else if (k == "dec_layers") c.dec_layers = static_cast<int>(v.as_int());
-      else if (k == "nheads") c.nheads = static_cast<int>(v.as_int());
-      else if (k == "num_feature_levels") c.num_feature_levels = static_cast<int>(v.as_int());
-      else if (k == "enc_n_points") c.enc_n_points = static_cast<int>(v.as_int());
-      else if (k == "dec_n_points") c.dec_n_points = static_cast<int>(v.as_int());
+      else if (k == "backbone_base_width") c.backbone_base_width = as_int32(v);
+      else if (k == "hidden_dim") c.hidden_dim = as_int32(v);
+      else if (k == "dim_feedforward") c.dim_feedforward = as_int32(v);
+      else if (k == "enc_layers") c.enc_layers = as_int32(v);
+      else if (k == "dec_layers") c.dec_layers = as_int32(v);
+      else if (k == "nheads") c.nheads = as_int32(v);
+      else if (k == "num_feature_levels") c.num_feature_levels = as_int32(v);
+      else if (k == "enc_n_points") c.enc_n_points = as_int32(v);
+      else if (k == "dec_n_points") c.dec_n_points = as_int32(v);
       else if (k == "pe_temperatureH") c.pe_temperatureH = v.as_number();
       else if (k == "pe_temperatureW") c.pe_temperatureW = v.as_number();
       else if (k == "transformer_pe_temperature") c.transformer_pe_temperature = v.as_number();
-      else if (k == "sliding_window_size") c.sliding_window_size = static_cast<int>(v.as_int());
-      else if (k == "sliding_window_stride") c.sliding_window_stride = static_cast<int>(v.as_int());
+      else if (k == "sliding_window_size") c.sliding_window_size = as_int32(v);
+      else if (k == "sliding_window_stride") c.sliding_window_stride = as_int32(v);
       else if (k == "return_interm_indices") {
         c.return_interm_indices.clear();
-        for (const auto& e : v.as_array()) c.return_interm_indices.push_back(static_cast<int>(e.as_int()));
+        for (const auto& e : v.as_array()) c.return_interm_indices.push_back(as_int32(e));
       } else if (k == "dropout_update_query_between_window") c.dropout_update_query_between_window = v.as_number();
-      else if (k == "corr_radius") c.corr_radius = static_cast<int>(v.as_int());
+      else if (k == "corr_radius") c.corr_radius = as_int32(v);
       else if (k == "input_size") {
         const auto& a = v.as_array();
         if (a.size() != 2) throw JsonError("must be [height, width]");
-        c.input_height = static_cast<int>(a[0].as_int());
-        c.input_width = static_cast<int>(a[1].as_int());
+        c.input_height = as_int32(a[0]);
+        c.input_width = as_int32(a[1]);
       } else if (k == "format") c.format = v.as_string();
       else throw Error(source + ": unknown model config key \"" + k + "\"");
     } catch (const JsonError& e) {
@@ -105,10 +113,13 @@ void ModelConfig::validate(const std::string& source) const {
     throw bad("hidden_dim " + std::to_string(hidden_dim) + " must be a positive multiple of 32 (GroupNorm with 32 groups)");
   if (nheads < 1 || hidden_dim % nheads != 0)
     throw bad("hidden_dim " + std::to_string(hidden_dim) + " is not divisible by nheads " + std::to_string(nheads));
-  if (dim_feedforward < 1) throw bad("dim_feedforward must be positive");
+  if (hidden_dim > 4096) throw bad("hidden_dim must be at most 4096");
+  if (nheads > 64) throw bad("nheads must be at most 64");
+  if (dim_feedforward < 1 || dim_feedforward > 65536) throw bad("dim_feedforward must be in [1, 65536]");
   if (enc_layers < 0 || enc_layers > 64) throw bad("enc_layers must be in [0, 64]");
   if (dec_layers < 1 || dec_layers > 64) throw bad("dec_layers must be in [1, 64]");
-  if (enc_n_points < 1 || dec_n_points < 1) throw bad("enc_n_points and dec_n_points must be positive");
+  if (enc_n_points < 1 || dec_n_points < 1 || enc_n_points > 64 || dec_n_points > 64)
+    throw bad("enc_n_points and dec_n_points must be in [1, 64]");
   if (return_interm_indices.empty() || return_interm_indices.size() > 4) throw bad("return_interm_indices must list 1 to 4 stages");
   for (size_t i = 0; i < return_interm_indices.size(); ++i) {
     int s = return_interm_indices[i];
@@ -119,8 +130,8 @@ void ModelConfig::validate(const std::string& source) const {
     throw bad("num_feature_levels " + std::to_string(num_feature_levels) + " differs from the " +
               std::to_string(return_interm_indices.size()) +
               " backbone stages of return_interm_indices (extra convolution levels are not supported)");
-  if (!(pe_temperatureH > 0) || !(pe_temperatureW > 0) || !(transformer_pe_temperature > 0))
-    throw bad("temperatures must be positive");
+  for (double t : {pe_temperatureH, pe_temperatureW, transformer_pe_temperature})
+    if (!(t > 0) || !std::isfinite(t)) throw bad("temperatures must be positive finite numbers");
   if (sliding_window_size < 2 || sliding_window_size > 64) throw bad("sliding_window_size must be in [2, 64]");
   if (sliding_window_stride < 1 || sliding_window_stride > sliding_window_size)
     throw bad("sliding_window_stride must be in [1, sliding_window_size]");

@@ -154,6 +154,7 @@ class Parser {
         case 't': out += '\t'; break;
         case 'u': {
           uint32_t cp = parse_hex4();
+          if (cp >= 0xDC00 && cp <= 0xDFFF) fail("unpaired surrogate");
           if (cp >= 0xD800 && cp <= 0xDBFF) {
             if (!consume_literal("\\u")) fail("unpaired surrogate");
             uint32_t lo = parse_hex4();
@@ -171,6 +172,7 @@ class Parser {
   Json parse_number() {
     size_t start = pos_;
     if (s_[pos_] == '-') ++pos_;
+    if (pos_ + 1 < s_.size() && s_[pos_] == '0' && s_[pos_ + 1] >= '0' && s_[pos_ + 1] <= '9') fail("leading zero in number");
     auto digits = [&] {
       size_t d = pos_;
       while (pos_ < s_.size() && s_[pos_] >= '0' && s_[pos_] <= '9') ++pos_;
@@ -184,7 +186,9 @@ class Parser {
       if (digits() == 0) fail("bad number");
     }
     std::string tok = s_.substr(start, pos_ - start);
-    return Json(std::strtod(tok.c_str(), nullptr));
+    const double d = std::strtod(tok.c_str(), nullptr);
+    if (!std::isfinite(d)) fail("number out of range");
+    return Json(d);
   }
 };
 

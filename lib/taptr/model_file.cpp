@@ -55,7 +55,7 @@ TaptrModel load_model_file(const std::string& path) {
     const torch::Tensor& src = f->second;
     if (!is_float_dtype(src.scalar_type()))
       throw Error(path + ": tensor \"" + name + "\": dtype " + safetensors_dtype_name(src.scalar_type()) +
-                  ", expected F32, F16 or BF16");
+                  ", expected F32, F16, BF16 or F64");
     if (src.sizes() != target.sizes())
       throw Error(path + ": tensor \"" + name + "\": shape " + shape_str(src.sizes()) + " does not match the config (expected " +
                   shape_str(target.sizes()) + ")");

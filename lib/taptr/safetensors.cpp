@@ -5,6 +5,7 @@
 #include <fstream>
 #include <vector>
 
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include "taptr/error.h"
@@ -47,6 +48,9 @@ std::string safetensors_dtype_name(torch::ScalarType t) {
 SafetensorsFile read_safetensors(const std::string& path) {
   auto fail = [&](const std::string& what) -> Error { return Error(path + ": " + what); };
 
+  struct stat st;
+  if (::stat(path.c_str(), &st) != 0) throw fail(std::string("cannot open: ") + std::strerror(errno));
+  if (!S_ISREG(st.st_mode)) throw fail("cannot open: not a regular file");
   std::ifstream in(path, std::ios::binary | std::ios::ate);
   if (!in) throw fail(std::string("cannot open: ") + std::strerror(errno));
   const std::streamoff file_size = in.tellg();
@@ -54,6 +58,7 @@ SafetensorsFile read_safetensors(const std::string& path) {
   in.seekg(0);
   unsigned char len_bytes[8];
   in.read(reinterpret_cast<char*>(len_bytes), 8);
+  if (!in) throw fail("read error in header length");
   uint64_t header_len = 0;
   for (int i = 7; i >= 0; --i) header_len = (header_len << 8) | len_bytes[i];
   if (header_len > kMaxHeaderBytes)
@@ -106,8 +111,9 @@ SafetensorsFile read_safetensors(const std::string& path) {
         int64_t v = d.as_int();
         if (v < 0 || v > (int64_t(1) << 40)) throw bad("bad dimension " + std::to_string(v));
         shape.push_back(v);
+        // Check before multiplying so the product cannot wrap around.
+        if (v != 0 && numel > (uint64_t(1) << 40) / static_cast<uint64_t>(v)) throw bad("implausible number of elements");
         numel *= static_cast<uint64_t>(v);
-        if (numel > (uint64_t(1) << 40)) throw bad("implausible number of elements");
       }
       const auto& offs = entry.at("data_offsets").as_array();
       if (offs.size() != 2) throw bad("data_offsets must have 2 entries");
@@ -143,7 +149,11 @@ void write_safetensors(const std::string& path, const std::map<std::string, torc
     if (kv.first == "__metadata__") throw Error(path + ": \"__metadata__\" is not a valid tensor name");
     torch::Tensor t = kv.second.detach().to(torch::kCPU).contiguous();
     Json entry = Json::object();
-    entry["dtype"] = Json(safetensors_dtype_name(t.scalar_type()));
+    try {
+      entry["dtype"] = Json(safetensors_dtype_name(t.scalar_type()));
+    } catch (const Error& e) {
+      throw Error(path + ": tensor \"" + kv.first + "\": " + e.what());
+    }
     Json shape = Json::array();
     for (int64_t d : t.sizes()) shape.push_back(Json(d));
     entry["shape"] = shape;

@@ -1,6 +1,7 @@
 #include "taptr/model/ms_deform_attn.h"
 
 #include "taptr/error.h"
+#include "taptr/model/ms_deform_attn_cpu.h"
 
 namespace taptr {
 
@@ -31,9 +32,17 @@ torch::Tensor MSDeformAttnImpl::forward(const torch::Tensor& query, const torch:
   }
   auto normalizer = torch::tensor(norm_data, opts.device(torch::kCPU)).to(opts.device()).view({1, 1, 1, L, 1, 2});
   auto locations = reference.view({B, Lq, 1, 1, 1, 2}) + offsets / normalizer;  // [B, Lq, M, L, P, 2]
-  auto grids = (2 * locations - 1).transpose(1, 2).flatten(0, 1);          // [B*M, Lq, L, P, 2]
 
   auto value = projected_value.view({B, levels.tokens, M, D});
+  // Inference on CPU: the direct kernel. Training (gradients) and other
+  // devices: the grid_sample formulation, which autograd differentiates.
+  const bool needs_grad = torch::GradMode::is_enabled() &&
+                          (value.requires_grad() || locations.requires_grad() || weights.requires_grad());
+  if (!use_grid_sample_ && !needs_grad && value.device().is_cpu() && value.scalar_type() == torch::kFloat32) {
+    auto sampled = ms_deform_attn_sample_cpu(value, locations, weights.view({B, Lq, M, L, P}), levels);
+    return output_proj(sampled);
+  }
+  auto grids = (2 * locations - 1).transpose(1, 2).flatten(0, 1);  // [B*M, Lq, L, P, 2]
   std::vector<torch::Tensor> sampled;
   for (int64_t l = 0; l < L; ++l) {
     auto v = value.narrow(1, levels.starts[l], levels.size(l))  // [B, HW, M, D]

@@ -21,11 +21,15 @@ class MSDeformAttnImpl : public torch::nn::Module {
   torch::Tensor forward(const torch::Tensor& query, const torch::Tensor& reference,
                         const torch::Tensor& projected_value, const FeatureLevels& levels);
 
+  // Forces the grid_sample formulation everywhere (to compare the two).
+  void set_use_grid_sample(bool on) { use_grid_sample_ = on; }
+
   torch::nn::Linear sampling_offsets{nullptr}, attention_weights{nullptr}, value_proj{nullptr},
       output_proj{nullptr};
 
  private:
   int64_t d_model_, n_levels_, n_heads_, n_points_;
+  bool use_grid_sample_ = false;
 };
 TORCH_MODULE(MSDeformAttn);
 

@@ -1,0 +1,19 @@
+// CPU kernel of the multi-scale deformable attention sampling (inference):
+// for every query and head, the attention-weighted sum of bilinear samples
+// (zero padding, pixel centres at +0.5) of that head's value channels.
+// Same result as the grid_sample formulation, without materialising the
+// [B*M, D, Lq, L*P] sample tensor.
+#pragma once
+
+#include <torch/torch.h>
+
+#include "taptr/model/feature_levels.h"
+
+namespace taptr {
+
+// value [B, Len, M, D], locations [B, Lq, M, L, P, 2] (normalised x, y),
+// weights [B, Lq, M, L, P]; float32 CPU. Returns [B, Lq, M*D].
+torch::Tensor ms_deform_attn_sample_cpu(const torch::Tensor& value, const torch::Tensor& locations,
+                                        const torch::Tensor& weights, const FeatureLevels& levels);
+
+}  // namespace taptr

@@ -1,0 +1,228 @@
+// The taptr-track command-line contract: outputs, short clips, resizing,
+// and a one-line error with nothing written for every kind of bad input.
+#include <sys/stat.h>
+#include <sys/wait.h>
+
+#include <cstdio>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+#include "taptr/safetensors.h"
+#include "test_common.h"
+
+using namespace taptr;
+
+namespace {
+
+std::string tool() {
+  const char* t = std::getenv("TAPTR_TRACK");
+  return t ? t : "taptr-track";
+}
+std::string model_path() { return taptr_test::fixture("tiny-r18.weights.safetensors"); }
+
+struct Run {
+  int status;
+  std::string err;
+};
+
+Run run(const std::string& args, const std::string& dir) {
+  const std::string err_file = dir + "/stderr.txt";
+  const std::string cmd = tool() + " " + args + " 2> '" + err_file + "' > /dev/null";
+  int rc = std::system(cmd.c_str());
+  std::ifstream f(err_file);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return {WIFEXITED(rc) ? WEXITSTATUS(rc) : -1, ss.str()};
+}
+
+bool exists(const std::string& p) {
+  struct stat st;
+  return ::stat(p.c_str(), &st) == 0;
+}
+
+int count_lines(const std::string& s) {
+  int n = 0;
+  for (char c : s) n += c == '\n';
+  return n;
+}
+
+// Expects failure: non-zero exit, exactly one line on stderr containing
+// `needle`, and no output file.
+void expect_failure(const std::string& args, const std::string& out, const std::string& dir, const char* needle) {
+  Run r = run(args + " --out '" + out + "'", dir);
+  ck_assert_msg(r.status != 0, "expected failure for: %s", args.c_str());
+  ck_assert_msg(count_lines(r.err) == 1, "expected one line on stderr, got: %s", r.err.c_str());
+  ck_assert_msg(r.err.find(needle) != std::string::npos, "stderr lacks \"%s\": %s", needle, r.err.c_str());
+  ck_assert_msg(!exists(out), "output %s was written on failure", out.c_str());
+}
+
+std::string write_clip(const std::string& dir, const std::string& name, const std::map<std::string, torch::Tensor>& t) {
+  const std::string p = dir + "/" + name;
+  write_safetensors(p, t);
+  return p;
+}
+
+}  // namespace
+
+START_TEST(test_clip_a_matches_reference) {
+  const std::string dir = taptr_test::scratch_dir("cli-clip-a");
+  const std::string out = dir + "/out.safetensors";
+  Run r = run("--model '" + model_path() + "' --clip '" + taptr_test::fixture("clip-a.safetensors") + "' --out '" + out +
+                  "' --threads 2",
+              dir);
+  ck_assert_msg(r.status == 0, "taptr-track failed: %s", r.err.c_str());
+  ck_assert_msg(r.err.find("points/s") != std::string::npos, "no summary line: %s", r.err.c_str());
+  auto got = read_safetensors(out);
+  auto ref = read_safetensors(taptr_test::fixture("clip-a.safetensors"));
+  const auto& tracks = got.tensors.at("tracks");
+  const auto& vis = got.tensors.at("visibility");
+  const auto& occ = got.tensors.at("occluded");
+  ck_assert(tracks.scalar_type() == torch::kFloat32 && vis.scalar_type() == torch::kFloat32 &&
+            occ.scalar_type() == torch::kUInt8);
+  ck_assert(tracks.sizes() == ref.tensors.at("ref.tracks").sizes());
+  auto q = ref.tensors.at("queries").select(1, 0).to(torch::kLong);
+  auto counted = torch::arange(tracks.size(1)).unsqueeze(0) >= q.unsqueeze(1);
+  auto terr = ((tracks - ref.tensors.at("ref.tracks")).abs().amax(-1) * counted).max().item<double>();
+  auto verr = ((vis - ref.tensors.at("ref.visibility")).abs() * counted).max().item<double>();
+  ck_assert_msg(terr <= 1e-2, "tracks differ from the reference by %g px", terr);
+  ck_assert_msg(verr <= 1e-3, "visibility differs from the reference by %g", verr);
+  auto ref_occ = ref.tensors.at("ref.occluded");
+  ck_assert_msg(torch::equal(torch::where(counted, occ, ref_occ), ref_occ), "occlusion flags differ");
+  // Frames before the query frame are marked occluded.
+  ck_assert(torch::all(torch::where(counted, torch::ones_like(occ), occ) == 1).item<bool>());
+}
+END_TEST
+
+START_TEST(test_short_clip_is_padded_with_last_frame) {
+  const std::string dir = taptr_test::scratch_dir("cli-short");
+  auto ref = read_safetensors(taptr_test::fixture("clip-a.safetensors"));
+  auto video = ref.tensors.at("video").narrow(0, 0, 5).contiguous();
+  auto queries = torch::tensor({{0.f, 20.f, 30.f}, {1.f, 64.f, 64.f}, {4.f, 100.f, 10.f}});
+  auto padded = torch::cat({video, video.narrow(0, 4, 1).expand({3, -1, -1, -1})}, 0).contiguous();
+  const std::string short_clip = write_clip(dir, "short.safetensors", {{"video", video}, {"queries", queries}});
+  const std::string long_clip = write_clip(dir, "padded.safetensors", {{"video", padded}, {"queries", queries}});
+  Run a = run("--model '" + model_path() + "' --clip '" + short_clip + "' --out '" + dir + "/a.safetensors'", dir);
+  ck_assert_msg(a.status == 0, "short clip failed: %s", a.err.c_str());
+  Run b = run("--model '" + model_path() + "' --clip '" + long_clip + "' --out '" + dir + "/b.safetensors'", dir);
+  ck_assert_msg(b.status == 0, "padded clip failed: %s", b.err.c_str());
+  auto ta = read_safetensors(dir + "/a.safetensors").tensors.at("tracks");
+  auto tb = read_safetensors(dir + "/b.safetensors").tensors.at("tracks");
+  ck_assert_int_eq(ta.size(1), 5);
+  ck_assert_msg(torch::allclose(ta, tb.narrow(1, 0, 5), 0, 1e-4), "short clip differs from the explicitly padded one");
+}
+END_TEST
+
+START_TEST(test_resized_clip_maps_coordinates_both_ways) {
+  // clip-b is 64x64, the model input 128x128: frames are resized, and at its
+  // query frame a point must come back where it was asked for.
+  const std::string dir = taptr_test::scratch_dir("cli-resize");
+  auto clip = read_safetensors(taptr_test::fixture("clip-b.safetensors"));
+  auto queries = torch::tensor({{0.f, 10.f, 20.f}, {3.f, 40.5f, 12.25f}, {10.f, 31.f, 60.f}});
+  const std::string path = write_clip(dir, "clip.safetensors", {{"video", clip.tensors.at("video")}, {"queries", queries}});
+  Run r = run("--model '" + model_path() + "' --clip '" + path + "' --out '" + dir + "/out.safetensors'", dir);
+  ck_assert_msg(r.status == 0, "failed: %s", r.err.c_str());
+  auto tracks = read_safetensors(dir + "/out.safetensors").tensors.at("tracks");
+  ck_assert_int_eq(tracks.size(0), 3);
+  ck_assert_int_eq(tracks.size(1), 50);
+  for (int n = 0; n < 3; ++n) {
+    int64_t t = static_cast<int64_t>(queries[n][0].item<float>());
+    auto err = (tracks[n][t] - queries[n].narrow(0, 1, 2)).abs().max().item<double>();
+    ck_assert_msg(err < 1e-3, "query %d comes back %g px away at its query frame", n, err);
+  }
+  ck_assert(torch::isfinite(tracks).all().item<bool>());
+}
+END_TEST
+
+START_TEST(test_help) {
+  const std::string dir = taptr_test::scratch_dir("cli-help");
+  Run r = run("--help", dir);
+  ck_assert_int_eq(r.status, 0);
+}
+END_TEST
+
+START_TEST(test_bad_arguments) {
+  const std::string dir = taptr_test::scratch_dir("cli-args");
+  const std::string out = dir + "/out.safetensors";
+  const std::string m = "--model '" + model_path() + "'";
+  const std::string c = "--clip '" + taptr_test::fixture("clip-a.safetensors") + "'";
+  expect_failure(c, out, dir, "--model is required");
+  expect_failure(m, out, dir, "--clip is required");
+  expect_failure(m + " " + c + " --frobnicate", out, dir, "unknown option");
+  expect_failure(m + " " + c + " --threads zero", out, dir, "--threads");
+  expect_failure(m + " " + c + " --threads -3", out, dir, "--threads");
+  expect_failure(m + " " + c + " --device tpu", out, dir, "device");
+  expect_failure(m + " " + c + " --device cuda:x", out, dir, "cuda");
+  expect_failure(m + " " + c + " --input-size 12by7", out, dir, "--input-size");
+  expect_failure(m + " " + c + " --input-size 8x8", out, dir, "--input-size");
+}
+END_TEST
+
+START_TEST(test_bad_model_files) {
+  const std::string dir = taptr_test::scratch_dir("cli-model");
+  const std::string out = dir + "/out.safetensors";
+  const std::string c = " --clip '" + taptr_test::fixture("clip-a.safetensors") + "'";
+  expect_failure("--model '" + dir + "/none.safetensors'" + c, out, dir, "cannot open");
+  expect_failure("--model '" + taptr_test::fixture("clip-a.safetensors") + "'" + c, out, dir, "taptr.config");
+  // A truncated model file.
+  {
+    std::ifstream in(model_path(), std::ios::binary);
+    std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    std::ofstream o(dir + "/truncated.safetensors", std::ios::binary);
+    o.write(bytes.data(), static_cast<std::streamsize>(bytes.size() / 2));
+  }
+  expect_failure("--model '" + dir + "/truncated.safetensors'" + c, out, dir, "truncated");
+}
+END_TEST
+
+START_TEST(test_bad_clips) {
+  const std::string dir = taptr_test::scratch_dir("cli-clips");
+  const std::string out = dir + "/out.safetensors";
+  const std::string m = "--model '" + model_path() + "' --clip ";
+  auto video = torch::zeros({9, 32, 40, 3}, torch::kUInt8);
+  auto good_q = torch::tensor({{0.f, 1.f, 2.f}});
+  auto nan = std::numeric_limits<float>::quiet_NaN();
+  struct Case {
+    const char* name;
+    std::map<std::string, torch::Tensor> tensors;
+    const char* needle;
+  };
+  std::vector<Case> cases = {
+      {"novideo", {{"queries", good_q}}, "\"video\" is missing"},
+      {"noqueries", {{"video", video}}, "\"queries\" is missing"},
+      {"float-video", {{"video", video.to(torch::kFloat32)}, {"queries", good_q}}, "uint8"},
+      {"gray-video", {{"video", torch::zeros({9, 32, 40}, torch::kUInt8)}, {"queries", good_q}}, "uint8 [T, H, W, 3]"},
+      {"queries-2col", {{"video", video}, {"queries", torch::zeros({2, 2})}}, "[N, 3]"},
+      {"no-points", {{"video", video}, {"queries", torch::zeros({0, 3})}}, "no points"},
+      {"nan", {{"video", video}, {"queries", torch::tensor({{0.f, nan, 2.f}})}}, "finite"},
+      {"frame-frac", {{"video", video}, {"queries", torch::tensor({{0.5f, 1.f, 2.f}})}}, "integer"},
+      {"frame-late", {{"video", video}, {"queries", torch::tensor({{9.f, 1.f, 2.f}})}}, "query frame"},
+      {"x-outside", {{"video", video}, {"queries", torch::tensor({{0.f, 1.f, 2.f}, {0.f, 39.5f, 2.f}})}}, "query 1"},
+      {"y-negative", {{"video", video}, {"queries", torch::tensor({{0.f, 1.f, -0.1f}})}}, "outside"},
+  };
+  for (const auto& cs : cases) {
+    const std::string p = write_clip(dir, std::string(cs.name) + ".safetensors", cs.tensors);
+    expect_failure(m + "'" + p + "'", out, dir, cs.needle);
+  }
+  expect_failure(m + "'" + dir + "/missing.safetensors'", out, dir, "cannot open");
+  // Output into a directory that does not exist.
+  const std::string good = write_clip(dir, "good.safetensors", {{"video", video}, {"queries", good_q}});
+  expect_failure(m + "'" + good + "'", dir + "/no/such/dir/out.safetensors", dir, "cannot write");
+}
+END_TEST
+
+int main() {
+  torch::set_num_threads(1);
+  Suite* s = suite_create("taptr-track");
+  TCase* tc = tcase_create("cli");
+  tcase_set_timeout(tc, 600);
+  tcase_add_test(tc, test_help);
+  tcase_add_test(tc, test_clip_a_matches_reference);
+  tcase_add_test(tc, test_short_clip_is_padded_with_last_frame);
+  tcase_add_test(tc, test_resized_clip_maps_coordinates_both_ways);
+  tcase_add_test(tc, test_bad_arguments);
+  tcase_add_test(tc, test_bad_model_files);
+  tcase_add_test(tc, test_bad_clips);
+  suite_add_tcase(s, tc);
+  return taptr_test::run_suite(s);
+}

@@ -1,0 +1,57 @@
+// Small helpers shared by the command-line tools.
+#pragma once
+
+#include <fstream>
+#include <string>
+#include <thread>
+
+#include <torch/torch.h>
+
+#include "taptr/error.h"
+
+namespace taptr_cli {
+
+// A one-line message of any exception (LibTorch messages span lines).
+inline std::string one_line(const std::string& s) {
+  std::string out;
+  for (char c : s) {
+    if (c == '\n' || c == '\r') {
+      if (!out.empty() && out.back() != ' ') out += ' ';
+      if (out.size() > 400) break;
+      continue;
+    }
+    out += c;
+  }
+  while (!out.empty() && out.back() == ' ') out.pop_back();
+  return out;
+}
+
+inline int64_t parse_int(const std::string& flag, const std::string& v, int64_t lo, int64_t hi) {
+  size_t used = 0;
+  long long x = 0;
+  try {
+    x = std::stoll(v, &used);
+  } catch (...) {
+    used = 0;
+  }
+  if (used != v.size() || v.empty() || x < lo || x > hi)
+    throw taptr::Error(flag + " expects an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "], got \"" + v + "\"");
+  return x;
+}
+
+// Threads for LibTorch: explicit, since it may start with only one.
+inline void set_threads(int64_t n) {
+  if (n <= 0) n = std::max(1u, std::thread::hardware_concurrency());
+  torch::set_num_threads(static_cast<int>(n));
+}
+
+// Peak resident set size of this process in MB (VmHWM), or -1.
+inline double peak_rss_mb() {
+  std::ifstream f("/proc/self/status");
+  std::string line;
+  while (std::getline(f, line))
+    if (line.rfind("VmHWM:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;
+  return -1;
+}
+
+}  // namespace taptr_cli

@@ -1,0 +1,119 @@
+// taptr-track: track the query points of a TAP clip through its video.
+//
+//   taptr-track --model MODEL.safetensors --clip IN.safetensors --out OUT.safetensors
+//               [--device cpu|cuda|cuda:N] [--threads N] [--input-size HxW|native] [--official-hw-swap]
+#include <chrono>
+#include <cstdio>
+#include <iostream>
+#include <map>
+#include <string>
+
+#include "cli_common.h"
+#include "taptr/model_file.h"
+#include "taptr/offline_tracker.h"
+#include "taptr/safetensors.h"
+#include "taptr/tap_clip.h"
+
+namespace {
+
+const char* kUsage =
+    "Usage: taptr-track --model MODEL.safetensors --clip IN.safetensors --out OUT.safetensors\n"
+    "                   [--device cpu|cuda|cuda:N] [--threads N] [--input-size HxW|native]\n"
+    "                   [--official-hw-swap]\n"
+    "\n"
+    "Tracks every query point of a TAP clip through the clip's video with a TAPTR model.\n"
+    "\n"
+    "  --model FILE        model file (safetensors with taptr.config metadata)\n"
+    "  --clip FILE         TAP clip: video uint8 [T,H,W,3] RGB, queries float32 [N,3] rows (t, x, y)\n"
+    "                      in pixels, pixel centres at integer coordinates\n"
+    "  --out FILE          written atomically: tracks float32 [N,T,2] (x, y) pixels, visibility\n"
+    "                      float32 [N,T] (probability visible), occluded uint8 [N,T] (1 = occluded;\n"
+    "                      frames before a point's query frame are occluded)\n"
+    "  --device D          cpu (default), cuda or cuda:N\n"
+    "  --threads N         CPU threads (default: all cores)\n"
+    "  --input-size S      model input HxW (default: the model's input_size); 'native' runs at the\n"
+    "                      video's own size. Frames are resized bilinearly, coordinates mapped both ways.\n"
+    "  --official-hw-swap  reproduce the official code's H/W mix-up for non-square inputs\n"
+    "  --help              this text\n"
+    "\n"
+    "A summary (frames, points, time, points/s) goes to stderr. On bad input the exit status is 1\n"
+    "with a one-line reason, and nothing is written at OUT.\n";
+
+struct Args {
+  std::string model, clip, out, device = "cpu", input_size;
+  int64_t threads = 0;
+  bool hw_swap = false;
+};
+
+Args parse_args(int argc, char** argv) {
+  Args a;
+  for (int i = 1; i < argc; ++i) {
+    std::string f = argv[i];
+    auto value = [&]() -> std::string {
+      if (i + 1 >= argc) throw taptr::Error(f + " needs a value (see --help)");
+      return argv[++i];
+    };
+    if (f == "--help" || f == "-h") {
+      std::cout << kUsage;
+      std::exit(0);
+    } else if (f == "--model") a.model = value();
+    else if (f == "--clip") a.clip = value();
+    else if (f == "--out") a.out = value();
+    else if (f == "--device") a.device = value();
+    else if (f == "--threads") a.threads = taptr_cli::parse_int(f, value(), 1, 1024);
+    else if (f == "--input-size") a.input_size = value();
+    else if (f == "--official-hw-swap") a.hw_swap = true;
+    else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
+  }
+  if (a.model.empty()) throw taptr::Error("--model is required (see --help)");
+  if (a.clip.empty()) throw taptr::Error("--clip is required (see --help)");
+  if (a.out.empty()) throw taptr::Error("--out is required (see --help)");
+  return a;
+}
+
+void parse_input_size(const std::string& s, taptr::ClipOptions& o) {
+  if (s.empty()) return;
+  if (s == "native") {
+    o.input_height = o.input_width = -1;
+    return;
+  }
+  auto x = s.find('x');
+  if (x == std::string::npos) throw taptr::Error("--input-size expects HxW or native, got \"" + s + "\"");
+  o.input_height = taptr_cli::parse_int("--input-size", s.substr(0, x), 32, 4096);
+  o.input_width = taptr_cli::parse_int("--input-size", s.substr(x + 1), 32, 4096);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    Args args = parse_args(argc, argv);
+    taptr_cli::set_threads(args.threads);
+    taptr::ClipOptions opts;
+    parse_input_size(args.input_size, opts);
+    opts.device = taptr::parse_device(args.device);
+    opts.offline.official_hw_swap = args.hw_swap;
+
+    taptr::TaptrModel model = taptr::load_model_file(args.model);
+    model->to(opts.device);
+    taptr::TapClip clip = taptr::read_tap_clip(args.clip);
+
+    auto t0 = std::chrono::steady_clock::now();
+    taptr::ClipTracks tracks = taptr::track_clip(model, clip.video, clip.queries, opts);
+    const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+
+    std::map<std::string, std::string> meta;
+    meta["taptr.model"] = args.model;
+    meta["taptr.clip"] = args.clip;
+    taptr::write_safetensors(args.out,
+                             {{"tracks", tracks.tracks}, {"visibility", tracks.visibility}, {"occluded", tracks.occluded}},
+                             meta);
+    const int64_t T = clip.video.size(0), N = clip.queries.size(0);
+    std::fprintf(stderr, "taptr-track: %lld frames, %lld points, %.2f s, %.2f points/s (%.1f point-frames/s) -> %s\n",
+                 static_cast<long long>(T), static_cast<long long>(N), secs, N / secs, N * T / secs, args.out.c_str());
+    return 0;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "taptr-track: error: %s\n", taptr_cli::one_line(e.what()).c_str());
+    return 1;
+  }
+}
