@@ -17,19 +17,26 @@ torch_cxxflags = []
 torch_includes = []
 torch_libdir = ''
 foreach line : libtorch_probe.stdout().strip().split('\n')
-  kv = line.split('=')
-  if kv[0] == 'CXXFLAGS' and kv.length() > 1 and kv[1] != ''
-    torch_cxxflags += kv[1].split(' ')
-  elif kv[0] == 'INCLUDES' and kv.length() > 1
-    foreach inc : kv[1].split(';')
+  # Values may contain '=' (e.g. -D_GLIBCXX_USE_CXX11_ABI=0): cut at the first one only.
+  if line.startswith('CXXFLAGS=')
+    foreach flag : line.substring(9).split(' ')
+      if flag != ''
+        torch_cxxflags += flag
+      endif
+    endforeach
+  elif line.startswith('INCLUDES=')
+    foreach inc : line.substring(9).split(';')
       if inc != '' and inc != '/usr/include'
         torch_includes += '-isystem' + inc
       endif
     endforeach
-  elif kv[0] == 'LIBDIR' and kv.length() > 1
-    torch_libdir = kv[1]
+  elif line.startswith('LIBDIR=')
+    torch_libdir = line.substring(7)
   endif
 endforeach
+if torch_libdir == ''
+  error('LibTorch CMake config gave no library directory')
+endif
 torch_link = ['-L' + torch_libdir, '-Wl,-rpath,' + torch_libdir, '-Wl,--no-as-needed']
 foreach lib : ['torch', 'torch_cpu', 'c10', 'torch_cuda', 'c10_cuda']
   if cxx.find_library(lib, dirs : [torch_libdir], required : lib in ['torch', 'torch_cpu', 'c10']).found()

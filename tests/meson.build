@@ -24,3 +24,7 @@ test('convert-official-checkpoint', python3,
 test_model_file = executable('test_model_file', 'test_model_file.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
 test('model-file', test_model_file, env : test_env, timeout : 300)
+
+test_model_blocks = executable('test_model_blocks', 'test_model_blocks.cpp',
+  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+test('model-blocks', test_model_blocks, env : test_env, timeout : 600, is_parallel : false)

@@ -1,0 +1,167 @@
+// Unit tests of model blocks that the fixtures do not pin down on their
+// own: the deformable-attention CPU kernel against the grid_sample
+// formulation, the window schedule, the logit clamp, the sine encodings,
+// and non-default architectures.
+#include <cmath>
+
+#include "taptr/config.h"
+#include "taptr/error.h"
+#include "taptr/model/deformable_encoder.h"
+#include "taptr/model/logit.h"
+#include "taptr/model/ms_deform_attn.h"
+#include "taptr/model/position_encoding.h"
+#include "taptr/model/window_schedule.h"
+#include "taptr/model_file.h"
+#include "taptr/offline_tracker.h"
+#include "test_common.h"
+
+using namespace taptr;
+
+START_TEST(test_msda_kernel_matches_grid_sample) {
+  torch::manual_seed(3);
+  torch::NoGradGuard no_grad;
+  FeatureLevels levels;
+  levels.add(13, 11);
+  levels.add(7, 6);
+  levels.add(4, 3);
+  const int64_t C = 48, M = 3, L = 3, P = 5, B = 2, Lq = 257;
+  MSDeformAttn attn(C, L, M, P);
+  // Large offsets so that many samples fall outside the maps (zero padding).
+  attn->sampling_offsets->weight.normal_(0, 1.0);
+  attn->sampling_offsets->bias.normal_(0, 4.0);
+  auto query = torch::randn({B, Lq, C});
+  auto reference = torch::rand({B, Lq, 2}) * 1.4 - 0.2;
+  // A few references exactly on pixel centres and map borders.
+  reference[0][0] = torch::tensor({0.0f, 0.0f});
+  reference[0][1] = torch::tensor({1.0f, 1.0f});
+  reference[1][2] = torch::tensor({0.5f / 11, 0.5f / 13});
+  auto value = attn->project_value(torch::randn({B, levels.tokens, C}));
+  attn->set_use_grid_sample(true);
+  auto ref_out = attn->forward(query, reference, value, levels);
+  attn->set_use_grid_sample(false);
+  auto out = attn->forward(query, reference, value, levels);
+  const double err = (out - ref_out).abs().max().item<double>();
+  const double scale = ref_out.abs().max().item<double>();
+  ck_assert_msg(err <= 1e-5 * std::max(1.0, scale), "kernel differs from grid_sample by %g (scale %g)", err, scale);
+}
+END_TEST
+
+START_TEST(test_window_schedule) {
+  auto w24 = window_schedule(24, 8, 4);
+  ck_assert_int_eq(w24.size(), 5);
+  for (int64_t i = 0; i < 5; ++i) {
+    ck_assert_int_eq(w24[i].head, 4 * i);
+    ck_assert_int_eq(w24[i].tail, 4 * i + 7);
+  }
+  auto w25 = window_schedule(25, 8, 4);
+  ck_assert_int_eq(w25.size(), 6);
+  ck_assert_int_eq(w25.back().head, 17);
+  ck_assert_int_eq(w25.back().tail, 24);
+  auto w13 = window_schedule(13, 8, 4);
+  ck_assert_int_eq(w13.size(), 3);
+  ck_assert_int_eq(w13[2].head, 5);
+  ck_assert_int_eq(window_schedule(8, 8, 4).size(), 1);
+  ck_assert_int_eq(content_padding_gap(24), 1);
+  ck_assert_int_eq(content_padding_gap(47), 1);
+  ck_assert_int_eq(content_padding_gap(48), 2);
+  ck_assert_int_eq(content_padding_gap(50), 2);
+  ck_assert_int_eq(content_padding_gap(240), 10);
+  bool threw = false;
+  try {
+    window_schedule(7, 8, 4);
+  } catch (const taptr::Error&) {
+    threw = true;
+  }
+  ck_assert(threw);
+}
+END_TEST
+
+START_TEST(test_inverse_sigmoid_clamp) {
+  auto x = torch::tensor({-0.5f, 0.0f, 0.5f, 1.0f, 2.0f});
+  auto y = inverse_sigmoid(x);
+  const double lim = std::log(1e-3 / (1 - 1e-3));
+  ck_assert(std::fabs(y[0].item<double>() - std::log(1e-3)) < 1e-5);  // clamp(0) -> log(1e-3 / 1)
+  ck_assert(std::fabs(y[1].item<double>() - std::log(1e-3)) < 1e-5);
+  ck_assert(std::fabs(y[2].item<double>()) < 1e-7);
+  ck_assert(std::fabs(y[3].item<double>() + std::log(1e-3)) < 1e-5);
+  ck_assert(std::fabs(y[4].item<double>() + std::log(1e-3)) < 1e-5);
+  ck_assert(lim < 0);
+}
+END_TEST
+
+START_TEST(test_sine_encodings) {
+  auto e = sine_encode(torch::tensor({1.3f}), 8, 10.0);
+  for (int k = 0; k < 8; ++k) {
+    const double f = std::pow(10.0, 2.0 * (k / 2) / 8.0);
+    const double want = (k % 2 == 0) ? std::sin(1.3 / f) : std::cos(1.3 / f);
+    ck_assert_msg(std::fabs(e[0][k].item<double>() - want) < 1e-6, "channel %d", k);
+  }
+  // Feature map: channels [y, x], positions (i+1)/(size+eps)*2pi.
+  auto m = sine_position_map(8, 3, 5, 10.0, 10.0, torch::TensorOptions());
+  ck_assert_int_eq(m.size(0), 8);
+  const double y1 = 2.0 / (3 + 1e-6) * 2 * M_PI, x3 = 4.0 / (5 + 1e-6) * 2 * M_PI;
+  ck_assert(std::fabs(m[0][1][4].item<double>() - std::sin(y1)) < 1e-5);
+  ck_assert(std::fabs(m[4][1][3].item<double>() - std::sin(x3)) < 1e-5);
+  // Box embedding: 4 x 128 channels in the order y, x, w, h.
+  auto b = sine_box_embedding(torch::tensor({{0.1f, 0.7f, 0.5f, 0.5f}}), 10.0);
+  ck_assert_int_eq(b.size(1), 512);
+  ck_assert(std::fabs(b[0][0].item<double>() - std::sin(0.7 * 2 * M_PI)) < 1e-5);
+  ck_assert(std::fabs(b[0][128].item<double>() - std::sin(0.1 * 2 * M_PI)) < 1e-5);
+}
+END_TEST
+
+START_TEST(test_other_architectures_run) {
+  // A configuration far from the defaults: every size parameter changed.
+  ModelConfig c;
+  c.backbone = "resnet34";
+  c.backbone_base_width = 16;
+  c.hidden_dim = 96;
+  c.dim_feedforward = 80;
+  c.enc_layers = 1;
+  c.dec_layers = 2;
+  c.nheads = 3;
+  c.num_feature_levels = 3;
+  c.return_interm_indices = {1, 2, 3};
+  c.enc_n_points = 2;
+  c.dec_n_points = 3;
+  c.sliding_window_size = 6;
+  c.sliding_window_stride = 3;
+  c.corr_radius = 2;
+  c.pe_temperatureH = 20;
+  c.transformer_pe_temperature = 100;
+  c.input_height = 64;
+  c.input_width = 96;
+  TaptrModel model = random_model(c, 7);
+  auto video = (torch::rand({11, 64, 96, 3}) * 255).to(torch::kUInt8);
+  auto queries = torch::tensor({{0.f, 10.f, 20.f}, {4.f, 95.f, 0.f}, {10.f, 50.f, 30.f}});
+  ClipTracks out = track_clip(model, video, queries);
+  ck_assert_int_eq(out.tracks.size(0), 3);
+  ck_assert_int_eq(out.tracks.size(1), 11);
+  ck_assert(torch::isfinite(out.tracks).all().item<bool>());
+  ck_assert(torch::isfinite(out.visibility).all().item<bool>());
+  ck_assert_int_eq(out.raw.windows.size(), 3);  // [0-5], [3-8], [5-10]
+  // At its query frame a point stays where it was asked for (up to the clamp).
+  auto err = (out.tracks[0][0] - queries[0].narrow(0, 1, 2)).abs().max().item<double>();
+  ck_assert_msg(err < 1e-3, "query frame moved by %g px", err);
+  // A model file of this config round-trips.
+  const std::string path = taptr_test::scratch_dir("blocks") + "/model.safetensors";
+  save_model_file(path, model);
+  TaptrModel again = load_model_file(path);
+  ClipTracks out2 = track_clip(again, video, queries);
+  ck_assert(torch::equal(out.tracks, out2.tracks));
+}
+END_TEST
+
+int main() {
+  torch::set_num_threads(2);
+  Suite* s = suite_create("model-blocks");
+  TCase* tc = tcase_create("blocks");
+  tcase_set_timeout(tc, 300);
+  tcase_add_test(tc, test_msda_kernel_matches_grid_sample);
+  tcase_add_test(tc, test_window_schedule);
+  tcase_add_test(tc, test_inverse_sigmoid_clamp);
+  tcase_add_test(tc, test_sine_encodings);
+  tcase_add_test(tc, test_other_architectures_run);
+  suite_add_tcase(s, tc);
+  return taptr_test::run_suite(s);
+}
