@@ -6,6 +6,7 @@ libtaptr_sources = files(
   'taptr/frame_preprocessing.cpp',
   'taptr/tap_clip.cpp',
   'taptr/offline_tracker.cpp',
+  'taptr/online_tracker.cpp',
   'taptr/model/frozen_batch_norm.cpp',
   'taptr/model/backbone.cpp',
   'taptr/model/position_encoding.cpp',
@@ -19,6 +20,7 @@ libtaptr_sources = files(
   'taptr/model/point_decoder.cpp',
   'taptr/model/transformer.cpp',
   'taptr/model/window_schedule.cpp',
+  'taptr/model/window_update.cpp',
   'taptr/model/taptr_model.cpp',
 )
 

@@ -18,8 +18,9 @@ test('taptr-track', test_cli, env : cli_env, timeout : 600, is_parallel : false,
 # Debian's interpreter: it has python3-torch (a python3 earlier on PATH may not).
 python3 = find_program('/usr/bin/python3', 'python3')
 test('convert-official-checkpoint', python3,
-  args : [files('test-convert-official-checkpoint.py'), meson.project_source_root(), meson.current_build_dir() / 'scratch' / 'convert'],
-  timeout : 600, is_parallel : false)
+  args : [files('test-convert-official-checkpoint.py'), meson.project_source_root(), meson.current_build_dir() / 'scratch' / 'convert',
+          taptr_track.full_path()],
+  timeout : 600, is_parallel : false, depends : taptr_track)
 
 test_model_file = executable('test_model_file', 'test_model_file.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])

@@ -145,10 +145,29 @@ def save(obj, path):
     return path
 
 
+def track_with_converted(taptr_track, model, data, tmp):
+    """The converted file is a working model: taptr-track reproduces the official clip-a tracks."""
+    clip = os.path.join(data, "clip-a.safetensors")
+    out = os.path.join(tmp, "clip-a.tracks.safetensors")
+    p = subprocess.run([taptr_track, "--model", model, "--clip", clip, "--out", out],
+                       stdout=subprocess.PIPE, stderr=subprocess.STDOUT, universal_newlines=True)
+    if not check(p.returncode == 0, "taptr-track with the converted model failed: " + p.stdout):
+        return
+    got, ref = SafeTensors(out), SafeTensors(clip)
+    tracks = np.frombuffer(got.raw["tracks"], "<f4").reshape(got.entries["tracks"]["shape"])
+    ref_tracks = np.frombuffer(ref.raw["ref.tracks"], "<f4").reshape(ref.entries["ref.tracks"]["shape"])
+    qframe = np.frombuffer(ref.raw["queries"], "<f4").reshape(-1, 3)[:, 0].astype(int)
+    counted = np.arange(tracks.shape[1])[None, :] >= qframe[:, None]
+    err = float(np.abs(tracks - ref_tracks).max(axis=-1)[counted].max())
+    if check(err <= 1e-2, "converted model: clip-a tracks differ from the official ones by %g px" % err):
+        print("ok: converted model tracks clip-a like the official code (max error %.2g px)" % err)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("srcdir")
     ap.add_argument("tmpdir")
+    ap.add_argument("taptr_track", nargs="?", help="taptr-track binary: also track clip-a with the converted model")
     opts = ap.parse_args()
     src, tmp = os.path.abspath(opts.srcdir), os.path.abspath(opts.tmpdir)
     os.makedirs(tmp, exist_ok=True)
@@ -176,6 +195,8 @@ def main():
         compare_tensors("official", ref, out)
         check_metadata("official", ref, out, "ema_model", "tiny-r18.checkpoint.pth", [128, 128])
         print("ok: official checkpoint converted, %d tensors identical" % len(out.entries))
+        if opts.taptr_track:
+            track_with_converted(opts.taptr_track, os.path.join(tmp, "official.safetensors"), data, tmp)
 
     # default input size is the official 512x512
     out = convert_ok(tool, "default-size", ckpt_path, os.path.join(tmp, "default-size.safetensors"))

@@ -37,9 +37,9 @@ START_TEST(test_msda_kernel_matches_grid_sample) {
   reference[1][2] = torch::tensor({0.5f / 11, 0.5f / 13});
   auto value = attn->project_value(torch::randn({B, levels.tokens, C}));
   attn->set_use_grid_sample(true);
-  auto ref_out = attn->forward(query, reference, value, levels);
+  auto ref_out = attn->forward_batched(query, reference, value, levels);
   attn->set_use_grid_sample(false);
-  auto out = attn->forward(query, reference, value, levels);
+  auto out = attn->forward_batched(query, reference, value, levels);
   const double err = (out - ref_out).abs().max().item<double>();
   const double scale = ref_out.abs().max().item<double>();
   ck_assert_msg(err <= 1e-5 * std::max(1.0, scale), "kernel differs from grid_sample by %g (scale %g)", err, scale);

@@ -8,6 +8,7 @@
 #include "taptr/error.h"
 #include "taptr/model/logit.h"
 #include "taptr/model/window_schedule.h"
+#include "taptr/model/window_update.h"
 #include "taptr/tap_clip.h"
 #include "taptr/frame_preprocessing.h"
 
@@ -100,20 +101,29 @@ OfflineResult track_offline(TaptrModel& model, const torch::Tensor& frames_in, c
       const std::string prefix = "debug.window" + std::to_string(w.id) + ".";
       window_sink = [&, prefix](const std::string& name, const torch::Tensor& t) { options.sink(prefix + name, t); };
     }
-    auto features = model->transformer->decoder->window_features(memory.narrow(0, w.head, S), levels);
+    // Per-window features, as the official code computes them (the online
+    // tracker caches them per frame instead).
+    std::vector<FrameFeatures> frame_features;
+    for (int64_t s = 0; s < S; ++s)
+      frame_features.push_back(model->transformer->decoder->frame_features(memory[w.head + s], levels));
+    WindowFeatures features;
+    for (const auto& f : frame_features) features.push_back(&f);
     auto out = model->transformer->decoder->forward(content.narrow(0, w.head, S), E[D - 1].narrow(0, w.head, S), u,
                                                     tracking.narrow(0, w.head, S), features, levels,
                                                     options.official_hw_swap, window_sink);
-    auto um = u.unsqueeze(-1);
+    WindowBuffers buffers;
     for (int64_t l = 0; l < D; ++l) {
-      auto e = E[l].narrow(0, w.head, S);
-      e.copy_(torch::where(um, out.loc_logits[l], e));
-      auto v = V[l].narrow(0, w.head, S);
-      v.copy_(torch::where(um, out.vis_logits[l], v));
+      buffers.loc_logits.push_back(E[l].narrow(0, w.head, S));
+      buffers.vis_logits.push_back(V[l].narrow(0, w.head, S));
     }
-    auto cw = content.narrow(0, w.head, S);
-    auto delta = model->between_window_delta(initial_content.narrow(0, w.head, S), cw, out.hidden.back());
-    cw.add_(delta * um.to(delta.scalar_type()));
+    buffers.content = content.narrow(0, w.head, S);
+    buffers.initial_content = initial_content.narrow(0, w.head, S);
+    WindowBuffers updated = updated_window_buffers(model, buffers, out, u, false);
+    for (int64_t l = 0; l < D; ++l) {
+      buffers.loc_logits[l].copy_(updated.loc_logits[l]);
+      buffers.vis_logits[l].copy_(updated.vis_logits[l]);
+    }
+    buffers.content.copy_(updated.content);
     const bool last = wi + 1 == windows.size();
     if (!last && w.tail + 1 < Tp) {
       const int64_t rest = Tp - w.tail - 1;

@@ -13,25 +13,24 @@ CostVolumeImpl::CostVolumeImpl(const ModelConfig& c) : radius_(c.corr_radius), c
 }
 
 std::vector<torch::Tensor> CostVolumeImpl::map_memory(const torch::Tensor& memory, const FeatureLevels& levels) {
-  const int64_t B = memory.size(0);
   std::vector<torch::Tensor> maps;
   for (int64_t l = 0; l < levels.count(); ++l) {
-    auto tokens = memory.narrow(1, levels.starts[l], levels.size(l));  // [B, HW, C]
+    auto tokens = memory.narrow(0, levels.starts[l], levels.size(l));  // [HW, C]
     // A 1x1 convolution is a linear map of the channels of every token.
     auto w = mappers_[l]->weight.view({channels_, channels_});
     auto mapped = torch::nn::functional::linear(tokens, w, mappers_[l]->bias);
-    maps.push_back(mapped.transpose(1, 2).reshape({B, channels_, levels.heights[l], levels.widths[l]}));
+    maps.push_back(mapped.t().reshape({channels_, levels.heights[l], levels.widths[l]}));
   }
   return maps;
 }
 
-torch::Tensor CostVolumeImpl::sample(const std::vector<torch::Tensor>& maps, const torch::Tensor& queries,
+torch::Tensor CostVolumeImpl::sample(const std::vector<std::vector<torch::Tensor>>& maps, const torch::Tensor& queries,
                                      const torch::Tensor& reference, bool swap_hw) const {
   namespace F = torch::nn::functional;
-  const int64_t B = queries.size(0), N = queries.size(1);
+  const int64_t S = queries.size(0);
   const int64_t K = 2 * radius_ + 1;
   auto opts = queries.options();
-  const int64_t H0 = maps[0].size(2), W0 = maps[0].size(3);
+  const int64_t H0 = maps.at(0).at(0).size(1), W0 = maps.at(0).at(0).size(2);
   auto x = reference.select(-1, 0), y = reference.select(-1, 1);
   // Sampling centre in level-0 pixels (pixel centres at integers).
   auto cx = x * static_cast<double>((swap_hw ? H0 : W0) - 1);
@@ -41,25 +40,29 @@ torch::Tensor CostVolumeImpl::sample(const std::vector<torch::Tensor>& maps, con
   auto dx = d.view({K, 1}).expand({K, K}).reshape({-1});
   auto dy = d.view({1, K}).expand({K, K}).reshape({-1});
   const double scale = 1.0 / std::sqrt(static_cast<double>(channels_));
-  std::vector<torch::Tensor> out;
-  for (size_t l = 0; l < maps.size(); ++l) {
-    const int64_t H = maps[l].size(2), W = maps[l].size(3);
+  const size_t L = maps.at(0).size();
+  std::vector<torch::Tensor> levels_out;
+  for (size_t l = 0; l < L; ++l) {
+    const int64_t H = maps[0][l].size(1), W = maps[0][l].size(2);
     const double div = std::pow(2.0, static_cast<double>(l));
-    auto px = (cx / div).unsqueeze(-1) + dx;  // [B, N, K*K]
+    auto px = (cx / div).unsqueeze(-1) + dx;  // [S, N, K*K]
     auto py = (cy / div).unsqueeze(-1) + dy;
     // align_corners=True normalisation: pixel 0 -> -1, pixel size-1 -> +1.
     auto gx = W > 1 ? px * (2.0 / static_cast<double>(W - 1)) - 1 : torch::zeros_like(px);
     auto gy = H > 1 ? py * (2.0 / static_cast<double>(H - 1)) - 1 : torch::zeros_like(py);
-    auto grid = torch::stack({gx, gy}, -1);  // [B, N, K*K, 2]
-    // Sampling the features and then correlating equals sampling the
-    // correlation volume (bilinear interpolation is linear).
-    auto feats = F::grid_sample(maps[l], grid,
-                                F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kBorder).align_corners(true));
-    // feats [B, C, N, K*K] . queries [B, N, C] -> [B, N, K*K]
-    out.push_back(torch::einsum("bcnk,bnc->bnk", {feats, queries}) * scale);
+    auto grid = torch::stack({gx, gy}, -1);  // [S, N, K*K, 2]
+    std::vector<torch::Tensor> frames;
+    for (int64_t s = 0; s < S; ++s) {
+      // Sampling the features and then correlating equals sampling the
+      // correlation volume (bilinear interpolation is linear).
+      auto feats = F::grid_sample(maps[s][l].unsqueeze(0), grid[s].unsqueeze(0),
+                                  F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kBorder).align_corners(true));
+      // feats [1, C, N, K*K] . queries [N, C] -> [N, K*K]
+      frames.push_back(torch::einsum("cnk,nc->nk", {feats[0], queries[s]}) * scale);
+    }
+    levels_out.push_back(torch::stack(frames, 0));
   }
-  (void)N;
-  return torch::cat(out, -1);
+  return torch::cat(levels_out, -1);
 }
 
 }  // namespace taptr

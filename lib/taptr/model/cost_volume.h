@@ -17,15 +17,16 @@ class CostVolumeImpl : public torch::nn::Module {
  public:
   explicit CostVolumeImpl(const ModelConfig& config);
 
-  // Memory tokens [B, Len, C] -> per level mapped maps [B, C, H_l, W_l]
+  // One frame's memory tokens [Len, C] -> per level mapped maps [C, H_l, W_l]
   // (per frame, so cacheable across windows).
   std::vector<torch::Tensor> map_memory(const torch::Tensor& memory, const FeatureLevels& levels);
 
-  // Correlation samples for queries [B, N, C] (already through
-  // corr_query_proj) at references [B, N, 2] (normalised x, y):
-  // [B, N, L*(2r+1)^2], per level index a*(2r+1)+b with x offset a-r, y offset b-r.
+  // Correlation samples for queries [S, N, C] (already through
+  // corr_query_proj) at references [S, N, 2] (normalised x, y), each frame s
+  // against its own maps (maps[s][level]): [S, N, L*(2r+1)^2], per level
+  // index a*(2r+1)+b with x offset a-r, y offset b-r.
   // swap_hw reproduces the official H/W mix-up of the sampling centre.
-  torch::Tensor sample(const std::vector<torch::Tensor>& maps, const torch::Tensor& queries,
+  torch::Tensor sample(const std::vector<std::vector<torch::Tensor>>& maps, const torch::Tensor& queries,
                        const torch::Tensor& reference, bool swap_hw) const;
 
   torch::nn::ModuleList fmap_mappers{nullptr};

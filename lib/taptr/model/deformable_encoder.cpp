@@ -13,7 +13,7 @@ DeformableEncoderLayerImpl::DeformableEncoderLayerImpl(const ModelConfig& c) {
 
 torch::Tensor DeformableEncoderLayerImpl::forward(const torch::Tensor& src, const torch::Tensor& pos,
                                                   const torch::Tensor& reference, const FeatureLevels& levels) {
-  auto x = norm1(src + self_attn(src + pos, reference, self_attn->project_value(src), levels));
+  auto x = norm1(src + self_attn->forward_batched(src + pos, reference, self_attn->project_value(src), levels));
   if (torch::GradMode::is_enabled()) return norm2(x + linear2(torch::relu(linear1(x))));
   // Inference: the FFN row block by row block. Its hidden activations
   // (tokens x dim_feedforward) then stay small enough to be reused from the

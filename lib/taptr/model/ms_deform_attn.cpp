@@ -14,12 +14,15 @@ MSDeformAttnImpl::MSDeformAttnImpl(int64_t d_model, int64_t n_levels, int64_t n_
 }
 
 torch::Tensor MSDeformAttnImpl::forward(const torch::Tensor& query, const torch::Tensor& reference,
-                                        const torch::Tensor& projected_value, const FeatureLevels& levels) {
+                                        const std::vector<torch::Tensor>& values, const FeatureLevels& levels) {
   namespace F = torch::nn::functional;
   const int64_t B = query.size(0), Lq = query.size(1);
   const int64_t M = n_heads_, L = n_levels_, P = n_points_, D = d_model_ / n_heads_;
-  if (levels.count() != L || projected_value.size(1) != levels.tokens)
-    throw Error("deformable attention: value tokens do not match the feature levels");
+  if (levels.count() != L || static_cast<int64_t>(values.size()) != B)
+    throw Error("deformable attention: values do not match the batch or the feature levels");
+  for (const auto& v : values)
+    if (v.dim() != 2 || v.size(0) != levels.tokens || v.size(1) != d_model_)
+      throw Error("deformable attention: value tokens do not match the feature levels");
 
   auto offsets = sampling_offsets(query).view({B, Lq, M, L, P, 2});
   auto weights = torch::softmax(attention_weights(query).view({B, Lq, M, L * P}), -1);
@@ -33,31 +36,34 @@ torch::Tensor MSDeformAttnImpl::forward(const torch::Tensor& query, const torch:
   auto normalizer = torch::tensor(norm_data, opts.device(torch::kCPU)).to(opts.device()).view({1, 1, 1, L, 1, 2});
   auto locations = reference.view({B, Lq, 1, 1, 1, 2}) + offsets / normalizer;  // [B, Lq, M, L, P, 2]
 
-  auto value = projected_value.view({B, levels.tokens, M, D});
   // Inference on CPU: the direct kernel. Training (gradients) and other
   // devices: the grid_sample formulation, which autograd differentiates.
-  const bool needs_grad = torch::GradMode::is_enabled() &&
-                          (value.requires_grad() || locations.requires_grad() || weights.requires_grad());
-  if (!use_grid_sample_ && !needs_grad && value.device().is_cpu() && value.scalar_type() == torch::kFloat32) {
-    auto sampled = ms_deform_attn_sample_cpu(value, locations, weights.view({B, Lq, M, L, P}), levels);
+  bool needs_grad = torch::GradMode::is_enabled() && (locations.requires_grad() || weights.requires_grad());
+  for (const auto& v : values) needs_grad = needs_grad || (torch::GradMode::is_enabled() && v.requires_grad());
+  if (!use_grid_sample_ && !needs_grad && query.device().is_cpu() && query.scalar_type() == torch::kFloat32) {
+    auto sampled = ms_deform_attn_sample_cpu(values, M, locations, weights.view({B, Lq, M, L, P}), levels);
     return output_proj(sampled);
   }
-  auto grids = (2 * locations - 1).transpose(1, 2).flatten(0, 1);  // [B*M, Lq, L, P, 2]
-  std::vector<torch::Tensor> sampled;
-  for (int64_t l = 0; l < L; ++l) {
-    auto v = value.narrow(1, levels.starts[l], levels.size(l))  // [B, HW, M, D]
-                 .flatten(2)
-                 .transpose(1, 2)
-                 .reshape({B * M, D, levels.heights[l], levels.widths[l]});
-    auto g = grids.select(2, l);  // [B*M, Lq, P, 2]
-    sampled.push_back(F::grid_sample(v, g,
-                                     F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kZeros).align_corners(false)));
+
+  auto grids = (2 * locations - 1);  // [B, Lq, M, L, P, 2]
+  auto w = weights.view({B, Lq, M, L * P}).transpose(1, 2).reshape({B, M, 1, Lq, L * P});
+  std::vector<torch::Tensor> outs;
+  for (int64_t b = 0; b < B; ++b) {
+    auto value = values[b].view({levels.tokens, M, D});
+    auto g = grids[b].transpose(0, 1);  // [M, Lq, L, P, 2]
+    std::vector<torch::Tensor> sampled;
+    for (int64_t l = 0; l < L; ++l) {
+      auto v = value.narrow(0, levels.starts[l], levels.size(l))  // [HW, M, D]
+                   .permute({1, 2, 0})
+                   .reshape({M, D, levels.heights[l], levels.widths[l]});
+      sampled.push_back(F::grid_sample(v, g.select(2, l),  // [M, Lq, P, 2]
+                                       F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kZeros).align_corners(false)));
+    }
+    // [M, D, Lq, L*P] weighted by [M, 1, Lq, L*P]
+    auto stacked = torch::stack(sampled, -2).flatten(-2);
+    outs.push_back((stacked * w[b]).sum(-1).view({M * D, Lq}).t());
   }
-  // [B*M, D, Lq, L*P] weighted by [B*M, 1, Lq, L*P]
-  auto stacked = torch::stack(sampled, -2).flatten(-2);
-  auto w = weights.transpose(1, 2).reshape({B * M, 1, Lq, L * P});
-  auto out = (stacked * w).sum(-1).view({B, M * D, Lq}).transpose(1, 2);
-  return output_proj(out);
+  return output_proj(torch::stack(outs, 0));
 }
 
 }  // namespace taptr

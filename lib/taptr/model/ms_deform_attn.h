@@ -17,9 +17,15 @@ class MSDeformAttnImpl : public torch::nn::Module {
   torch::Tensor project_value(const torch::Tensor& value_tokens) { return value_proj(value_tokens); }
 
   // query [B, Lq, C]; reference [B, Lq, 2] normalised (x, y), shared by all
-  // levels; projected_value [B, Len, C] from project_value. Returns [B, Lq, C].
+  // levels; values: B tensors [Len, C] from project_value (one per batch
+  // element, so cached per-frame values need no stacking). Returns [B, Lq, C].
   torch::Tensor forward(const torch::Tensor& query, const torch::Tensor& reference,
-                        const torch::Tensor& projected_value, const FeatureLevels& levels);
+                        const std::vector<torch::Tensor>& values, const FeatureLevels& levels);
+  // The same with the values of all batch elements in one tensor [B, Len, C].
+  torch::Tensor forward_batched(const torch::Tensor& query, const torch::Tensor& reference,
+                                const torch::Tensor& projected_value, const FeatureLevels& levels) {
+    return forward(query, reference, projected_value.unbind(0), levels);
+  }
 
   // Forces the grid_sample formulation everywhere (to compare the two).
   void set_use_grid_sample(bool on) { use_grid_sample_ = on; }

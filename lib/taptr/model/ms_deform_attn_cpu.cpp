@@ -6,16 +6,21 @@
 
 namespace taptr {
 
-torch::Tensor ms_deform_attn_sample_cpu(const torch::Tensor& value_in, const torch::Tensor& locations_in,
-                                        const torch::Tensor& weights_in, const FeatureLevels& levels) {
-  auto value = value_in.contiguous();
+torch::Tensor ms_deform_attn_sample_cpu(const std::vector<torch::Tensor>& values_in, int64_t heads,
+                                        const torch::Tensor& locations_in, const torch::Tensor& weights_in,
+                                        const FeatureLevels& levels) {
   auto locations = locations_in.contiguous();
   auto weights = weights_in.contiguous();
-  const int64_t B = value.size(0), Len = value.size(1), M = value.size(2), D = value.size(3);
-  const int64_t Lq = locations.size(1), L = locations.size(3), P = locations.size(4);
-  auto out = torch::zeros({B, Lq, M, D}, value.options());
+  const int64_t B = locations.size(0), Lq = locations.size(1), L = locations.size(3), P = locations.size(4);
+  const int64_t M = heads, D = values_in.at(0).size(-1) / heads;
+  std::vector<torch::Tensor> values;
+  std::vector<const float*> vptrs;
+  for (const auto& v : values_in) {
+    values.push_back(v.contiguous());
+    vptrs.push_back(values.back().data_ptr<float>());
+  }
+  auto out = torch::zeros({B, Lq, M, D}, locations.options());
 
-  const float* vptr = value.data_ptr<float>();
   const float* lptr = locations.data_ptr<float>();
   const float* wptr = weights.data_ptr<float>();
   float* optr = out.data_ptr<float>();
@@ -32,7 +37,7 @@ torch::Tensor ms_deform_attn_sample_cpu(const torch::Tensor& value_in, const tor
         const float* w = wptr + (bq * M + m) * L * P;
         for (int64_t l = 0; l < L; ++l) {
           const int64_t H = heights[l], W = widths[l];
-          const float* base = vptr + ((b * Len + starts[l]) * M + m) * D;
+          const float* base = vptrs[b] + (starts[l] * M + m) * D;
           const int64_t row_stride = W * M * D, col_stride = M * D;
           for (int64_t p = 0; p < P; ++p) {
             const float x = loc[(l * P + p) * 2] * static_cast<float>(W) - 0.5f;

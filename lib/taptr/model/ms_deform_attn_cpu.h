@@ -7,13 +7,17 @@
 
 #include <torch/torch.h>
 
+#include <vector>
+
 #include "taptr/model/feature_levels.h"
 
 namespace taptr {
 
-// value [B, Len, M, D], locations [B, Lq, M, L, P, 2] (normalised x, y),
-// weights [B, Lq, M, L, P]; float32 CPU. Returns [B, Lq, M*D].
-torch::Tensor ms_deform_attn_sample_cpu(const torch::Tensor& value, const torch::Tensor& locations,
-                                        const torch::Tensor& weights, const FeatureLevels& levels);
+// values: B tensors [Len, M*D] (one per batch element, e.g. per frame),
+// locations [B, Lq, M, L, P, 2] (normalised x, y), weights [B, Lq, M, L, P];
+// float32 CPU. Returns [B, Lq, M*D].
+torch::Tensor ms_deform_attn_sample_cpu(const std::vector<torch::Tensor>& values, int64_t heads,
+                                        const torch::Tensor& locations, const torch::Tensor& weights,
+                                        const FeatureLevels& levels);
 
 }  // namespace taptr

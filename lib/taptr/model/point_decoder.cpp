@@ -27,8 +27,8 @@ PointDecoderImpl::PointDecoderImpl(const ModelConfig& c) : config_(c) {
   query_updater = register_module("query_updater", two_layer_sequential(2 * C, C, C));
 }
 
-WindowFeatures PointDecoderImpl::window_features(const torch::Tensor& memory, const FeatureLevels& levels) {
-  WindowFeatures f;
+FrameFeatures PointDecoderImpl::frame_features(const torch::Tensor& memory, const FeatureLevels& levels) {
+  FrameFeatures f;
   for (auto& layer : layers_) f.ca_values.push_back(layer->cross_attn->project_value(memory));
   f.corr_maps = corr_block->map_memory(memory, levels);
   return f;
@@ -52,6 +52,10 @@ DecoderOutput PointDecoderImpl::forward(const torch::Tensor& content, const torc
   auto corr_query = corr_query_proj->forward(content);
   emit("corr_query", corr_query);
 
+  const size_t S = features.size();
+  std::vector<std::vector<torch::Tensor>> corr_maps(S);
+  for (size_t s = 0; s < S; ++s) corr_maps[s] = features[s]->corr_maps;
+
   auto x = content;
   const auto x_init = content;
   auto ref = torch::sigmoid(loc_logit);
@@ -62,9 +66,11 @@ DecoderOutput PointDecoderImpl::forward(const torch::Tensor& content, const torc
     emit("query_pos" + sfx, query_pos);
     x = x + query_updater->forward(torch::cat({x, x_init}, -1));
     auto ref_xy = ref.narrow(-1, 0, 2);
-    auto corr = corr_block->sample(features.corr_maps, corr_query, ref_xy, swap_hw);
+    auto corr = corr_block->sample(corr_maps, corr_query, ref_xy, swap_hw);
     emit("corr" + sfx, corr);
-    x = layers_[l]->forward(x, query_pos, corr, ref_xy, features.ca_values[l], levels, temporal, spatial);
+    std::vector<torch::Tensor> ca_values(S);
+    for (size_t s = 0; s < S; ++s) ca_values[s] = features[s]->ca_values[l];
+    x = layers_[l]->forward(x, query_pos, corr, ref_xy, ca_values, levels, temporal, spatial);
     emit("hs" + sfx, x);
     auto new_logit = bbox_heads_[l]->forward(x) * u + inverse_sigmoid(ref);
     auto cls = class_heads_[l]->forward(x);

@@ -16,11 +16,15 @@
 
 namespace taptr {
 
-// Per-frame features a window needs, stacked over its S frames.
-struct WindowFeatures {
-  std::vector<torch::Tensor> ca_values;  // per decoder layer: cross-attention values [S, Len, C]
-  std::vector<torch::Tensor> corr_maps;  // per level: mapped memory [S, C, H_l, W_l]
+// What a window needs of one frame: computed once per frame, however many
+// windows the frame belongs to.
+struct FrameFeatures {
+  std::vector<torch::Tensor> ca_values;  // per decoder layer: cross-attention values [Len, C]
+  std::vector<torch::Tensor> corr_maps;  // per level: cost-volume mapped memory [C, H_l, W_l]
 };
+
+// The S frames of a window, in order (pointers into a cache; not owned).
+using WindowFeatures = std::vector<const FrameFeatures*>;
 
 struct DecoderOutput {
   std::vector<torch::Tensor> hidden;      // per layer [S, N, C]
@@ -32,8 +36,8 @@ class PointDecoderImpl : public torch::nn::Module {
  public:
   explicit PointDecoderImpl(const ModelConfig& config);
 
-  // Window features of memory [S, Len, C].
-  WindowFeatures window_features(const torch::Tensor& memory, const FeatureLevels& levels);
+  // Features of one frame's memory [Len, C].
+  FrameFeatures frame_features(const torch::Tensor& memory, const FeatureLevels& levels);
 
   // content [S, N, C]; loc_logit [S, N, 4] (last-layer buffer slice);
   // update_mask, tracking_mask: bool [S, N].

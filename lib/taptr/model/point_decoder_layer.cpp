@@ -21,7 +21,7 @@ PointDecoderLayerImpl::PointDecoderLayerImpl(const ModelConfig& c) {
 }
 
 torch::Tensor PointDecoderLayerImpl::forward(torch::Tensor x, const torch::Tensor& query_pos, const torch::Tensor& corr,
-                                             const torch::Tensor& reference, const torch::Tensor& ca_value,
+                                             const torch::Tensor& reference, const std::vector<torch::Tensor>& ca_values,
                                              const FeatureLevels& levels, const torch::Tensor& temporal_forbidden,
                                              const torch::Tensor& spatial_forbidden) {
   // Correlation fusion replaces the content (no residual).
@@ -37,7 +37,7 @@ torch::Tensor PointDecoderLayerImpl::forward(torch::Tensor x, const torch::Tenso
   x = norm2(x + self_attn(qt, qt, xt, spatial_forbidden).transpose(0, 1));
 
   // Deformable cross-attention into each frame's own memory.
-  x = norm1(x + cross_attn(x + query_pos, reference, ca_value, levels));
+  x = norm1(x + cross_attn(x + query_pos, reference, ca_values, levels));
 
   return norm3(x + linear2(torch::relu(linear1(x))));
 }

@@ -18,10 +18,10 @@ class PointDecoderLayerImpl : public torch::nn::Module {
   explicit PointDecoderLayerImpl(const ModelConfig& config);
 
   // x, query_pos: [S, N, C] (window frame, point). corr: [S, N, L*(2r+1)^2].
-  // reference: [S, N, 2]. ca_value: cross_attn->project_value(memory) [S, Len, C].
+  // reference: [S, N, 2]. ca_values: per frame cross_attn->project_value(memory) [Len, C].
   // temporal_forbidden: bool [N, S, S]; spatial_forbidden: bool [S, N, N].
   torch::Tensor forward(torch::Tensor x, const torch::Tensor& query_pos, const torch::Tensor& corr,
-                        const torch::Tensor& reference, const torch::Tensor& ca_value, const FeatureLevels& levels,
+                        const torch::Tensor& reference, const std::vector<torch::Tensor>& ca_values, const FeatureLevels& levels,
                         const torch::Tensor& temporal_forbidden, const torch::Tensor& spatial_forbidden);
 
   MSDeformAttn cross_attn{nullptr};

@@ -1,0 +1,158 @@
+// The online tracker: frames come one at a time (of any size), points can be
+// added and removed while it runs, and every frame comes back with its
+// points as soon as they are known. Memory is bounded: a frame's features
+// and buffers are released when it leaves the last window that needs it.
+//
+// Schedule (window S, stride K from the model; official 8 and 4): window h
+// covers frames [h, h+S-1], h = 0, K, 2K, ...; it is decoded as soon as its
+// last frame is pushed.
+//
+// Emit modes and their latency (in frames pushed after a frame, before it
+// comes back):
+//   final        the result of the last window containing the frame (the
+//                official result); frames h..h+K-1 return when window h is
+//                decoded: at most S-1 = 7 frames.
+//   low-latency  the result of the first window containing the frame: at
+//                most K-1 = 3 frames. At stream start, frames 0..S-K-1 are
+//                returned from a provisional window (frames 0..S-K-1 padded
+//                with copies of frame S-K-1) that changes no state.
+//
+// End of stream: finish() decodes what is held. With the stream length
+// given in advance (OnlineOptions::stream_length) the schedule is the
+// official one (the last window shifted to end at the last frame, the
+// long-video content gap T//24) and final-mode results equal the offline
+// path. Without it, the frames after the last decoded window are decoded
+// in one more window padded by repeating the last frame, which equals the
+// offline path on the clip padded that way.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <deque>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "taptr/model/point_decoder.h"
+#include "taptr/model/taptr_model.h"
+
+namespace taptr {
+
+enum class EmitMode { Final, LowLatency };
+
+// "final" | "low-latency"; throws taptr::Error otherwise.
+EmitMode parse_emit_mode(const std::string& name);
+
+enum class PointStatus : uint8_t {
+  NotStarted = 0,  // the frame is before the point's query frame (location = the query)
+  Tracking = 1,    // at or after the query frame
+};
+
+struct OnlineOptions {
+  EmitMode mode = EmitMode::Final;
+  // Number of frames of the stream if known (a file): gives the official end
+  // of schedule. -1 = unknown (live).
+  int64_t stream_length = -1;
+  // Live streams: content is copied forward to new frames only after every
+  // gap-th window (the official rule uses T//24, unknown live). 1 = always.
+  int64_t content_padding_gap = 1;
+  bool official_hw_swap = false;
+  torch::Device device = torch::kCPU;
+};
+
+struct PointResult {
+  int64_t id;
+  float x, y;        // pixels of the frame it belongs to
+  float visibility;  // probability of being visible
+  PointStatus status;
+};
+
+struct FrameResult {
+  int64_t index;      // 0-based position in the stream
+  int64_t timestamp;  // as given to push()
+  int64_t width, height;
+  std::vector<PointResult> points;  // every point known when the frame was decoded, in id order
+};
+
+// Wall-clock seconds per stage, accumulated since construction or reset().
+struct OnlineTimings {
+  double preprocess_s = 0, backbone_s = 0, input_proj_s = 0, encoder_s = 0, frame_features_s = 0;
+  double decoder_s = 0, update_s = 0;
+  int64_t frames = 0, windows = 0;
+};
+
+class OnlineTracker {
+ public:
+  // At most this many points at once: spatial self-attention holds
+  // S x heads x N^2 scores per layer (1 GiB for 8 frames, 8 heads, 2048 points).
+  static constexpr int64_t kMaxPoints = 2048;
+
+  OnlineTracker(TaptrModel model, OnlineOptions options = {});
+  ~OnlineTracker();
+
+  // frame: uint8 [H, W, 3] RGB, any size (resized to the model input).
+  // Returns the frames that became ready, in order.
+  std::vector<FrameResult> push(const torch::Tensor& frame, int64_t timestamp);
+  // Decodes and returns everything still held. The stream is then over:
+  // frames and points are forgotten and frame numbering restarts at 0.
+  std::vector<FrameResult> finish();
+  // Forgets frames and points.
+  void reset();
+
+  // Adds a point queried at `frame_index` at (x, y) in pixels of that frame.
+  // The frame may be one still held (its size is known) or any future frame
+  // (give the size it will have, width x height). Applied before the next
+  // window is decoded. The point is tracked exactly as if it had been given
+  // at the start when its query frame is newer than the last decoded
+  // window's last frame (always true for future frames); a query frame
+  // inside an already decoded window joins from the next window on.
+  // Returns its id (ids are never reused).
+  int64_t add_point(int64_t frame_index, double x, double y, int64_t width = 0, int64_t height = 0);
+  void remove_point(int64_t id);  // applied at the next window; unknown ids throw
+  void clear_points();
+  int64_t num_points() const;  // points after the pending edits
+
+  // Frames held back, at most, in the current mode (for latency queries).
+  int64_t latency_frames() const;
+  int64_t frames_pushed() const { return next_index_; }
+  int64_t frames_held() const;
+  const OnlineTimings& timings() const { return timings_; }
+  const ModelConfig& config() const { return model_->config(); }
+
+ private:
+  struct Point;
+  struct Frame;
+  struct Edit;
+
+  void decode_window(int64_t head, int64_t window_id, bool is_last, bool provisional,
+                     std::vector<FrameResult>& out);
+  void apply_edits();
+  void emit_ready(std::vector<FrameResult>& out, bool everything);
+  FrameResult result_of(Frame& f);
+  void release_unneeded();
+  Frame* held(int64_t index);
+  void check_query(double x, double y, int64_t width, int64_t height) const;
+  int64_t first_needed_frame() const;
+  bool length_known() const { return options_.stream_length > 0; }
+  torch::Tensor init_loc(const Point& p) const;
+
+  TaptrModel model_;
+  OnlineOptions options_;
+  FeatureLevels levels_;
+  int64_t S_, K_, D_, C_;
+  int64_t next_index_ = 0;         // index of the next frame to be pushed
+  int64_t next_head_ = 0;          // head of the next regular window
+  int64_t last_decoded_tail_ = -1;
+  int64_t next_id_ = 0;
+  bool provisional_done_ = false;
+  std::deque<std::unique_ptr<Frame>> frames_;
+  std::vector<std::unique_ptr<Point>> points_;  // active points, buffer column order
+  std::vector<Edit> edits_;
+  int64_t pending_points_ = 0;  // num_points() after edits
+  // What a newly pushed frame's buffers start from (the copy-forward of the
+  // last decoded window's tail): per point [D, N, 4], [D, N, 3], [N, C].
+  torch::Tensor carry_loc_, carry_vis_, carry_content_;
+  OnlineTimings timings_;
+};
+
+}  // namespace taptr
