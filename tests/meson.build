@@ -29,3 +29,7 @@ test('model-file', test_model_file, env : test_env, timeout : 300)
 test_model_blocks = executable('test_model_blocks', 'test_model_blocks.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
 test('model-blocks', test_model_blocks, env : test_env, timeout : 600, is_parallel : false)
+
+test_online_tracker = executable('test_online_tracker', 'test_online_tracker.cpp',
+  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+test('online-tracker', test_online_tracker, env : test_env, timeout : 900, is_parallel : false)

@@ -67,7 +67,11 @@ OnlineTracker::OnlineTracker(TaptrModel model, OnlineOptions options) : model_(s
   if (options_.stream_length == 0 || options_.stream_length < -1) throw Error("stream length must be positive or -1 (unknown)");
   model_->to(options_.device);
   model_->eval();
-  levels_ = model_->feature_levels(c.input_height, c.input_width);
+  input_h_ = options_.input_height > 0 ? options_.input_height : c.input_height;
+  input_w_ = options_.input_width > 0 ? options_.input_width : c.input_width;
+  if (input_h_ < 32 || input_w_ < 32 || input_h_ > 4096 || input_w_ > 4096)
+    throw Error("model input size must be within [32, 4096] pixels per side");
+  levels_ = model_->feature_levels(input_h_, input_w_);
   reset();
 }
 
@@ -234,9 +238,8 @@ std::vector<FrameResult> OnlineTracker::push(const torch::Tensor& frame, int64_t
   if (frame.size(0) < 2 || frame.size(1) < 2) throw Error("frame must be at least 2x2 pixels");
   if (length_known() && next_index_ >= options_.stream_length)
     throw Error("the stream was declared " + std::to_string(options_.stream_length) + " frames long");
-  const ModelConfig& c = model_->config();
   auto t0 = Clock::now();
-  auto x = prepare_frames(frame.unsqueeze(0).to(options_.device), c.input_height, c.input_width);
+  auto x = prepare_frames(frame.unsqueeze(0).to(options_.device), input_h_, input_w_);
   timings_.preprocess_s += elapsed(t0, options_.device);
 
   EncodeTiming et;
@@ -303,7 +306,7 @@ std::vector<FrameResult> OnlineTracker::finish() {
 
 void OnlineTracker::decode_window(int64_t head, int64_t window_id, bool is_last, bool provisional,
                                   std::vector<FrameResult>& out) {
-  if (!provisional) apply_edits();
+  apply_edits();
   // The window's frames; beyond the newest frame, copies of it (padding).
   std::vector<Frame*> wf;
   std::vector<std::unique_ptr<Frame>> padding;

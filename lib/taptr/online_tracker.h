@@ -58,6 +58,8 @@ struct OnlineOptions {
   int64_t content_padding_gap = 1;
   bool official_hw_swap = false;
   torch::Device device = torch::kCPU;
+  // Model input size frames are resized to; 0 = the model config's input_size.
+  int64_t input_height = 0, input_width = 0;
 };
 
 struct PointResult {
@@ -139,6 +141,7 @@ class OnlineTracker {
   TaptrModel model_;
   OnlineOptions options_;
   FeatureLevels levels_;
+  int64_t input_h_, input_w_;
   int64_t S_, K_, D_, C_;
   int64_t next_index_ = 0;         // index of the next frame to be pushed
   int64_t next_head_ = 0;          // head of the next regular window
