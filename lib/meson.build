@@ -7,6 +7,7 @@ libtaptr_sources = files(
   'taptr/tap_clip.cpp',
   'taptr/offline_tracker.cpp',
   'taptr/online_tracker.cpp',
+  'taptr/threads.cpp',
   'taptr/model/frozen_batch_norm.cpp',
   'taptr/model/backbone.cpp',
   'taptr/model/position_encoding.cpp',

@@ -6,6 +6,7 @@
 
 #include "taptr/config.h"
 #include "taptr/error.h"
+#include "taptr/model/cost_volume.h"
 #include "taptr/model/deformable_encoder.h"
 #include "taptr/model/logit.h"
 #include "taptr/model/ms_deform_attn.h"
@@ -13,6 +14,7 @@
 #include "taptr/model/window_schedule.h"
 #include "taptr/model_file.h"
 #include "taptr/offline_tracker.h"
+#include "taptr/threads.h"
 #include "test_common.h"
 
 using namespace taptr;
@@ -43,6 +45,33 @@ START_TEST(test_msda_kernel_matches_grid_sample) {
   const double err = (out - ref_out).abs().max().item<double>();
   const double scale = ref_out.abs().max().item<double>();
   ck_assert_msg(err <= 1e-5 * std::max(1.0, scale), "kernel differs from grid_sample by %g (scale %g)", err, scale);
+}
+END_TEST
+
+START_TEST(test_cost_volume_both_ways) {
+  // The volume path (dot products, then sampling) and the feature path
+  // (sampling, then dot products) give the same correlation samples.
+  torch::manual_seed(5);
+  torch::NoGradGuard no_grad;
+  ModelConfig c = ModelConfig::named("tiny-r18");
+  CostVolume cv(c);
+  FeatureLevels levels;
+  levels.add(16, 12);
+  levels.add(8, 6);
+  levels.add(4, 3);
+  levels.add(2, 2);
+  const int64_t S = 3, N = 7;
+  std::vector<std::vector<torch::Tensor>> maps;
+  for (int64_t s = 0; s < S; ++s) maps.push_back(cv->map_memory(torch::randn({levels.tokens, c.hidden_dim}), levels));
+  auto queries = torch::randn({S, N, c.hidden_dim});
+  auto reference = torch::rand({S, N, 2}) * 1.2 - 0.1;  // some centres outside: border padding
+  for (bool swap : {false, true}) {
+    auto a = cv->sample(cv->prepare(maps, queries), reference, swap);
+    auto b = cv->sample(cv->prepare(maps, queries, 0), reference, swap);
+    ck_assert_int_eq(a.size(2), 4 * 49);
+    const double err = (a - b).abs().max().item<double>();
+    ck_assert_msg(err <= 1e-5 * std::max(1.0, a.abs().max().item<double>()), "volume and feature paths differ by %g", err);
+  }
 }
 END_TEST
 
@@ -153,11 +182,12 @@ START_TEST(test_other_architectures_run) {
 END_TEST
 
 int main() {
-  torch::set_num_threads(2);
+  taptr::set_cpu_threads(2);
   Suite* s = suite_create("model-blocks");
   TCase* tc = tcase_create("blocks");
   tcase_set_timeout(tc, 300);
   tcase_add_test(tc, test_msda_kernel_matches_grid_sample);
+  tcase_add_test(tc, test_cost_volume_both_ways);
   tcase_add_test(tc, test_window_schedule);
   tcase_add_test(tc, test_inverse_sigmoid_clamp);
   tcase_add_test(tc, test_sine_encodings);

@@ -24,6 +24,7 @@
 #include "taptr/model_file.h"
 #include "taptr/safetensors.h"
 #include "taptr/tap_clip.h"
+#include "taptr/threads.h"
 #include "test_common.h"
 
 using namespace taptr;
@@ -1135,7 +1136,7 @@ START_TEST(test_model_config_out_of_range_numbers) {
 END_TEST
 
 int main() {
-  torch::set_num_threads(2);
+  taptr::set_cpu_threads(2);
   Suite* s = suite_create("model-file");
   TCase* json = tcase_create("json");
   tcase_add_test(json, test_json_round_trip);

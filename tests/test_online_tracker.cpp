@@ -13,6 +13,7 @@
 #include "taptr/online_tracker.h"
 #include "taptr/frame_preprocessing.h"
 #include "taptr/safetensors.h"
+#include "taptr/threads.h"
 #include "test_common.h"
 
 using namespace taptr;
@@ -373,7 +374,7 @@ START_TEST(test_memory_stays_flat) {
 END_TEST
 
 int main() {
-  torch::set_num_threads(2);
+  taptr::set_cpu_threads(2);
   Suite* s = suite_create("online-tracker");
   TCase* tc = tcase_create("online");
   tcase_set_timeout(tc, 900);

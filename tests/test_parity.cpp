@@ -10,6 +10,7 @@
 #include "taptr/model_file.h"
 #include "taptr/offline_tracker.h"
 #include "taptr/safetensors.h"
+#include "taptr/threads.h"
 #include "test_common.h"
 
 using namespace taptr;
@@ -152,7 +153,7 @@ START_TEST(test_clip_d_skipped_window) { check_clip("clip-d.safetensors", false)
 END_TEST
 
 int main() {
-  torch::set_num_threads(2);
+  taptr::set_cpu_threads(2);
   Suite* s = suite_create("parity");
   TCase* tc = tcase_create("official-v1");
   tcase_set_timeout(tc, 600);

@@ -8,6 +8,7 @@
 #include <torch/torch.h>
 
 #include "taptr/error.h"
+#include "taptr/threads.h"
 
 namespace taptr_cli {
 
@@ -40,10 +41,7 @@ inline int64_t parse_int(const std::string& flag, const std::string& v, int64_t 
 }
 
 // Threads for LibTorch: explicit, since it may start with only one.
-inline void set_threads(int64_t n) {
-  if (n <= 0) n = std::max(1u, std::thread::hardware_concurrency());
-  torch::set_num_threads(static_cast<int>(n));
-}
+inline void set_threads(int64_t n) { taptr::set_cpu_threads(static_cast<int>(n)); }
 
 // Peak resident set size of this process in MB (VmHWM), or -1.
 inline double peak_rss_mb() {

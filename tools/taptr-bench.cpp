@@ -10,28 +10,89 @@
 #include "cli_common.h"
 #include "taptr/model_file.h"
 #include "taptr/offline_tracker.h"
+#include "taptr/online_tracker.h"
 
 namespace {
 
 const char* kUsage =
     "Usage: taptr-bench --model FILE|full|tiny-r18 [--size S|HxW] [--frames T] [--points N]\n"
-    "                   [--threads N] [--device cpu|cuda|cuda:N] [--seed N]\n"
+    "                   [--stream [--mode final|low-latency]] [--threads N] [--device cpu|cuda|cuda:N]\n"
+    "                   [--seed N]\n"
     "\n"
-    "Runs offline inference of a synthetic clip (random smooth video, points queried at frame 0)\n"
-    "and prints the time of every stage (backbone, input projection, encoder, query preparation,\n"
-    "each window's decoder) and the peak resident memory. A named config runs with random weights.\n"
+    "Tracks N points (queried at frame 0 at random positions) through a synthetic video (smooth\n"
+    "moving colour waves) and prints the time of every stage and the peak resident memory.\n"
+    "A named config runs with random weights.\n"
+    "  default    offline inference of the whole clip (the official computation): time of the\n"
+    "             backbone, input projection, encoder, query preparation and each window's decoder\n"
+    "  --stream   the online tracker, frame by frame: frames/s, points/s, ms/frame per stage,\n"
+    "             latency in frames, peak RSS after 100 frames and at the end\n"
     "Defaults: --size 256 --frames 24 --points 64, all cores. The last line is\n"
     "  fps=<x> points_per_s=<x> peak_rss_mb=<x>\n"
-    "(points_per_s = points tracked through the whole clip per second of wall time).\n";
+    "with points_per_s = points x frames / wall time (point positions produced per second).\n";
 
-torch::Tensor synthetic_video(int64_t T, int64_t H, int64_t W) {
+torch::Tensor synthetic_video(int64_t T, int64_t H, int64_t W, int64_t first = 0) {
   // Smooth moving colour waves: cheap, deterministic and not constant.
-  auto t = torch::arange(T, torch::kFloat32).view({T, 1, 1, 1});
+  auto t = torch::arange(first, first + T, torch::kFloat32).view({T, 1, 1, 1});
   auto y = torch::arange(H, torch::kFloat32).view({1, H, 1, 1});
   auto x = torch::arange(W, torch::kFloat32).view({1, 1, W, 1});
   auto c = torch::tensor({0.0f, 2.1f, 4.2f}).view({1, 1, 1, 3});
   auto v = 127.5 + 100 * torch::sin(0.07 * x + 0.05 * y + 0.3 * t + c) + 27 * torch::cos(0.11 * y - 0.2 * t);
   return v.clamp(0, 255).to(torch::kUInt8).contiguous();
+}
+
+int run_stream(taptr::TaptrModel model, const std::string& spec, int64_t H, int64_t W, int64_t T, int64_t N,
+               taptr::EmitMode mode, const torch::Device& dev, const std::string& device_name) {
+  using Clock = std::chrono::steady_clock;
+  taptr::OnlineOptions opts;
+  opts.mode = mode;
+  opts.device = dev;
+  opts.input_height = H;
+  opts.input_width = W;
+  const auto cfg = model->config();
+  taptr::OnlineTracker tracker(model, opts);
+  auto q = torch::rand({N, 2});
+  for (int64_t n = 0; n < N; ++n)
+    tracker.add_point(0, q[n][0].item<double>() * (W - 1), q[n][1].item<double>() * (H - 1), W, H);
+  std::printf("taptr-bench --stream: model %s (%s, hidden %d, %d/%d enc/dec layers), %lldx%lld, %lld frames, %lld points, %s mode, %d threads, %s\n",
+              spec.c_str(), cfg.backbone.c_str(), cfg.hidden_dim, cfg.enc_layers, cfg.dec_layers, (long long)H, (long long)W,
+              (long long)T, (long long)N, mode == taptr::EmitMode::Final ? "final" : "low-latency", torch::get_num_threads(),
+              device_name.c_str());
+  std::fflush(stdout);
+  double rss_100 = -1;
+  int64_t returned = 0, max_latency = 0;
+  auto t0 = Clock::now();
+  for (int64_t t = 0; t < T; ++t) {
+    auto frame = synthetic_video(1, H, W, t)[0];
+    auto out = tracker.push(frame, t);
+    for (const auto& r : out) max_latency = std::max(max_latency, t - r.index);
+    returned += static_cast<int64_t>(out.size());
+    if (t + 1 == 100) rss_100 = taptr_cli::peak_rss_mb();
+    if ((t + 1) % 500 == 0) {
+      std::fprintf(stderr, "  %lld frames, %.2f frames/s, peak RSS %.0f MB\n", (long long)(t + 1),
+                   (t + 1) / std::chrono::duration<double>(Clock::now() - t0).count(), taptr_cli::peak_rss_mb());
+    }
+  }
+  returned += static_cast<int64_t>(tracker.finish().size());
+  const double total = std::chrono::duration<double>(Clock::now() - t0).count();
+  const auto& tm = tracker.timings();
+  std::printf("%-28s %12s\n", "stage", "ms/frame");
+  auto row = [&](const char* name, double s) { std::printf("%-28s %12.2f\n", name, 1000 * s / T); };
+  row("preprocessing", tm.preprocess_s);
+  row("backbone", tm.backbone_s);
+  row("input projection", tm.input_proj_s);
+  row("encoder", tm.encoder_s);
+  row("per-frame projections", tm.frame_features_s);
+  row("decoder", tm.decoder_s);
+  row("window update", tm.update_s);
+  row("total (wall)", total);
+  std::printf("windows decoded %lld, frames returned %lld of %lld\n", (long long)tm.windows, (long long)returned, (long long)T);
+  std::printf("latency: %lld frames (mode), %lld frames (measured max)\n", (long long)tracker.latency_frames(),
+              (long long)max_latency);
+  const double rss = taptr_cli::peak_rss_mb();
+  if (rss_100 >= 0) std::printf("peak RSS after 100 frames %.0f MB\n", rss_100);
+  std::printf("peak RSS after %lld frames %.0f MB\n", (long long)T, rss);
+  std::printf("fps=%.3f points_per_s=%.3f peak_rss_mb=%.0f\n", T / total, N * T / total, rss);
+  return 0;
 }
 
 }  // namespace
@@ -40,6 +101,8 @@ int main(int argc, char** argv) {
   try {
     std::string model_spec, device = "cpu", size = "256";
     int64_t T = 24, N = 64, threads = 0, seed = 0;
+    bool stream = false;
+    taptr::EmitMode mode = taptr::EmitMode::Final;
     for (int i = 1; i < argc; ++i) {
       std::string f = argv[i];
       auto value = [&]() -> std::string {
@@ -56,6 +119,8 @@ int main(int argc, char** argv) {
       else if (f == "--threads") threads = taptr_cli::parse_int(f, value(), 1, 1024);
       else if (f == "--device") device = value();
       else if (f == "--seed") seed = taptr_cli::parse_int(f, value(), 0, 1 << 30);
+      else if (f == "--stream") stream = true;
+      else if (f == "--mode") mode = taptr::parse_emit_mode(value());
       else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
     }
     if (model_spec.empty()) throw taptr::Error("--model is required (see --help)");
@@ -75,6 +140,7 @@ int main(int argc, char** argv) {
     const auto& cfg = model->config();
 
     torch::manual_seed(seed);
+    if (stream) return run_stream(model, model_spec, H, W, T, N, mode, dev, device);
     auto video = synthetic_video(T, H, W);
     auto queries = torch::zeros({N, 3});
     queries.select(1, 1).uniform_(0, static_cast<double>(W - 1));
@@ -112,7 +178,7 @@ int main(int argc, char** argv) {
     row("total", total);
     const double rss = taptr_cli::peak_rss_mb();
     std::printf("peak RSS %.0f MB\n", rss);
-    std::printf("fps=%.3f points_per_s=%.3f peak_rss_mb=%.0f\n", T / total, N / total, rss);
+    std::printf("fps=%.3f points_per_s=%.3f peak_rss_mb=%.0f\n", T / total, N * T / total, rss);
     return 0;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "taptr-bench: error: %s\n", taptr_cli::one_line(e.what()).c_str());

@@ -24,6 +24,58 @@ std::vector<torch::Tensor> CostVolumeImpl::map_memory(const torch::Tensor& memor
   return maps;
 }
 
+CostVolumeImpl::Prepared CostVolumeImpl::prepare(const std::vector<std::vector<torch::Tensor>>& maps,
+                                                 const torch::Tensor& queries, int64_t max_volume_values) const {
+  Prepared p;
+  p.S = queries.size(0);
+  p.N = queries.size(1);
+  p.H0 = maps.at(0).at(0).size(1);
+  p.W0 = maps.at(0).at(0).size(2);
+  int64_t total = 0;
+  for (const auto& m : maps.at(0)) total += p.S * p.N * m.size(1) * m.size(2);
+  if (total > max_volume_values) {
+    p.maps = maps;
+    p.queries = queries;
+    return p;
+  }
+  const double scale = 1.0 / std::sqrt(static_cast<double>(channels_));
+  for (size_t l = 0; l < maps[0].size(); ++l) {
+    const int64_t H = maps[0][l].size(1), W = maps[0][l].size(2);
+    std::vector<torch::Tensor> frames;
+    for (int64_t s = 0; s < p.S; ++s)  // [N, C] x [C, HW]: each query against its own frame
+      frames.push_back(torch::matmul(queries[s], maps[s][l].reshape({channels_, H * W})));
+    p.volumes.push_back((torch::stack(frames, 0) * scale).view({p.S * p.N, 1, H, W}));
+  }
+  return p;
+}
+
+torch::Tensor CostVolumeImpl::sample(const Prepared& p, const torch::Tensor& reference, bool swap_hw) const {
+  if (p.volumes.empty()) return sample(p.maps, p.queries, reference, swap_hw);
+  namespace F = torch::nn::functional;
+  const int64_t K = 2 * radius_ + 1;
+  auto opts = reference.options();
+  auto x = reference.select(-1, 0), y = reference.select(-1, 1);
+  auto cx = x * static_cast<double>((swap_hw ? p.H0 : p.W0) - 1);
+  auto cy = y * static_cast<double>((swap_hw ? p.W0 : p.H0) - 1);
+  auto d = torch::arange(-radius_, radius_ + 1, opts);
+  auto dx = d.view({K, 1}).expand({K, K}).reshape({-1});
+  auto dy = d.view({1, K}).expand({K, K}).reshape({-1});
+  std::vector<torch::Tensor> out;
+  for (size_t l = 0; l < p.volumes.size(); ++l) {
+    const int64_t H = p.volumes[l].size(2), W = p.volumes[l].size(3);
+    const double div = std::pow(2.0, static_cast<double>(l));
+    auto px = (cx / div).unsqueeze(-1) + dx;  // [S, N, K*K]
+    auto py = (cy / div).unsqueeze(-1) + dy;
+    auto gx = W > 1 ? px * (2.0 / static_cast<double>(W - 1)) - 1 : torch::zeros_like(px);
+    auto gy = H > 1 ? py * (2.0 / static_cast<double>(H - 1)) - 1 : torch::zeros_like(py);
+    auto grid = torch::stack({gx, gy}, -1).view({p.S * p.N, 1, K * K, 2});
+    auto v = F::grid_sample(p.volumes[l], grid,
+                            F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kBorder).align_corners(true));
+    out.push_back(v.view({p.S, p.N, K * K}));
+  }
+  return torch::cat(out, -1);
+}
+
 torch::Tensor CostVolumeImpl::sample(const std::vector<std::vector<torch::Tensor>>& maps, const torch::Tensor& queries,
                                      const torch::Tensor& reference, bool swap_hw) const {
   namespace F = torch::nn::functional;

@@ -56,6 +56,8 @@ DecoderOutput PointDecoderImpl::forward(const torch::Tensor& content, const torc
   std::vector<std::vector<torch::Tensor>> corr_maps(S);
   for (size_t s = 0; s < S; ++s) corr_maps[s] = features[s]->corr_maps;
 
+  const auto cost_volume = corr_block->prepare(corr_maps, corr_query);
+
   auto x = content;
   const auto x_init = content;
   auto ref = torch::sigmoid(loc_logit);
@@ -66,7 +68,7 @@ DecoderOutput PointDecoderImpl::forward(const torch::Tensor& content, const torc
     emit("query_pos" + sfx, query_pos);
     x = x + query_updater->forward(torch::cat({x, x_init}, -1));
     auto ref_xy = ref.narrow(-1, 0, 2);
-    auto corr = corr_block->sample(corr_maps, corr_query, ref_xy, swap_hw);
+    auto corr = corr_block->sample(cost_volume, ref_xy, swap_hw);
     emit("corr" + sfx, corr);
     std::vector<torch::Tensor> ca_values(S);
     for (size_t s = 0; s < S; ++s) ca_values[s] = features[s]->ca_values[l];
