@@ -13,6 +13,7 @@ libtaptr_sources = files(
   'taptr/model/position_encoding.cpp',
   'taptr/model/mlp.cpp',
   'taptr/model/multihead_attention.cpp',
+  'taptr/model/fast_linear.cpp',
   'taptr/model/ms_deform_attn.cpp',
   'taptr/model/ms_deform_attn_cpu.cpp',
   'taptr/model/deformable_encoder.cpp',

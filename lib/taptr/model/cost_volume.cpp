@@ -2,6 +2,8 @@
 
 #include <cmath>
 
+#include "taptr/model/fast_linear.h"
+
 namespace taptr {
 
 CostVolumeImpl::CostVolumeImpl(const ModelConfig& c) : radius_(c.corr_radius), channels_(c.hidden_dim) {
@@ -18,7 +20,7 @@ std::vector<torch::Tensor> CostVolumeImpl::map_memory(const torch::Tensor& memor
     auto tokens = memory.narrow(0, levels.starts[l], levels.size(l));  // [HW, C]
     // A 1x1 convolution is a linear map of the channels of every token.
     auto w = mappers_[l]->weight.view({channels_, channels_});
-    auto mapped = torch::nn::functional::linear(tokens, w, mappers_[l]->bias);
+    auto mapped = linear_rows(tokens, w, mappers_[l]->bias);
     maps.push_back(mapped.t().reshape({channels_, levels.heights[l], levels.widths[l]}));
   }
   return maps;

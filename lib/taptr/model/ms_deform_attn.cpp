@@ -1,6 +1,7 @@
 #include "taptr/model/ms_deform_attn.h"
 
 #include "taptr/error.h"
+#include "taptr/model/fast_linear.h"
 #include "taptr/model/ms_deform_attn_cpu.h"
 
 namespace taptr {
@@ -11,6 +12,10 @@ MSDeformAttnImpl::MSDeformAttnImpl(int64_t d_model, int64_t n_levels, int64_t n_
   attention_weights = register_module("attention_weights", torch::nn::Linear(d_model, n_heads * n_levels * n_points));
   value_proj = register_module("value_proj", torch::nn::Linear(d_model, d_model));
   output_proj = register_module("output_proj", torch::nn::Linear(d_model, d_model));
+}
+
+torch::Tensor MSDeformAttnImpl::project_value(const torch::Tensor& value_tokens) {
+  return linear_rows(value_tokens, value_proj);
 }
 
 torch::Tensor MSDeformAttnImpl::forward(const torch::Tensor& query, const torch::Tensor& reference,
@@ -24,8 +29,18 @@ torch::Tensor MSDeformAttnImpl::forward(const torch::Tensor& query, const torch:
     if (v.dim() != 2 || v.size(0) != levels.tokens || v.size(1) != d_model_)
       throw Error("deformable attention: value tokens do not match the feature levels");
 
-  auto offsets = sampling_offsets(query).view({B, Lq, M, L, P, 2});
-  auto weights = torch::softmax(attention_weights(query).view({B, Lq, M, L * P}), -1);
+  auto offsets = linear_rows(query, sampling_offsets).view({B, Lq, M, L, P, 2});
+  auto weights = torch::softmax(linear_rows(query, attention_weights).view({B, Lq, M, L * P}), -1);
+
+  // Inference on CPU: the direct kernel. Training (gradients) and other
+  // devices: the grid_sample formulation, which autograd differentiates.
+  bool needs_grad = torch::GradMode::is_enabled() && (offsets.requires_grad() || weights.requires_grad() ||
+                                                      reference.requires_grad());
+  for (const auto& v : values) needs_grad = needs_grad || (torch::GradMode::is_enabled() && v.requires_grad());
+  if (!use_grid_sample_ && !needs_grad && query.device().is_cpu() && query.scalar_type() == torch::kFloat32) {
+    auto sampled = ms_deform_attn_sample_cpu(values, M, reference, offsets, weights.view({B, Lq, M, L, P}), levels);
+    return linear_rows(sampled, output_proj);
+  }
 
   auto opts = query.options();
   std::vector<float> norm_data;
@@ -35,16 +50,6 @@ torch::Tensor MSDeformAttnImpl::forward(const torch::Tensor& query, const torch:
   }
   auto normalizer = torch::tensor(norm_data, opts.device(torch::kCPU)).to(opts.device()).view({1, 1, 1, L, 1, 2});
   auto locations = reference.view({B, Lq, 1, 1, 1, 2}) + offsets / normalizer;  // [B, Lq, M, L, P, 2]
-
-  // Inference on CPU: the direct kernel. Training (gradients) and other
-  // devices: the grid_sample formulation, which autograd differentiates.
-  bool needs_grad = torch::GradMode::is_enabled() && (locations.requires_grad() || weights.requires_grad());
-  for (const auto& v : values) needs_grad = needs_grad || (torch::GradMode::is_enabled() && v.requires_grad());
-  if (!use_grid_sample_ && !needs_grad && query.device().is_cpu() && query.scalar_type() == torch::kFloat32) {
-    auto sampled = ms_deform_attn_sample_cpu(values, M, locations, weights.view({B, Lq, M, L, P}), levels);
-    return output_proj(sampled);
-  }
-
   auto grids = (2 * locations - 1);  // [B, Lq, M, L, P, 2]
   auto w = weights.view({B, Lq, M, L * P}).transpose(1, 2).reshape({B, M, 1, Lq, L * P});
   std::vector<torch::Tensor> outs;

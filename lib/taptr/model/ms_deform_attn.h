@@ -14,7 +14,7 @@ class MSDeformAttnImpl : public torch::nn::Module {
   MSDeformAttnImpl(int64_t d_model, int64_t n_levels, int64_t n_heads, int64_t n_points);
 
   // value_proj applied to value tokens [B, Len, C] (cacheable per frame).
-  torch::Tensor project_value(const torch::Tensor& value_tokens) { return value_proj(value_tokens); }
+  torch::Tensor project_value(const torch::Tensor& value_tokens);
 
   // query [B, Lq, C]; reference [B, Lq, 2] normalised (x, y), shared by all
   // levels; values: B tensors [Len, C] from project_value (one per batch

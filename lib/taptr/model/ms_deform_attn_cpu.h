@@ -14,10 +14,11 @@
 namespace taptr {
 
 // values: B tensors [Len, M*D] (one per batch element, e.g. per frame),
-// locations [B, Lq, M, L, P, 2] (normalised x, y), weights [B, Lq, M, L, P];
-// float32 CPU. Returns [B, Lq, M*D].
+// reference [B, Lq, 2] (normalised x, y), offsets [B, Lq, M, L, P, 2] in
+// pixels of each level (location = reference + offset / (W_l, H_l)),
+// weights [B, Lq, M, L, P]; float32 CPU. Returns [B, Lq, M*D].
 torch::Tensor ms_deform_attn_sample_cpu(const std::vector<torch::Tensor>& values, int64_t heads,
-                                        const torch::Tensor& locations, const torch::Tensor& weights,
-                                        const FeatureLevels& levels);
+                                        const torch::Tensor& reference, const torch::Tensor& offsets,
+                                        const torch::Tensor& weights, const FeatureLevels& levels);
 
 }  // namespace taptr
