@@ -65,11 +65,11 @@ std::string write_clip(const std::string& dir, const std::string& name, const st
 
 }  // namespace
 
-START_TEST(test_clip_a_matches_reference) {
+static void check_clip_a(const std::string& extra) {
   const std::string dir = taptr_test::scratch_dir("cli-clip-a");
   const std::string out = dir + "/out.safetensors";
   Run r = run("--model '" + model_path() + "' --clip '" + taptr_test::fixture("clip-a.safetensors") + "' --out '" + out +
-                  "' --threads 2",
+                  "' --threads 2 " + extra,
               dir);
   ck_assert_msg(r.status == 0, "taptr-track failed: %s", r.err.c_str());
   ck_assert_msg(r.err.find("points/s") != std::string::npos, "no summary line: %s", r.err.c_str());
@@ -91,6 +91,11 @@ START_TEST(test_clip_a_matches_reference) {
   ck_assert_msg(torch::equal(torch::where(counted, occ, ref_occ), ref_occ), "occlusion flags differ");
   // Frames before the query frame are marked occluded.
   ck_assert(torch::all(torch::where(counted, torch::ones_like(occ), occ) == 1).item<bool>());
+}
+
+START_TEST(test_clip_a_matches_reference) {
+  check_clip_a("");           // the online tracker with the clip's length known
+  check_clip_a("--offline");  // the reference path
 }
 END_TEST
 

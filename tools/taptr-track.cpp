@@ -11,6 +11,7 @@
 #include "cli_common.h"
 #include "taptr/model_file.h"
 #include "taptr/offline_tracker.h"
+#include "taptr/online_tracker.h"
 #include "taptr/safetensors.h"
 #include "taptr/tap_clip.h"
 
@@ -19,7 +20,7 @@ namespace {
 const char* kUsage =
     "Usage: taptr-track --model MODEL.safetensors --clip IN.safetensors --out OUT.safetensors\n"
     "                   [--device cpu|cuda|cuda:N] [--threads N] [--input-size HxW|native]\n"
-    "                   [--official-hw-swap]\n"
+    "                   [--official-hw-swap] [--offline]\n"
     "\n"
     "Tracks every query point of a TAP clip through the clip's video with a TAPTR model.\n"
     "\n"
@@ -34,6 +35,9 @@ const char* kUsage =
     "  --input-size S      model input HxW (default: the model's input_size); 'native' runs at the\n"
     "                      video's own size. Frames are resized bilinearly, coordinates mapped both ways.\n"
     "  --official-hw-swap  reproduce the official code's H/W mix-up for non-square inputs\n"
+    "  --offline           the reference path: the official forward on the whole clip, features\n"
+    "                      recomputed per window (default: the online tracker with the clip's\n"
+    "                      length known, which gives the same numbers faster)\n"
     "  --help              this text\n"
     "\n"
     "A summary (frames, points, time, points/s) goes to stderr. On bad input the exit status is 1\n"
@@ -43,6 +47,7 @@ struct Args {
   std::string model, clip, out, device = "cpu", input_size;
   int64_t threads = 0;
   bool hw_swap = false;
+  bool offline = false;
 };
 
 Args parse_args(int argc, char** argv) {
@@ -63,6 +68,7 @@ Args parse_args(int argc, char** argv) {
     else if (f == "--threads") a.threads = taptr_cli::parse_int(f, value(), 1, 1024);
     else if (f == "--input-size") a.input_size = value();
     else if (f == "--official-hw-swap") a.hw_swap = true;
+    else if (f == "--offline") a.offline = true;
     else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
   }
   if (a.model.empty()) throw taptr::Error("--model is required (see --help)");
@@ -99,7 +105,8 @@ int main(int argc, char** argv) {
     taptr::TapClip clip = taptr::read_tap_clip(args.clip);
 
     auto t0 = std::chrono::steady_clock::now();
-    taptr::ClipTracks tracks = taptr::track_clip(model, clip.video, clip.queries, opts);
+    taptr::ClipTracks tracks = args.offline ? taptr::track_clip(model, clip.video, clip.queries, opts)
+                                            : taptr::track_clip_online(model, clip.video, clip.queries, opts);
     const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 
     std::map<std::string, std::string> meta;

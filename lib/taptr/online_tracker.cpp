@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <map>
 #include <sstream>
 
 #include <torch/cuda.h>
@@ -12,6 +13,7 @@
 #include "taptr/model/logit.h"
 #include "taptr/model/window_schedule.h"
 #include "taptr/model/window_update.h"
+#include "taptr/tap_clip.h"
 
 namespace taptr {
 
@@ -482,6 +484,64 @@ void OnlineTracker::emit_ready(std::vector<FrameResult>& out, bool everything) {
 void OnlineTracker::release_unneeded() {
   const int64_t first_needed = first_needed_frame();
   while (!frames_.empty() && frames_.front()->emitted && frames_.front()->index < first_needed) frames_.pop_front();
+}
+
+ClipTracks track_clip_online(TaptrModel& model, const torch::Tensor& video, const torch::Tensor& queries,
+                             const ClipOptions& options) {
+  torch::InferenceMode inference;
+  if (video.dim() != 4 || video.size(3) != 3 || video.scalar_type() != torch::kUInt8)
+    throw Error("video must be uint8 [T, H, W, 3] RGB");
+  const int64_t T = video.size(0), H = video.size(1), W = video.size(2), N = queries.size(0);
+  validate_queries(queries, T, H, W, "queries");
+  OnlineOptions o;
+  o.stream_length = T;
+  o.official_hw_swap = options.offline.official_hw_swap;
+  o.device = options.device;
+  if (options.input_height < 0 || options.input_width < 0) {
+    o.input_height = H;
+    o.input_width = W;
+  } else {
+    o.input_height = options.input_height;
+    o.input_width = options.input_width;
+  }
+  OnlineTracker tracker(model, o);
+  auto q = queries.to(torch::kFloat32).contiguous();
+  std::vector<std::vector<int64_t>> by_frame(T);
+  for (int64_t n = 0; n < N; ++n) by_frame[static_cast<int64_t>(std::llround(q[n][0].item<double>()))].push_back(n);
+  std::map<int64_t, int64_t> row_of_id;
+  ClipTracks out;
+  out.tracks = torch::zeros({N, T, 2});
+  out.visibility = torch::zeros({N, T});
+  auto tracks = out.tracks.accessor<float, 3>();
+  auto vis = out.visibility.accessor<float, 2>();
+  std::vector<bool> reported(static_cast<size_t>(N * T), false);
+  auto collect = [&](const std::vector<FrameResult>& results) {
+    for (const auto& r : results)
+      for (const auto& p : r.points) {
+        const int64_t n = row_of_id.at(p.id);
+        tracks[n][r.index][0] = p.x;
+        tracks[n][r.index][1] = p.y;
+        vis[n][r.index] = p.visibility;
+        reported[n * T + r.index] = true;
+      }
+  };
+  for (int64_t t = 0; t < T; ++t) {
+    // Each point joins just before its query frame: exactly as if given at the start.
+    for (int64_t n : by_frame[t]) row_of_id[tracker.add_point(t, q[n][1].item<double>(), q[n][2].item<double>(), W, H)] = n;
+    collect(tracker.push(video[t], t));
+  }
+  collect(tracker.finish());
+  // Frames before a point joined hold its query (as in the offline path).
+  for (int64_t n = 0; n < N; ++n)
+    for (int64_t t = 0; t < T; ++t)
+      if (!reported[n * T + t]) {
+        tracks[n][t][0] = q[n][1].item<float>();
+        tracks[n][t][1] = q[n][2].item<float>();
+        vis[n][t] = 0;
+      }
+  auto before_query = torch::arange(T).unsqueeze(0) < q.select(1, 0).round().to(torch::kLong).unsqueeze(1);
+  out.occluded = ((out.visibility <= 0.5) | before_query).to(torch::kUInt8);
+  return out;
 }
 
 }  // namespace taptr

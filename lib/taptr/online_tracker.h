@@ -35,6 +35,7 @@
 
 #include "taptr/model/point_decoder.h"
 #include "taptr/model/taptr_model.h"
+#include "taptr/offline_tracker.h"
 
 namespace taptr {
 
@@ -157,5 +158,11 @@ class OnlineTracker {
   torch::Tensor carry_loc_, carry_vis_, carry_content_;
   OnlineTimings timings_;
 };
+
+// Tracks a whole clip through the online tracker with its length known: the
+// same numbers as track_clip() (the official schedule), with each frame's
+// features computed once. `raw` of the result is left empty.
+ClipTracks track_clip_online(TaptrModel& model, const torch::Tensor& video, const torch::Tensor& queries,
+                             const ClipOptions& options = {});
 
 }  // namespace taptr
