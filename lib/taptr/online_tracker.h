@@ -24,6 +24,8 @@
 // path. Without it, the frames after the last decoded window are decoded
 // in one more window padded by repeating the last frame, which equals the
 // offline path on the clip padded that way.
+//
+// Not thread-safe: call it from one thread at a time.
 #pragma once
 
 #include <torch/torch.h>
