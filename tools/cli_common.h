@@ -8,6 +8,7 @@
 #include <torch/torch.h>
 
 #include "taptr/error.h"
+#include "taptr/allocator.h"
 #include "taptr/threads.h"
 
 namespace taptr_cli {
@@ -41,7 +42,11 @@ inline int64_t parse_int(const std::string& flag, const std::string& v, int64_t 
 }
 
 // Threads for LibTorch: explicit, since it may start with only one.
-inline void set_threads(int64_t n) { taptr::set_cpu_threads(static_cast<int>(n)); }
+// Also lets malloc reuse large freed blocks (see taptr/allocator.h).
+inline void set_threads(int64_t n) {
+  taptr::set_cpu_threads(static_cast<int>(n));
+  taptr::reuse_large_allocations();
+}
 
 // Peak resident set size of this process in MB (VmHWM), or -1.
 inline double peak_rss_mb() {

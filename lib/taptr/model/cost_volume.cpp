@@ -1,5 +1,8 @@
 #include "taptr/model/cost_volume.h"
 
+#include <ATen/Parallel.h>
+
+#include <algorithm>
 #include <cmath>
 
 #include "taptr/model/fast_linear.h"
@@ -43,16 +46,76 @@ CostVolumeImpl::Prepared CostVolumeImpl::prepare(const std::vector<std::vector<t
   const double scale = 1.0 / std::sqrt(static_cast<double>(channels_));
   for (size_t l = 0; l < maps[0].size(); ++l) {
     const int64_t H = maps[0][l].size(1), W = maps[0][l].size(2);
-    std::vector<torch::Tensor> frames;
-    for (int64_t s = 0; s < p.S; ++s)  // [N, C] x [C, HW]: each query against its own frame
-      frames.push_back(torch::matmul(queries[s], maps[s][l].reshape({channels_, H * W})));
-    p.volumes.push_back((torch::stack(frames, 0) * scale).view({p.S * p.N, 1, H, W}));
+    auto volume = torch::empty({p.S, p.N, H * W}, queries.options());
+    for (int64_t s = 0; s < p.S; ++s) {  // [N, C] x [C, HW]: each query against its own frame
+      auto slice = volume[s];
+      torch::mm_out(slice, queries[s], maps[s][l].reshape({channels_, H * W}));
+    }
+    volume.mul_(scale);
+    p.volumes.push_back(volume.view({p.S * p.N, 1, H, W}));
   }
   return p;
 }
 
+namespace {
+
+// Border-padded, align-corners bilinear samples of the correlation volumes
+// on the (2r+1)^2 grid around each centre: what grid_sample computes, without
+// building the grid (all samples of a point share their fractional part).
+torch::Tensor sample_volumes_cpu(const std::vector<torch::Tensor>& volumes, const torch::Tensor& cx_in,
+                                 const torch::Tensor& cy_in, int64_t radius, int64_t S, int64_t N) {
+  const int64_t K = 2 * radius + 1, L = static_cast<int64_t>(volumes.size());
+  auto cx = cx_in.contiguous(), cy = cy_in.contiguous();
+  auto out = torch::empty({S, N, L * K * K}, cx.options());
+  const float* xs = cx.data_ptr<float>();
+  const float* ys = cy.data_ptr<float>();
+  float* o = out.data_ptr<float>();
+  std::vector<const float*> vol(L);
+  std::vector<int64_t> hs(L), ws(L);
+  for (int64_t l = 0; l < L; ++l) {
+    vol[l] = volumes[l].data_ptr<float>();
+    hs[l] = volumes[l].size(2);
+    ws[l] = volumes[l].size(3);
+  }
+  at::parallel_for(0, S * N, 64, [&](int64_t begin, int64_t end) {
+    for (int64_t sn = begin; sn < end; ++sn) {
+      for (int64_t l = 0; l < L; ++l) {
+        const int64_t H = hs[l], W = ws[l];
+        const float* v = vol[l] + sn * H * W;
+        const float div = static_cast<float>(int64_t(1) << l);
+        float* dst = o + sn * L * K * K + l * K * K;
+        for (int64_t a = 0; a < K; ++a) {
+          float px = xs[sn] / div + static_cast<float>(a - radius);
+          px = std::min(std::max(px, 0.f), static_cast<float>(W - 1));
+          const int64_t x0 = static_cast<int64_t>(std::floor(px));
+          const int64_t x1 = std::min(x0 + 1, W - 1);
+          const float fx = px - static_cast<float>(x0);
+          for (int64_t b = 0; b < K; ++b) {
+            float py = ys[sn] / div + static_cast<float>(b - radius);
+            py = std::min(std::max(py, 0.f), static_cast<float>(H - 1));
+            const int64_t y0 = static_cast<int64_t>(std::floor(py));
+            const int64_t y1 = std::min(y0 + 1, H - 1);
+            const float fy = py - static_cast<float>(y0);
+            dst[a * K + b] = (1 - fy) * ((1 - fx) * v[y0 * W + x0] + fx * v[y0 * W + x1]) +
+                             fy * ((1 - fx) * v[y1 * W + x0] + fx * v[y1 * W + x1]);
+          }
+        }
+      }
+    }
+  });
+  return out;
+}
+
+}  // namespace
+
 torch::Tensor CostVolumeImpl::sample(const Prepared& p, const torch::Tensor& reference, bool swap_hw) const {
   if (p.volumes.empty()) return sample(p.maps, p.queries, reference, swap_hw);
+  const bool grad = torch::GradMode::is_enabled() && (reference.requires_grad() || p.volumes[0].requires_grad());
+  if (!grad && reference.device().is_cpu() && reference.scalar_type() == torch::kFloat32) {
+    auto cx = reference.select(-1, 0) * static_cast<double>((swap_hw ? p.H0 : p.W0) - 1);
+    auto cy = reference.select(-1, 1) * static_cast<double>((swap_hw ? p.W0 : p.H0) - 1);
+    return sample_volumes_cpu(p.volumes, cx, cy, radius_, p.S, p.N);
+  }
   namespace F = torch::nn::functional;
   const int64_t K = 2 * radius_ + 1;
   auto opts = reference.options();

@@ -25,7 +25,7 @@ torch::Tensor MultiheadAttentionImpl::forward(const torch::Tensor& query, const 
   auto k = heads(torch::nn::functional::linear(key, w[1], b[1]));
   auto v = heads(torch::nn::functional::linear(value, w[2], b[2]));
   auto scores = torch::matmul(q, k.transpose(-2, -1));  // [B, H, L, L]
-  if (forbidden.defined())
+  if (forbidden.defined() && forbidden.any().item<bool>())
     scores = scores.masked_fill(forbidden.unsqueeze(1), -std::numeric_limits<float>::infinity());
   auto attn = torch::softmax(scores, -1);
   auto out = torch::matmul(attn, v).permute({2, 0, 1, 3}).reshape({L, B, E});
