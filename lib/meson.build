@@ -8,6 +8,8 @@ libtaptr_sources = files(
   'taptr/offline_tracker.cpp',
   'taptr/online_tracker.cpp',
   'taptr/threads.cpp',
+  'taptr/allocator.cpp',
+  'taptr/tapvid_metrics.cpp',
   'taptr/model/frozen_batch_norm.cpp',
   'taptr/model/backbone.cpp',
   'taptr/model/position_encoding.cpp',

@@ -33,3 +33,13 @@ test('model-blocks', test_model_blocks, env : test_env, timeout : 600, is_parall
 test_online_tracker = executable('test_online_tracker', 'test_online_tracker.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
 test('online-tracker', test_online_tracker, env : test_env, timeout : 900, is_parallel : false)
+
+test_tapvid_metrics = executable('test_tapvid_metrics', 'test_tapvid_metrics.cpp',
+  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+test('tapvid-metrics', test_tapvid_metrics, env : test_env, timeout : 120)
+
+test_taptr_eval = executable('test_taptr_eval', 'test_taptr_eval.cpp',
+  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+eval_env = test_env
+eval_env.set('TAPTR_EVAL', taptr_eval.full_path())
+test('taptr-eval', test_taptr_eval, env : eval_env, timeout : 300, depends : taptr_eval)
