@@ -119,14 +119,12 @@ void check_against_fixture(const std::string& file, bool swap_hw, bool add_all_a
 
 // Offline tracks of a clip padded by repeating its last frame up to `length`.
 std::pair<torch::Tensor, torch::Tensor> offline_padded(const torch::Tensor& video, const torch::Tensor& queries, int64_t length) {
-  const int64_t T = video.size(0), H = video.size(1), W = video.size(2);
+  const int64_t T = video.size(0);
   auto padded = video;
   if (length > T) padded = torch::cat({video, video.narrow(0, T - 1, 1).expand({length - T, -1, -1, -1})}, 0);
   ClipOptions o;
   o.input_height = o.input_width = -1;
   ClipTracks c = track_clip(fixture_model(), padded.contiguous(), queries, o);
-  (void)H;
-  (void)W;
   return {c.tracks.narrow(1, 0, T), c.visibility.narrow(1, 0, T)};
 }
 

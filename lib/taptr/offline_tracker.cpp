@@ -39,7 +39,6 @@ OfflineResult track_offline(TaptrModel& model, const torch::Tensor& frames_in, c
   auto fopts = frames.options();
 
   OfflineResult result;
-  auto t_start = std::chrono::steady_clock::now();
 
   // Video preparation: every frame once.
   std::vector<torch::Tensor> memory_chunks;
@@ -135,7 +134,6 @@ OfflineResult track_offline(TaptrModel& model, const torch::Tensor& frames_in, c
     }
     result.windows.push_back({w.id, w.head, w.tail, true, seconds_since(t_win, content)});
   }
-  (void)t_start;
 
   for (int64_t l = 0; l < D; ++l) {
     result.loc_logits.push_back(E[l].narrow(0, 0, T).transpose(0, 1).contiguous());

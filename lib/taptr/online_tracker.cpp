@@ -369,10 +369,6 @@ void OnlineTracker::decode_window(int64_t head, int64_t window_id, bool is_last,
   auto tracking = (fi >= q);
   if (N == 0 || !update.any().item<bool>()) {
     // Nothing to update: the official code skips the window entirely.
-    if (provisional) {
-      emit_window_frames(nullptr, nullptr);
-      return;
-    }
     emit_window_frames(nullptr, nullptr);
     return;
   }
