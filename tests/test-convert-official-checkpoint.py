@@ -28,7 +28,7 @@ CONFIG_KEYS = {
     "sliding_window_size", "sliding_window_stride", "return_interm_indices",
     "dropout_update_query_between_window", "input_size", "format", "corr_radius", "backbone_base_width",
 }
-ELEMENT_SIZE = {"F16": 2, "BF16": 2, "F32": 4, "F64": 8}
+ELEMENT_SIZE = {"F16": 2, "BF16": 2, "F32": 4, "F64": 8, "U8": 1, "BOOL": 1, "I32": 4, "I64": 8}
 
 
 def check(cond, what):

@@ -139,6 +139,34 @@ START_TEST(test_resized_clip_maps_coordinates_both_ways) {
 }
 END_TEST
 
+START_TEST(test_bidirectional) {
+  // Frames from the query frame on: the forward run; frames before it: the
+  // run over the reversed clip, flipped back.
+  const std::string dir = taptr_test::scratch_dir("cli-bidirectional");
+  auto clip = read_safetensors(taptr_test::fixture("clip-a.safetensors"));
+  auto video = clip.tensors.at("video");
+  auto queries = clip.tensors.at("queries");
+  const int64_t T = video.size(0);
+  auto rq = queries.clone();
+  rq.select(1, 0).copy_((T - 1) - rq.select(1, 0));
+  const std::string fwd_clip = taptr_test::fixture("clip-a.safetensors");
+  const std::string rev_clip = write_clip(dir, "reversed.safetensors", {{"video", video.flip({0}).contiguous()}, {"queries", rq}});
+  const std::string m = "--model '" + model_path() + "' ";
+  ck_assert_int_eq(run(m + "--clip '" + fwd_clip + "' --out '" + dir + "/bi.safetensors' --bidirectional", dir).status, 0);
+  ck_assert_int_eq(run(m + "--clip '" + fwd_clip + "' --out '" + dir + "/fwd.safetensors'", dir).status, 0);
+  ck_assert_int_eq(run(m + "--clip '" + rev_clip + "' --out '" + dir + "/bwd.safetensors'", dir).status, 0);
+  auto bi = read_safetensors(dir + "/bi.safetensors").tensors;
+  auto fwd = read_safetensors(dir + "/fwd.safetensors").tensors;
+  auto bwd = read_safetensors(dir + "/bwd.safetensors").tensors;
+  auto before = torch::arange(T).unsqueeze(0) < queries.select(1, 0).to(torch::kLong).unsqueeze(1);
+  auto want = torch::where(before.unsqueeze(-1), bwd.at("tracks").flip({1}), fwd.at("tracks"));
+  ck_assert_msg(torch::allclose(bi.at("tracks"), want, 0, 1e-4), "bidirectional tracks are not the fused runs");
+  auto want_occ = (torch::where(before, bwd.at("visibility").flip({1}), fwd.at("visibility")) <= 0.5).to(torch::kUInt8);
+  ck_assert(torch::equal(bi.at("occluded"), want_occ));
+  expect_failure(m + "--clip '" + fwd_clip + "' --offline --bidirectional", dir + "/x.safetensors", dir, "cannot be combined");
+}
+END_TEST
+
 START_TEST(test_help) {
   const std::string dir = taptr_test::scratch_dir("cli-help");
   Run r = run("--help", dir);
@@ -225,6 +253,7 @@ int main() {
   tcase_add_test(tc, test_clip_a_matches_reference);
   tcase_add_test(tc, test_short_clip_is_padded_with_last_frame);
   tcase_add_test(tc, test_resized_clip_maps_coordinates_both_ways);
+  tcase_add_test(tc, test_bidirectional);
   tcase_add_test(tc, test_bad_arguments);
   tcase_add_test(tc, test_bad_model_files);
   tcase_add_test(tc, test_bad_clips);

@@ -20,7 +20,7 @@ namespace {
 const char* kUsage =
     "Usage: taptr-track --model MODEL.safetensors --clip IN.safetensors --out OUT.safetensors\n"
     "                   [--device cpu|cuda|cuda:N] [--threads N] [--input-size HxW|native]\n"
-    "                   [--official-hw-swap] [--offline]\n"
+    "                   [--official-hw-swap] [--offline | --bidirectional]\n"
     "\n"
     "Tracks every query point of a TAP clip through the clip's video with a TAPTR model.\n"
     "\n"
@@ -38,6 +38,9 @@ const char* kUsage =
     "  --offline           the reference path: the official forward on the whole clip, features\n"
     "                      recomputed per window (default: the online tracker with the clip's\n"
     "                      length known, which gives the same numbers faster)\n"
+    "  --bidirectional     also track backwards from each query frame (over the reversed clip), so\n"
+    "                      frames before a query frame get tracks too ('strided' evaluation); those\n"
+    "                      frames are then not marked occluded\n"
     "  --help              this text\n"
     "\n"
     "A summary (frames, points, time, points/s) goes to stderr. On bad input the exit status is 1\n"
@@ -48,6 +51,7 @@ struct Args {
   int64_t threads = 0;
   bool hw_swap = false;
   bool offline = false;
+  bool bidirectional = false;
 };
 
 Args parse_args(int argc, char** argv) {
@@ -69,11 +73,13 @@ Args parse_args(int argc, char** argv) {
     else if (f == "--input-size") a.input_size = value();
     else if (f == "--official-hw-swap") a.hw_swap = true;
     else if (f == "--offline") a.offline = true;
+    else if (f == "--bidirectional") a.bidirectional = true;
     else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
   }
   if (a.model.empty()) throw taptr::Error("--model is required (see --help)");
   if (a.clip.empty()) throw taptr::Error("--clip is required (see --help)");
   if (a.out.empty()) throw taptr::Error("--out is required (see --help)");
+  if (a.offline && a.bidirectional) throw taptr::Error("--offline and --bidirectional cannot be combined");
   return a;
 }
 
@@ -105,8 +111,9 @@ int main(int argc, char** argv) {
     taptr::TapClip clip = taptr::read_tap_clip(args.clip);
 
     auto t0 = std::chrono::steady_clock::now();
-    taptr::ClipTracks tracks = args.offline ? taptr::track_clip(model, clip.video, clip.queries, opts)
-                                            : taptr::track_clip_online(model, clip.video, clip.queries, opts);
+    taptr::ClipTracks tracks = args.offline         ? taptr::track_clip(model, clip.video, clip.queries, opts)
+                               : args.bidirectional ? taptr::track_clip_bidirectional(model, clip.video, clip.queries, opts)
+                                                    : taptr::track_clip_online(model, clip.video, clip.queries, opts);
     const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 
     std::map<std::string, std::string> meta;

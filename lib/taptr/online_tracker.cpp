@@ -540,4 +540,20 @@ ClipTracks track_clip_online(TaptrModel& model, const torch::Tensor& video, cons
   return out;
 }
 
+ClipTracks track_clip_bidirectional(TaptrModel& model, const torch::Tensor& video, const torch::Tensor& queries,
+                                    const ClipOptions& options) {
+  torch::InferenceMode inference;
+  ClipTracks fwd = track_clip_online(model, video, queries, options);
+  const int64_t T = video.size(0);
+  auto reversed_queries = queries.to(torch::kFloat32).clone();
+  reversed_queries.select(1, 0).copy_((T - 1) - reversed_queries.select(1, 0));
+  ClipTracks bwd = track_clip_online(model, video.flip({0}).contiguous(), reversed_queries, options);
+  auto before = (torch::arange(T).unsqueeze(0) < queries.select(1, 0).round().to(torch::kLong).unsqueeze(1));  // [N, T]
+  ClipTracks out;
+  out.tracks = torch::where(before.unsqueeze(-1), bwd.tracks.flip({1}), fwd.tracks).contiguous();
+  out.visibility = torch::where(before, bwd.visibility.flip({1}), fwd.visibility).contiguous();
+  out.occluded = (out.visibility <= 0.5).to(torch::kUInt8);
+  return out;
+}
+
 }  // namespace taptr

@@ -167,4 +167,12 @@ class OnlineTracker {
 ClipTracks track_clip_online(TaptrModel& model, const torch::Tensor& video, const torch::Tensor& queries,
                              const ClipOptions& options = {});
 
+// Tracks in both directions, for queries at any frame ('strided' TAP-Vid
+// evaluation): forward from each query frame, and over the time-reversed
+// clip for the frames before it; fused per point as the official evaluation
+// does (forward result where t >= query frame, backward result elsewhere).
+// No frame is marked occluded for being before the query frame.
+ClipTracks track_clip_bidirectional(TaptrModel& model, const torch::Tensor& video, const torch::Tensor& queries,
+                                    const ClipOptions& options = {});
+
 }  // namespace taptr
