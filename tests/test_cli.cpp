@@ -1,8 +1,5 @@
 // The taptr-track command-line contract: outputs, short clips, resizing,
 // and a one-line error with nothing written for every kind of bad input.
-#include <sys/stat.h>
-#include <sys/wait.h>
-
 #include <cstdio>
 #include <fstream>
 #include <sstream>
@@ -21,31 +18,11 @@ std::string tool() {
 }
 std::string model_path() { return taptr_test::fixture("tiny-r18.weights.safetensors"); }
 
-struct Run {
-  int status;
-  std::string err;
-};
+using taptr_test::count_lines;
+using taptr_test::exists;
+using Run = taptr_test::ToolRun;
 
-Run run(const std::string& args, const std::string& dir) {
-  const std::string err_file = dir + "/stderr.txt";
-  const std::string cmd = tool() + " " + args + " 2> '" + err_file + "' > /dev/null";
-  int rc = std::system(cmd.c_str());
-  std::ifstream f(err_file);
-  std::stringstream ss;
-  ss << f.rdbuf();
-  return {WIFEXITED(rc) ? WEXITSTATUS(rc) : -1, ss.str()};
-}
-
-bool exists(const std::string& p) {
-  struct stat st;
-  return ::stat(p.c_str(), &st) == 0;
-}
-
-int count_lines(const std::string& s) {
-  int n = 0;
-  for (char c : s) n += c == '\n';
-  return n;
-}
+Run run(const std::string& args, const std::string& dir) { return taptr_test::run_tool(tool(), args, dir); }
 
 // Expects failure: non-zero exit, exactly one line on stderr containing
 // `needle`, and no output file.

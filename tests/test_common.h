@@ -5,7 +5,12 @@
 
 #include <torch/torch.h>
 
+#include <sys/stat.h>
+#include <sys/wait.h>
+
 #include <cstdlib>
+#include <fstream>
+#include <sstream>
 #include <string>
 
 namespace taptr_test {
@@ -25,6 +30,38 @@ inline std::string scratch_dir(const std::string& name) {
   std::string cmd = "rm -rf '" + dir + "' && mkdir -p '" + dir + "'";
   if (std::system(cmd.c_str()) != 0) ck_abort_msg("cannot create %s", dir.c_str());
   return dir;
+}
+
+inline std::string slurp(const std::string& path) {
+  std::ifstream f(path);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+inline bool exists(const std::string& path) {
+  struct stat st;
+  return ::stat(path.c_str(), &st) == 0;
+}
+
+inline int count_lines(const std::string& s) {
+  int n = 0;
+  for (char c : s) n += c == '\n';
+  return n;
+}
+
+// A command-line tool run: exit status, stdout, stderr.
+struct ToolRun {
+  int status;
+  std::string out, err;
+};
+
+// Runs `tool args` through the shell, its output captured in files of `dir`.
+inline ToolRun run_tool(const std::string& tool, const std::string& args, const std::string& dir) {
+  const std::string out_file = dir + "/stdout.txt", err_file = dir + "/stderr.txt";
+  const std::string cmd = tool + " " + args + " > '" + out_file + "' 2> '" + err_file + "'";
+  const int rc = std::system(cmd.c_str());
+  return {WIFEXITED(rc) ? WEXITSTATUS(rc) : -1, slurp(out_file), slurp(err_file)};
 }
 
 // Runs a suite without forking (LibTorch thread pools do not survive fork).

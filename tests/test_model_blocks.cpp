@@ -108,13 +108,11 @@ END_TEST
 START_TEST(test_inverse_sigmoid_clamp) {
   auto x = torch::tensor({-0.5f, 0.0f, 0.5f, 1.0f, 2.0f});
   auto y = inverse_sigmoid(x);
-  const double lim = std::log(1e-3 / (1 - 1e-3));
   ck_assert(std::fabs(y[0].item<double>() - std::log(1e-3)) < 1e-5);  // clamp(0) -> log(1e-3 / 1)
   ck_assert(std::fabs(y[1].item<double>() - std::log(1e-3)) < 1e-5);
   ck_assert(std::fabs(y[2].item<double>()) < 1e-7);
   ck_assert(std::fabs(y[3].item<double>() + std::log(1e-3)) < 1e-5);
   ck_assert(std::fabs(y[4].item<double>() + std::log(1e-3)) < 1e-5);
-  ck_assert(lim < 0);
 }
 END_TEST
 

@@ -25,35 +25,12 @@ std::string tool() {
   return t ? t : "taptr-eval";
 }
 
-std::string slurp(const std::string& path) {
-  std::ifstream f(path);
-  std::stringstream ss;
-  ss << f.rdbuf();
-  return ss.str();
-}
+using taptr_test::count_lines;
+using taptr_test::exists;
+using taptr_test::slurp;
+using Run = taptr_test::ToolRun;
 
-struct Run {
-  int status;
-  std::string out, err;
-};
-
-Run run(const std::string& args, const std::string& dir) {
-  const std::string out_file = dir + "/stdout.txt", err_file = dir + "/stderr.txt";
-  const std::string cmd = tool() + " " + args + " > '" + out_file + "' 2> '" + err_file + "'";
-  int rc = std::system(cmd.c_str());
-  return {WIFEXITED(rc) ? WEXITSTATUS(rc) : -1, slurp(out_file), slurp(err_file)};
-}
-
-bool exists(const std::string& p) {
-  struct stat st;
-  return ::stat(p.c_str(), &st) == 0;
-}
-
-int count_lines(const std::string& s) {
-  int n = 0;
-  for (char c : s) n += c == '\n';
-  return n;
-}
+Run run(const std::string& args, const std::string& dir) { return taptr_test::run_tool(tool(), args, dir); }
 
 std::vector<std::string> lines(const std::string& s) {
   std::vector<std::string> v;

@@ -28,6 +28,13 @@ inline std::string one_line(const std::string& s) {
   return out;
 }
 
+// The value after flag argv[i] (advancing i); throws when it is missing.
+inline std::string flag_value(int argc, char** argv, int& i) {
+  const std::string flag = argv[i];
+  if (i + 1 >= argc) throw taptr::Error(flag + " needs a value (see --help)");
+  return argv[++i];
+}
+
 inline int64_t parse_int(const std::string& flag, const std::string& v, int64_t lo, int64_t hi) {
   size_t used = 0;
   long long x = 0;

@@ -105,10 +105,7 @@ int main(int argc, char** argv) {
     taptr::EmitMode mode = taptr::EmitMode::Final;
     for (int i = 1; i < argc; ++i) {
       std::string f = argv[i];
-      auto value = [&]() -> std::string {
-        if (i + 1 >= argc) throw taptr::Error(f + " needs a value (see --help)");
-        return argv[++i];
-      };
+      auto value = [&] { return taptr_cli::flag_value(argc, argv, i); };
       if (f == "--help" || f == "-h") {
         std::cout << kUsage;
         return 0;

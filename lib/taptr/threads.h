@@ -6,8 +6,9 @@ namespace taptr {
 // Sets LibTorch's intra-op threads (n <= 0: all cores) and keeps OpenBLAS,
 // when LibTorch uses it, single-threaded: OpenBLAS's own thread pool and
 // LibTorch's OpenMP pool otherwise compete for the same cores after every
-// parallel tensor operation, which makes small matrix products up to ten
-// times slower (measured: a 5440x64 by 64x64 product, 4 ms vs 0.4 ms).
+// parallel tensor operation, which makes small matrix products several
+// times slower (compare `taptr-bench --model tiny-r18 --stream` with
+// OPENBLAS_NUM_THREADS unset and = 1 before this call existed).
 // Process-wide, as LibTorch's thread settings are.
 void set_cpu_threads(int n);
 

@@ -1,7 +1,7 @@
 // Linear layers on many rows (tokens) at inference on CPU, through oneDNN's
 // 1x1 convolution on a channels-last view of the token matrix (no copy):
-// about 3x faster here than the BLAS path of torch::linear for the encoder's
-// token x channel products. Elsewhere (gradients, other devices, few rows)
+// faster here than the BLAS path of torch::linear for the encoder's token x
+// channel products. Elsewhere (gradients, other devices, few rows)
 // it is torch::linear.
 #pragma once
 
