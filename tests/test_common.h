@@ -50,6 +50,18 @@ inline int count_lines(const std::string& s) {
   return n;
 }
 
+// Ground-truth positions [N, T, 2] that differ per point and frame:
+// x = 10 + 7n + t, y = 20 + 3n + 2t (for the metric tests).
+inline torch::Tensor gt_positions(int64_t N, int64_t T) {
+  auto t = torch::empty({N, T, 2}, torch::kFloat32);
+  for (int64_t n = 0; n < N; ++n)
+    for (int64_t f = 0; f < T; ++f) {
+      t[n][f][0] = static_cast<float>(10 + 7 * n + f);
+      t[n][f][1] = static_cast<float>(20 + 3 * n + 2 * f);
+    }
+  return t;
+}
+
 // A command-line tool run: exit status, stdout, stderr.
 struct ToolRun {
   int status;

@@ -74,16 +74,7 @@ std::string make_dir(const std::string& dir) {
   return dir;
 }
 
-// A small ground truth: N points over T frames, x = 10 + 7n + t, y = 20 + 3n + 2t.
-torch::Tensor gt_positions(int64_t N, int64_t T) {
-  auto t = torch::empty({N, T, 2}, torch::kFloat32);
-  for (int64_t n = 0; n < N; ++n)
-    for (int64_t f = 0; f < T; ++f) {
-      t[n][f][0] = static_cast<float>(10 + 7 * n + f);
-      t[n][f][1] = static_cast<float>(20 + 3 * n + 2 * f);
-    }
-  return t;
-}
+using taptr_test::gt_positions;
 
 torch::Tensor flags(const std::vector<std::vector<int>>& rows) {
   auto t = torch::zeros({static_cast<int64_t>(rows.size()), static_cast<int64_t>(rows[0].size())}, torch::kUInt8);

@@ -16,16 +16,7 @@ namespace {
 
 const double kNaN = std::numeric_limits<double>::quiet_NaN();
 
-// Ground truth positions that differ per point and frame: x = 10 + 7n + t, y = 20 + 3n + 2t.
-torch::Tensor gt_positions(int64_t N, int64_t T) {
-  auto t = torch::empty({N, T, 2}, torch::kFloat32);
-  for (int64_t n = 0; n < N; ++n)
-    for (int64_t f = 0; f < T; ++f) {
-      t[n][f][0] = static_cast<float>(10 + 7 * n + f);
-      t[n][f][1] = static_cast<float>(20 + 3 * n + 2 * f);
-    }
-  return t;
-}
+using taptr_test::gt_positions;
 
 // Moves point n at frame t of `tracks` by (dx, dy), in place.
 void shift(torch::Tensor& tracks, int64_t n, int64_t t, float dx, float dy) {
