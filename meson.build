@@ -49,6 +49,17 @@ torch_dep = declare_dependency(compile_args : torch_cxxflags + torch_includes, l
 
 add_project_arguments('-Wno-unused-parameter', '-Wno-sign-compare', language : 'cpp')
 
+# The shipped default model (models/, docs/training.md).
+default_model_name = 'taptr-default.safetensors'
+
 subdir('lib')
 subdir('tools')
+if not get_option('lib_only')
+  subdir('gst-taptr')
+  subdir('examples')
+endif
 subdir('tests')
+if not get_option('lib_only')
+  subdir('tests/gst')
+endif
+install_subdir('models', install_dir : get_option('datadir') / 'gst-taptr', exclude_files : ['README.md'])

@@ -10,6 +10,11 @@ libtaptr_sources = files(
   'taptr/threads.cpp',
   'taptr/allocator.cpp',
   'taptr/tapvid_metrics.cpp',
+  'taptr/texture_bank.cpp',
+  'taptr/procedural_texture.cpp',
+  'taptr/synthetic_scene.cpp',
+  'taptr/synthetic_render.cpp',
+  'taptr/synthetic_video.cpp',
   'taptr/model/frozen_batch_norm.cpp',
   'taptr/model/backbone.cpp',
   'taptr/model/position_encoding.cpp',
@@ -26,11 +31,22 @@ libtaptr_sources = files(
   'taptr/model/window_schedule.cpp',
   'taptr/model/window_update.cpp',
   'taptr/model/taptr_model.cpp',
+  'taptr/training/unrolled_tracker.cpp',
+  'taptr/training/tracking_loss.cpp',
+  'taptr/training/model_init.cpp',
+  'taptr/training/training_augmentation.cpp',
+  'taptr/training/trainer.cpp',
 )
 
 libtaptr_inc = include_directories('.')
+model_dir_args = [
+  '-DTAPTR_DEFAULT_MODEL_NAME="' + default_model_name + '"',
+  '-DTAPTR_INSTALLED_MODEL_DIR="' + get_option('prefix') / get_option('datadir') / 'gst-taptr' / 'models' + '"',
+  '-DTAPTR_SOURCE_MODEL_DIR="' + meson.project_source_root() / 'models' + '"',
+]
 libtaptr = library('taptr', libtaptr_sources,
   include_directories : libtaptr_inc,
+  cpp_args : model_dir_args,
   dependencies : torch_dep,
   install : true)
 libtaptr_dep = declare_dependency(link_with : libtaptr, include_directories : libtaptr_inc,

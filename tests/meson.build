@@ -43,3 +43,28 @@ test_taptr_eval = executable('test_taptr_eval', 'test_taptr_eval.cpp',
 eval_env = test_env
 eval_env.set('TAPTR_EVAL', taptr_eval.full_path())
 test('taptr-eval', test_taptr_eval, env : eval_env, timeout : 300, depends : taptr_eval)
+
+test_training = executable('test_training', 'test_training.cpp',
+  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+test('training', test_training, env : test_env, timeout : 600, is_parallel : false)
+
+if opencv_found
+  test_taptr_baseline = executable('test_taptr_baseline', 'test_taptr_baseline.cpp',
+    cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+  baseline_env = test_env
+  baseline_env.set('TAPTR_BASELINE', taptr_baseline.full_path())
+  baseline_env.set('TAPTR_EVAL', taptr_eval.full_path())
+  test('taptr-baseline', test_taptr_baseline, env : baseline_env, timeout : 120, depends : [taptr_baseline, taptr_eval])
+endif
+
+test('tapvid-to-clips', python3,
+  args : [files('test-tapvid-to-clips.py'), meson.project_source_root(), meson.current_build_dir() / 'scratch' / 'tapvid-to-clips',
+          taptr_eval.full_path()],
+  timeout : 120, depends : taptr_eval)
+
+test_synthetic_video = executable('test_synthetic_video', 'test_synthetic_video.cpp',
+  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+synth_env = test_env
+synth_env.set('TAPTR_SYNTH', taptr_synth.full_path())
+synth_env.set('MAKE_TEXTURE_BANK', meson.project_source_root() / 'tools' / 'make-texture-bank')
+test('synthetic-video', test_synthetic_video, env : synth_env, timeout : 300, depends : taptr_synth)

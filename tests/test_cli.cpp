@@ -1,6 +1,7 @@
 // The taptr-track command-line contract: outputs, short clips, resizing,
 // and a one-line error with nothing written for every kind of bad input.
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <sstream>
 #include <string>
@@ -156,7 +157,15 @@ START_TEST(test_bad_arguments) {
   const std::string out = dir + "/out.safetensors";
   const std::string m = "--model '" + model_path() + "'";
   const std::string c = "--clip '" + taptr_test::fixture("clip-a.safetensors") + "'";
-  expect_failure(c, out, dir, "--model is required");
+  // Without --model the default model is used: TAPTR_DEFAULT_MODEL names it.
+  setenv("TAPTR_DEFAULT_MODEL", (dir + "/no-such-model.safetensors").c_str(), 1);
+  expect_failure(c, out, dir, "TAPTR_DEFAULT_MODEL");
+  setenv("TAPTR_DEFAULT_MODEL", model_path().c_str(), 1);
+  Run d = run(c + " --out '" + out + "'", dir);
+  ck_assert_msg(d.status == 0, "default model run failed: %s", d.err.c_str());
+  ck_assert(taptr_test::exists(out));
+  std::remove(out.c_str());
+  unsetenv("TAPTR_DEFAULT_MODEL");
   expect_failure(m, out, dir, "--clip is required");
   expect_failure(m + " " + c + " --frobnicate", out, dir, "unknown option");
   expect_failure(m + " " + c + " --threads zero", out, dir, "--threads");

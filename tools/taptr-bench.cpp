@@ -15,7 +15,8 @@
 namespace {
 
 const char* kUsage =
-    "Usage: taptr-bench --model FILE|full|tiny-r18 [--size S|HxW] [--frames T] [--points N]\n"
+    "Usage: taptr-bench --model FILE|default|full|tiny-r18|small [--size S|HxW] [--input-size HxW|native|model]\n"
+    "                   [--frames T] [--points N]\n"
     "                   [--stream [--mode final|low-latency]] [--threads N] [--device cpu|cuda|cuda:N]\n"
     "                   [--seed N]\n"
     "\n"
@@ -26,6 +27,9 @@ const char* kUsage =
     "             backbone, input projection, encoder, query preparation and each window's decoder\n"
     "  --stream   the online tracker, frame by frame: frames/s, points/s, ms/frame per stage,\n"
     "             latency in frames, peak RSS after 100 frames and at the end\n"
+    "--size is the frame size; --input-size the model input frames are resized to: native =\n"
+    "the frame size, model = the model file's input_size (default: model for a model file or\n"
+    "default, native for a named config).\n"
     "Defaults: --size 256 --frames 24 --points 64, all cores. The last line is\n"
     "  fps=<x> points_per_s=<x> peak_rss_mb=<x>\n"
     "with points_per_s = points x frames / wall time (point positions produced per second).\n";
@@ -40,21 +44,22 @@ torch::Tensor synthetic_video(int64_t T, int64_t H, int64_t W, int64_t first = 0
   return v.clamp(0, 255).to(torch::kUInt8).contiguous();
 }
 
-int run_stream(taptr::TaptrModel model, const std::string& spec, int64_t H, int64_t W, int64_t T, int64_t N,
-               taptr::EmitMode mode, const torch::Device& dev, const std::string& device_name) {
+int run_stream(taptr::TaptrModel model, const std::string& spec, int64_t H, int64_t W, int64_t IH, int64_t IW,
+               int64_t T, int64_t N, taptr::EmitMode mode, const torch::Device& dev, const std::string& device_name) {
   using Clock = std::chrono::steady_clock;
   taptr::OnlineOptions opts;
   opts.mode = mode;
   opts.device = dev;
-  opts.input_height = H;
-  opts.input_width = W;
+  opts.input_height = IH;
+  opts.input_width = IW;
   const auto cfg = model->config();
   taptr::OnlineTracker tracker(model, opts);
   auto q = torch::rand({N, 2});
   for (int64_t n = 0; n < N; ++n)
     tracker.add_point(0, q[n][0].item<double>() * (W - 1), q[n][1].item<double>() * (H - 1), W, H);
-  std::printf("taptr-bench --stream: model %s (%s, hidden %d, %d/%d enc/dec layers), %lldx%lld, %lld frames, %lld points, %s mode, %d threads, %s\n",
+  std::printf("taptr-bench --stream: model %s (%s, hidden %d, %d/%d enc/dec layers), frames %lldx%lld, model input %lldx%lld, %lld frames, %lld points, %s mode, %d threads, %s\n",
               spec.c_str(), cfg.backbone.c_str(), cfg.hidden_dim, cfg.enc_layers, cfg.dec_layers, (long long)H, (long long)W,
+              (long long)IH, (long long)IW,
               (long long)T, (long long)N, mode == taptr::EmitMode::Final ? "final" : "low-latency", torch::get_num_threads(),
               device_name.c_str());
   std::fflush(stdout);
@@ -99,7 +104,7 @@ int run_stream(taptr::TaptrModel model, const std::string& spec, int64_t H, int6
 
 int main(int argc, char** argv) {
   try {
-    std::string model_spec, device = "cpu", size = "256";
+    std::string model_spec, device = "cpu", size = "256", input_size;
     int64_t T = 24, N = 64, threads = 0, seed = 0;
     bool stream = false;
     taptr::EmitMode mode = taptr::EmitMode::Final;
@@ -111,6 +116,7 @@ int main(int argc, char** argv) {
         return 0;
       } else if (f == "--model") model_spec = value();
       else if (f == "--size") size = value();
+      else if (f == "--input-size") input_size = value();
       else if (f == "--frames") T = taptr_cli::parse_int(f, value(), 1, 100000);
       else if (f == "--points") N = taptr_cli::parse_int(f, value(), 1, 100000);
       else if (f == "--threads") threads = taptr_cli::parse_int(f, value(), 1, 1024);
@@ -136,16 +142,30 @@ int main(int argc, char** argv) {
     model->to(dev);
     const auto& cfg = model->config();
 
+    bool named = false;
+    for (const auto& n : taptr::ModelConfig::names()) named = named || n == model_spec;
+    if (input_size.empty()) input_size = named ? "native" : "model";
+    int64_t IH = H, IW = W;
+    if (input_size == "model") {
+      IH = cfg.input_height;
+      IW = cfg.input_width;
+    } else if (input_size != "native") {
+      auto ix = input_size.find('x');
+      if (ix == std::string::npos) throw taptr::Error("--input-size expects HxW, native or model, got \"" + input_size + "\"");
+      IH = taptr_cli::parse_int("--input-size", input_size.substr(0, ix), 32, 4096);
+      IW = taptr_cli::parse_int("--input-size", input_size.substr(ix + 1), 32, 4096);
+    }
+
     torch::manual_seed(seed);
-    if (stream) return run_stream(model, model_spec, H, W, T, N, mode, dev, device);
+    if (stream) return run_stream(model, model_spec, H, W, IH, IW, T, N, mode, dev, device);
     auto video = synthetic_video(T, H, W);
     auto queries = torch::zeros({N, 3});
     queries.select(1, 1).uniform_(0, static_cast<double>(W - 1));
     queries.select(1, 2).uniform_(0, static_cast<double>(H - 1));
 
     taptr::ClipOptions opts;
-    opts.input_height = H;
-    opts.input_width = W;
+    opts.input_height = IH;
+    opts.input_width = IW;
     opts.device = dev;
     auto t0 = std::chrono::steady_clock::now();
     taptr::ClipTracks out = taptr::track_clip(model, video, queries, opts);

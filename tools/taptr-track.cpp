@@ -18,13 +18,14 @@
 namespace {
 
 const char* kUsage =
-    "Usage: taptr-track --model MODEL.safetensors --clip IN.safetensors --out OUT.safetensors\n"
+    "Usage: taptr-track [--model MODEL.safetensors|default] --clip IN.safetensors --out OUT.safetensors\n"
     "                   [--device cpu|cuda|cuda:N] [--threads N] [--input-size HxW|native]\n"
     "                   [--official-hw-swap] [--offline | --bidirectional]\n"
     "\n"
     "Tracks every query point of a TAP clip through the clip's video with a TAPTR model.\n"
     "\n"
-    "  --model FILE        model file (safetensors with taptr.config metadata)\n"
+    "  --model FILE        model file (safetensors with taptr.config metadata); 'default' or\n"
+    "                      omitted: the shipped default model (docs/training.md)\n"
     "  --clip FILE         TAP clip: video uint8 [T,H,W,3] RGB, queries float32 [N,3] rows (t, x, y)\n"
     "                      in pixels, pixel centres at integer coordinates\n"
     "  --out FILE          written atomically: tracks float32 [N,T,2] (x, y) pixels, visibility\n"
@@ -73,7 +74,7 @@ Args parse_args(int argc, char** argv) {
     else if (f == "--bidirectional") a.bidirectional = true;
     else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
   }
-  if (a.model.empty()) throw taptr::Error("--model is required (see --help)");
+  if (a.model.empty()) a.model = "default";
   if (a.clip.empty()) throw taptr::Error("--clip is required (see --help)");
   if (a.out.empty()) throw taptr::Error("--out is required (see --help)");
   if (a.offline && a.bidirectional) throw taptr::Error("--offline and --bidirectional cannot be combined");
@@ -103,6 +104,7 @@ int main(int argc, char** argv) {
     opts.device = taptr::parse_device(args.device);
     opts.offline.official_hw_swap = args.hw_swap;
 
+    if (args.model == "default") args.model = taptr::default_model_path();
     taptr::TaptrModel model = taptr::load_model_file(args.model);
     model->to(opts.device);
     taptr::TapClip clip = taptr::read_tap_clip(args.clip);

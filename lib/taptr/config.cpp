@@ -159,9 +159,22 @@ ModelConfig ModelConfig::named(const std::string& name) {
     c.input_height = c.input_width = 128;
     return c;
   }
-  throw Error("unknown model config \"" + name + "\" (known: full, tiny-r18)");
+  if (name == "small") {
+    // The shipped default model's architecture (docs/training.md): sized
+    // for >= 25 frames/s with 256 points on a 2-core CPU.
+    c.backbone = "resnet18";
+    c.backbone_base_width = 32;
+    c.hidden_dim = 64;
+    c.dim_feedforward = 256;
+    c.enc_layers = 1;
+    c.dec_layers = 3;
+    c.nheads = 4;
+    c.input_height = c.input_width = 128;
+    return c;
+  }
+  throw Error("unknown model config \"" + name + "\" (known: full, tiny-r18, small)");
 }
 
-std::vector<std::string> ModelConfig::names() { return {"full", "tiny-r18"}; }
+std::vector<std::string> ModelConfig::names() { return {"full", "tiny-r18", "small"}; }
 
 }  // namespace taptr

@@ -1,5 +1,7 @@
 #include "taptr/model_file.h"
 
+#include <cstdlib>
+
 #include <set>
 #include <sstream>
 
@@ -109,8 +111,24 @@ TaptrModel random_model(const ModelConfig& config, uint64_t seed) {
   return model;
 }
 
+std::string default_model_path() {
+  struct stat st;
+  if (const char* env = std::getenv("TAPTR_DEFAULT_MODEL"); env && *env) {
+    if (::stat(env, &st) != 0) throw Error(std::string("TAPTR_DEFAULT_MODEL=") + env + ": no such file");
+    return env;
+  }
+  const std::string file = TAPTR_DEFAULT_MODEL_NAME;
+  const std::string places[] = {std::string(TAPTR_INSTALLED_MODEL_DIR) + "/" + file,
+                                std::string(TAPTR_SOURCE_MODEL_DIR) + "/" + file};
+  for (const auto& p : places)
+    if (::stat(p.c_str(), &st) == 0) return p;
+  throw Error("the default model " + file + " is in neither " + places[0] + " nor " + places[1] +
+              " (set TAPTR_DEFAULT_MODEL or pass a model file)");
+}
+
 TaptrModel load_model_spec(const std::string& spec) {
   struct stat st;
+  if (spec == "default") return load_model_file(default_model_path());
   if (::stat(spec.c_str(), &st) == 0) return load_model_file(spec);
   for (const auto& n : ModelConfig::names())
     if (spec == n) return random_model(ModelConfig::named(n));

@@ -24,8 +24,14 @@ void save_model_file(const std::string& path, TaptrModel& model,
 // for benchmarks and tests.
 TaptrModel random_model(const ModelConfig& config, uint64_t seed = 0);
 
-// "default" or an existing file path, or a named config ("full", ...) with
-// random weights. Throws taptr::Error for anything else.
+// The shipped default model: $TAPTR_DEFAULT_MODEL if set, else the
+// installed copy (<datadir>/gst-taptr/models), else the copy in the source
+// tree this library was built from. Throws taptr::Error naming the places
+// looked at when none exists.
+std::string default_model_path();
+
+// "default" (default_model_path()), an existing file path, or a named config
+// ("full", ...) with random weights. Throws taptr::Error for anything else.
 TaptrModel load_model_spec(const std::string& spec);
 
 }  // namespace taptr

@@ -46,12 +46,20 @@ CostVolumeImpl::Prepared CostVolumeImpl::prepare(const std::vector<std::vector<t
   const double scale = 1.0 / std::sqrt(static_cast<double>(channels_));
   for (size_t l = 0; l < maps[0].size(); ++l) {
     const int64_t H = maps[0][l].size(1), W = maps[0][l].size(2);
-    auto volume = torch::empty({p.S, p.N, H * W}, queries.options());
-    for (int64_t s = 0; s < p.S; ++s) {  // [N, C] x [C, HW]: each query against its own frame
-      auto slice = volume[s];
-      torch::mm_out(slice, queries[s], maps[s][l].reshape({channels_, H * W}));
+    const bool grad = torch::GradMode::is_enabled() && (queries.requires_grad() || maps[0][l].requires_grad());
+    torch::Tensor volume;
+    if (grad) {  // training: the same products, differentiable
+      std::vector<torch::Tensor> frame_maps;
+      for (int64_t s = 0; s < p.S; ++s) frame_maps.push_back(maps[s][l].reshape({channels_, H * W}));
+      volume = torch::bmm(queries, torch::stack(frame_maps, 0)) * scale;
+    } else {
+      volume = torch::empty({p.S, p.N, H * W}, queries.options());
+      for (int64_t s = 0; s < p.S; ++s) {  // [N, C] x [C, HW]: each query against its own frame
+        auto slice = volume[s];
+        torch::mm_out(slice, queries[s], maps[s][l].reshape({channels_, H * W}));
+      }
+      volume.mul_(scale);
     }
-    volume.mul_(scale);
     p.volumes.push_back(volume.view({p.S * p.N, 1, H, W}));
   }
   return p;

@@ -1,0 +1,16 @@
+// The gst-taptr plugin: point tracking (TAPTR) and its overlay.
+#include <gst/gst.h>
+
+#include "gsttaptr.h"
+#include "gsttaptroverlay.h"
+
+static gboolean plugin_init(GstPlugin* plugin) {
+  gboolean ok = FALSE;
+  ok |= GST_ELEMENT_REGISTER(taptr, plugin);
+  ok |= GST_ELEMENT_REGISTER(taptroverlay, plugin);
+  return ok;
+}
+
+GST_PLUGIN_DEFINE(GST_VERSION_MAJOR, GST_VERSION_MINOR, taptr,
+                  "Track any point (TAPTR) and draw the tracked points", plugin_init, VERSION, GST_LICENSE,
+                  GST_PACKAGE_NAME, GST_PACKAGE_ORIGIN)

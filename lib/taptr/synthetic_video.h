@@ -1,0 +1,59 @@
+// Synthetic training and validation clips with exact ground truth, in the
+// manner of Kubric: a textured background plane under a smooth camera
+// motion (a per-frame homography) and 2-6 textured objects, each under its
+// own smooth affine motion and at its own depth, entering and leaving the
+// view and occluding each other; smooth lighting changes, some blur, noise.
+// Every layer is rendered by one grid_sample of its texture under the
+// inverse per-frame transform; the tracks are texture points mapped through
+// the forward transforms, so they are exact. See docs/synthetic-data.md.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <cstdint>
+#include <map>
+#include <string>
+
+#include "taptr/tap_clip.h"
+#include "taptr/texture_bank.h"
+
+namespace taptr {
+
+struct SyntheticVideoOptions {
+  int64_t frames = 24, height = 256, width = 256;
+  int64_t points = 256;              // tracked points per clip
+  double late_start_fraction = 0.25; // fraction of points whose query frame is > 0
+  int64_t min_objects = 2, max_objects = 6;
+  double motion_scale = 1.0;         // scales all camera/object speeds
+  const TextureBank* textures = nullptr;  // nullptr = procedural textures only
+  double texture_bank_fraction = 0.5;     // with a bank: share of layers textured from it
+  double object_point_fraction = 0.4;     // share of points placed on objects (when one is visible)
+  bool photometric = true;                // lighting changes, blur, noise (off: exact texture colours)
+};
+
+struct SyntheticVideo {
+  torch::Tensor video;     // uint8 [T, H, W, 3] RGB
+  torch::Tensor queries;   // float32 [N, 3] (t, x, y) pixels, pixel centres at integers; the point is visible at its query frame
+  torch::Tensor tracks;    // float32 [N, T, 2] (x, y) pixels, defined for every frame (also when occluded / outside the view)
+  torch::Tensor occluded;  // bool [N, T]: true when hidden behind a nearer surface or outside the frame
+  torch::Tensor point_layer;    // int64 [N]: surface of each point, 0 = background, k = k-th object from the back
+  torch::Tensor visible_layer;  // uint8 [T, H, W]: nearest layer covering each pixel by more than half
+  std::map<std::string, std::string> metadata;  // "synthetic.*": seed, sizes, object count, textures
+};
+
+// Throws taptr::Error naming the option when one is out of range.
+void validate_synthetic_options(const SyntheticVideoOptions& options);
+
+// Deterministic: the same options and seed give the same clip.
+SyntheticVideo generate_synthetic_video(const SyntheticVideoOptions& options, uint64_t seed);
+
+// Seed of clip `index` of a set generated from `base_seed` (well mixed, so
+// neighbouring clips are unrelated).
+uint64_t synthetic_clip_seed(uint64_t base_seed, uint64_t index);
+
+// A TAP clip as taptr-eval reads it: video, queries, and extra "gt.tracks"
+// float32 [N,T,2], "gt.occluded" uint8 [N,T] (1 = occluded); the metadata
+// is carried along.
+TapClip to_tap_clip(const SyntheticVideo& v);
+
+}  // namespace taptr

@@ -1,0 +1,34 @@
+// The official training criterion (PointTrackingCriterion with
+// multi_layer_full_seq): on the full-sequence buffers after the last window,
+// L1 on the point locations of every decoder layer and a sigmoid focal loss
+// on the 3 visibility logits of the last layer, over the (frame, point)
+// entries the model updates (frames after the query frame).
+#pragma once
+
+#include <torch/torch.h>
+
+#include "taptr/training/unrolled_tracker.h"
+
+namespace taptr {
+
+struct TrackingLossWeights {
+  double location = 5.0;    // bbox_loss_coef, each layer
+  double visibility = 1.0;  // cls_loss_coef, last layer only
+  double focal_alpha = 0.25, focal_gamma = 2.0;
+};
+
+struct TrackingLoss {
+  torch::Tensor total;       // scalar, what is minimised
+  torch::Tensor location;    // sum over layers of the weighted L1 (detached)
+  torch::Tensor visibility;  // weighted focal loss (detached)
+};
+
+// gt_tracks [N, T, 2] normalised (x, y); gt_occluded bool [N, T];
+// query_frames long [N].
+TrackingLoss tracking_loss(const UnrolledOutput& out, const torch::Tensor& gt_tracks, const torch::Tensor& gt_occluded,
+                           const torch::Tensor& query_frames, const TrackingLossWeights& weights = {});
+
+// Sigmoid focal loss per element (RetinaNet form), same shape as logits.
+torch::Tensor sigmoid_focal_loss(const torch::Tensor& logits, const torch::Tensor& targets, double alpha, double gamma);
+
+}  // namespace taptr

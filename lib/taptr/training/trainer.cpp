@@ -1,0 +1,280 @@
+#include "taptr/training/trainer.h"
+
+#include <ATen/CPUGeneratorImpl.h>
+
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <set>
+#include <sstream>
+
+#include <sys/stat.h>
+
+#include "taptr/error.h"
+#include "taptr/frame_preprocessing.h"
+#include "taptr/model_file.h"
+#include "taptr/online_tracker.h"
+#include "taptr/tapvid_metrics.h"
+#include "taptr/training/model_init.h"
+#include "taptr/training/tracking_loss.h"
+#include "taptr/training/unrolled_tracker.h"
+
+namespace taptr {
+
+namespace {
+
+bool file_exists(const std::string& p) {
+  struct stat st;
+  return ::stat(p.c_str(), &st) == 0;
+}
+
+void make_directory(const std::string& dir) {
+  if (file_exists(dir)) return;
+  if (::mkdir(dir.c_str(), 0755) != 0) throw Error("cannot create the checkpoint directory " + dir);
+}
+
+// Seeds of the random streams of one step: independent of how the run got
+// to that step (straight or resumed).
+uint64_t stream_seed(uint64_t seed, int64_t step, int64_t clip, uint64_t stream) {
+  uint64_t h = seed * 0x9E3779B97F4A7C15ull + static_cast<uint64_t>(step) * 0xBF58476D1CE4E5B9ull +
+               static_cast<uint64_t>(clip) * 0x94D049BB133111EBull + stream;
+  h ^= h >> 31;
+  h *= 0xD6E8FEB86659FD93ull;
+  h ^= h >> 32;
+  return h & 0x7FFFFFFFFFFFull;
+}
+
+constexpr uint64_t kValidationSeed = 900000;
+
+// Parameters and buffers, in module order, each tensor once (the aliased
+// heads appear under two names).
+std::vector<torch::Tensor> state_tensors(TaptrModel& m) {
+  std::vector<torch::Tensor> out;
+  std::set<const void*> seen;
+  auto add = [&](const torch::Tensor& t) {
+    if (seen.insert(t.unsafeGetTensorImpl()).second) out.push_back(t);
+  };
+  for (auto& p : m->named_parameters(true)) add(p.value());
+  for (auto& b : m->named_buffers(true)) add(b.value());
+  return out;
+}
+
+std::string read_text(const std::string& path) {
+  std::ifstream f(path);
+  if (!f) throw Error("cannot read " + path);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+void write_text_atomic(const std::string& path, const std::string& text) {
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream f(tmp);
+    f << text;
+    if (!f) throw Error("cannot write " + tmp);
+  }
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) throw Error("cannot rename " + tmp + " to " + path);
+}
+
+}  // namespace
+
+Json TrainOptions::to_json() const {
+  Json j = Json::object();
+  j["config"] = config.to_json();
+  j["steps"] = steps;
+  j["accumulate"] = accumulate;
+  j["lr"] = lr;
+  j["backbone_lr"] = backbone_lr;
+  j["weight_decay"] = weight_decay;
+  j["clip_norm"] = clip_norm;
+  j["ema_decay"] = ema_decay;
+  Json drops = Json::array();
+  for (auto s : lr_drop_steps) drops.push_back(s);
+  j["lr_drop_steps"] = drops;
+  j["frames"] = frames;
+  j["points"] = points;
+  j["seed"] = static_cast<int64_t>(seed);
+  j["validate_every"] = validate_every;
+  j["val_clips"] = val_clips;
+  j["checkpoint_every"] = checkpoint_every;
+  j["texture_bank"] = texture_bank;
+  return j;
+}
+
+TrainOptions TrainOptions::from_json(const Json& j) {
+  TrainOptions o;
+  o.config = ModelConfig::from_json(j.at("config"), "trainer.json");
+  o.steps = j.at("steps").as_int();
+  o.accumulate = j.at("accumulate").as_int();
+  o.lr = j.at("lr").as_number();
+  o.backbone_lr = j.at("backbone_lr").as_number();
+  o.weight_decay = j.at("weight_decay").as_number();
+  o.clip_norm = j.at("clip_norm").as_number();
+  o.ema_decay = j.at("ema_decay").as_number();
+  for (const auto& s : j.at("lr_drop_steps").as_array()) o.lr_drop_steps.push_back(s.as_int());
+  o.frames = j.at("frames").as_int();
+  o.points = j.at("points").as_int();
+  o.seed = static_cast<uint64_t>(j.at("seed").as_int());
+  o.validate_every = j.at("validate_every").as_int();
+  o.val_clips = j.at("val_clips").as_int();
+  o.checkpoint_every = j.at("checkpoint_every").as_int();
+  o.texture_bank = j.at("texture_bank").as_string();
+  return o;
+}
+
+Trainer::Trainer(const TrainOptions& options, const std::string& directory, torch::Device device)
+    : options_(options), dir_(directory), device_(device) {
+  const std::string state_path = dir_ + "/trainer.json";
+  if (file_exists(state_path)) {
+    Json state = Json::parse(read_text(state_path));
+    options_ = TrainOptions::from_json(state.at("options"));
+    options_.steps = options.steps;
+    step_ = state.at("step").as_int();
+    model_ = load_model_file(dir_ + "/model.safetensors");
+    ema_ = load_model_file(dir_ + "/ema.safetensors");
+    resumed_ = true;
+  } else {
+    options_.config.validate("training config");
+    if (options_.frames < options_.config.sliding_window_size)
+      throw Error("training clips need at least " + std::to_string(options_.config.sliding_window_size) + " frames");
+    if (options_.points < 1 || options_.accumulate < 1 || options_.steps < 0)
+      throw Error("points and accumulate must be >= 1, steps >= 0");
+    model_ = TaptrModel(options_.config);
+    initialize_for_training(model_, options_.seed);
+    ema_ = TaptrModel(options_.config);
+    torch::NoGradGuard no_grad;
+    auto src = state_tensors(model_), dst = state_tensors(ema_);
+    for (size_t i = 0; i < src.size(); ++i) dst[i].copy_(src[i]);
+  }
+  model_->to(device_);
+  ema_->to(device_);
+  model_->train();
+  ema_->eval();
+  build_optimizer();
+  if (resumed_) torch::load(*optimizer_, dir_ + "/optimizer.pt");
+  if (!options_.texture_bank.empty()) textures_ = std::make_unique<TextureBank>(load_texture_bank(options_.texture_bank));
+  for (int64_t i = 0; i < options_.val_clips; ++i) {
+    SyntheticVideoOptions vo;
+    vo.frames = 24;
+    vo.height = vo.width = 256;
+    vo.points = 64;
+    vo.textures = textures_.get();
+    validation_.push_back(generate_synthetic_video(vo, kValidationSeed + static_cast<uint64_t>(i)));
+  }
+}
+
+Trainer::~Trainer() = default;
+
+void Trainer::build_optimizer() {
+  std::vector<torch::Tensor> body, backbone;
+  trainable_.clear();
+  for (auto& t : trainable_tensors(model_)) {
+    t.tensor.requires_grad_(true);
+    (t.backbone ? backbone : body).push_back(t.tensor);
+    trainable_.push_back(t.tensor);
+  }
+  std::vector<torch::optim::OptimizerParamGroup> groups;
+  groups.emplace_back(body, std::make_unique<torch::optim::AdamWOptions>(
+                                torch::optim::AdamWOptions(options_.lr).weight_decay(options_.weight_decay)));
+  groups.emplace_back(backbone, std::make_unique<torch::optim::AdamWOptions>(
+                                    torch::optim::AdamWOptions(options_.backbone_lr).weight_decay(options_.weight_decay)));
+  optimizer_ = std::make_unique<torch::optim::AdamW>(groups, torch::optim::AdamWOptions(options_.lr));
+}
+
+double Trainer::current_lr_scale() const {
+  double scale = 1;
+  for (auto s : options_.lr_drop_steps)
+    if (step_ >= s) scale *= 0.1;
+  return scale;
+}
+
+void Trainer::update_ema() {
+  torch::NoGradGuard no_grad;
+  auto src = state_tensors(model_), dst = state_tensors(ema_);
+  const double d = options_.ema_decay;
+  for (size_t i = 0; i < src.size(); ++i) dst[i].mul_(d).add_(src[i].detach(), 1 - d);
+}
+
+StepStats Trainer::train_step() {
+  auto t0 = std::chrono::steady_clock::now();
+  const double scale = current_lr_scale();
+  auto& groups = optimizer_->param_groups();
+  static_cast<torch::optim::AdamWOptions&>(groups[0].options()).lr(options_.lr * scale);
+  static_cast<torch::optim::AdamWOptions&>(groups[1].options()).lr(options_.backbone_lr * scale);
+
+  StepStats stats;
+  optimizer_->zero_grad();
+  const int64_t H = options_.config.input_height, W = options_.config.input_width;
+  for (int64_t c = 0; c < options_.accumulate; ++c) {
+    SyntheticVideoOptions vo;
+    vo.frames = options_.frames;
+    vo.height = H;
+    vo.width = W;
+    vo.points = options_.points;
+    vo.textures = textures_.get();
+    SyntheticVideo clip = generate_synthetic_video(vo, stream_seed(options_.seed, step_, c, 1));
+    auto gen = at::make_generator<at::CPUGeneratorImpl>(stream_seed(options_.seed, step_, c, 2));
+    augment_training_clip(clip, options_.augmentation, gen);
+    // Dropout draws from the global generator.
+    torch::manual_seed(stream_seed(options_.seed, step_, c, 3));
+
+    auto frames = prepare_frames(clip.video.to(device_), H, W);
+    auto norm = torch::tensor({1.0f / static_cast<float>(W - 1), 1.0f / static_cast<float>(H - 1)}).to(device_);
+    auto q = clip.queries.to(device_, torch::kFloat32).clone();
+    auto queries = torch::cat({q.narrow(1, 0, 1), q.narrow(1, 1, 2) * norm}, 1);
+    auto gt = clip.tracks.to(device_, torch::kFloat32) * norm;
+    auto occluded = clip.occluded.to(device_, torch::kBool);
+    auto qframes = q.select(1, 0).round().to(torch::kLong);
+
+    auto out = run_unrolled_windows(model_, frames, queries, true);
+    auto loss = tracking_loss(out, gt, occluded, qframes);
+    (loss.total / static_cast<double>(options_.accumulate)).backward();
+    stats.loss += loss.total.item<double>() / options_.accumulate;
+    stats.location += loss.location.item<double>() / options_.accumulate;
+    stats.visibility += loss.visibility.item<double>() / options_.accumulate;
+  }
+  if (!std::isfinite(stats.loss)) throw Error("training diverged: loss is " + std::to_string(stats.loss) +
+                                              " at step " + std::to_string(step_));
+  torch::nn::utils::clip_grad_norm_(trainable_, options_.clip_norm);
+  optimizer_->step();
+  update_ema();
+  ++step_;
+  stats.step = step_;
+  stats.lr = options_.lr * scale;
+  stats.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return stats;
+}
+
+Trainer::Validation Trainer::validate() {
+  std::vector<TapVidMetrics> per_clip;
+  for (const auto& v : validation_) {
+    ClipOptions co;
+    co.device = device_;
+    auto tracks = track_clip_online(ema_, v.video, v.queries, co);
+    per_clip.push_back(compute_tapvid_metrics(v.queries.select(1, 0), v.occluded, v.tracks, tracks.occluded,
+                                              tracks.tracks, EvalMode::First));
+  }
+  auto m = mean_tapvid_metrics(per_clip);
+  return {100 * m.average_jaccard, 100 * m.average_pts_within_thresh, 100 * m.occlusion_accuracy};
+}
+
+void Trainer::save_checkpoint() {
+  make_directory(dir_);
+  std::map<std::string, std::string> meta = {{"taptr.training_step", std::to_string(step_)}};
+  save_model_file(dir_ + "/model.safetensors", model_, meta);
+  save_model_file(dir_ + "/ema.safetensors", ema_, meta);
+  torch::save(*optimizer_, dir_ + "/optimizer.pt.tmp");
+  if (std::rename((dir_ + "/optimizer.pt.tmp").c_str(), (dir_ + "/optimizer.pt").c_str()) != 0)
+    throw Error("cannot write " + dir_ + "/optimizer.pt");
+  Json state = Json::object();
+  state["options"] = options_.to_json();
+  state["step"] = step_;
+  write_text_atomic(dir_ + "/trainer.json", state.dump());
+}
+
+void Trainer::export_model(const std::string& path) {
+  save_model_file(path, ema_, {{"taptr.training_step", std::to_string(step_)}});
+}
+
+}  // namespace taptr

@@ -1,0 +1,100 @@
+// Training a TAPTR model on synthetic clips: the official procedure
+// (reference §10) on one device. One optimizer step accumulates the
+// gradients of `accumulate` clips; AdamW with the backbone at its own rate,
+// gradient-norm clipping, a step schedule, and an EMA of every weight
+// (the EMA weights are the model that is shipped and validated).
+//
+// Checkpoints (a directory): model.safetensors, ema.safetensors,
+// optimizer.pt, trainer.json (options and step). Every random number of a
+// step is drawn from generators seeded by (seed, step), so a run resumed
+// from a checkpoint takes the same steps as one that never stopped.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "taptr/config.h"
+#include "taptr/json.h"
+#include "taptr/model/taptr_model.h"
+#include "taptr/synthetic_video.h"
+#include "taptr/training/training_augmentation.h"
+
+namespace taptr {
+
+struct TrainOptions {
+  ModelConfig config;                 // architecture of a new run (input size included)
+  int64_t steps = 10000;              // optimizer steps in all
+  int64_t accumulate = 2;             // clips per optimizer step
+  double lr = 2e-4;                   // everything but the backbone
+  double backbone_lr = 1e-4;          // the backbone (trained from scratch here)
+  double weight_decay = 1e-4;
+  double clip_norm = 0.1;             // max gradient norm
+  double ema_decay = 0.999;
+  std::vector<int64_t> lr_drop_steps; // the rates are multiplied by 0.1 at each
+  int64_t frames = 24;                // training clip length
+  int64_t points = 128;               // points per training clip
+  uint64_t seed = 0;
+  int64_t validate_every = 500;       // steps; 0 = never
+  int64_t val_clips = 6;              // fixed validation clips (256x256, 24 frames, 64 points)
+  int64_t checkpoint_every = 100;     // steps
+  std::string texture_bank;           // optional real-photo textures
+  AugmentationOptions augmentation;
+
+  Json to_json() const;
+  static TrainOptions from_json(const Json& j);
+};
+
+struct StepStats {
+  int64_t step = 0;  // steps done after this one
+  double loss = 0, location = 0, visibility = 0;  // means over the step's clips
+  double lr = 0;
+  double seconds = 0;  // wall time of the step
+};
+
+class Trainer {
+ public:
+  // A new run in an empty (or absent) directory, or resumes the checkpoint
+  // found there (its options win, except `steps`, which may be extended).
+  Trainer(const TrainOptions& options, const std::string& directory, torch::Device device = torch::kCPU);
+  ~Trainer();
+
+  bool resumed() const { return resumed_; }
+  int64_t step() const { return step_; }
+  const TrainOptions& options() const { return options_; }
+
+  StepStats train_step();
+  // Mean 'first'-mode AJ / delta_avg / OA (x100) of the EMA model on the
+  // fixed validation clips.
+  struct Validation {
+    double aj = 0, davg = 0, oa = 0;
+  };
+  Validation validate();
+  void save_checkpoint();
+  // Writes the EMA weights as a model file.
+  void export_model(const std::string& path);
+
+  TaptrModel& model() { return model_; }
+  TaptrModel& ema_model() { return ema_; }
+
+ private:
+  void build_optimizer();
+  void update_ema();
+  double current_lr_scale() const;
+
+  TrainOptions options_;
+  std::string dir_;
+  torch::Device device_;
+  bool resumed_ = false;
+  int64_t step_ = 0;
+  TaptrModel model_{nullptr}, ema_{nullptr};
+  std::vector<torch::Tensor> trainable_;
+  std::vector<bool> trainable_backbone_;
+  std::unique_ptr<torch::optim::AdamW> optimizer_;
+  std::unique_ptr<TextureBank> textures_;
+  std::vector<SyntheticVideo> validation_;
+};
+
+}  // namespace taptr

@@ -1,0 +1,27 @@
+// The sliding-window recurrence of the official training: every window of
+// the clip is decoded in order and gradients flow through the trajectory
+// buffers from window to window. Unlike track_offline(), nothing is written
+// in place, so autograd can see every step.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <vector>
+
+#include "taptr/model/taptr_model.h"
+
+namespace taptr {
+
+struct UnrolledOutput {
+  // Full-sequence buffers after the last window, per decoder layer:
+  // location logits [T, N, 4] (E_l) and visibility logits [T, N, 3] (V_l).
+  std::vector<torch::Tensor> loc_logits, vis_logits;
+};
+
+// frames: normalised [T, 3, H, W] (prepare_frames), T >= window size.
+// queries: [N, 3] (t, x, y) with x, y normalised to [0, 1] (pixel / (size - 1)).
+// `training` turns on the dropout of the between-window content delta.
+UnrolledOutput run_unrolled_windows(TaptrModel& model, const torch::Tensor& frames, const torch::Tensor& queries,
+                                    bool training);
+
+}  // namespace taptr

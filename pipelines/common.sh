@@ -1,0 +1,81 @@
+# shellcheck shell=bash
+# Settings shared by the pipeline scripts (sourced by them; bash).
+#
+#   MODEL         taptr model: a .safetensors file or "default" (default: default)
+#   DEVICE        cpu, cuda, cuda:N or auto (default: auto)
+#   THREADS       CPU threads, 0 = all cores (default: 0)
+#   INPUT_SIZE    model input size in pixels, 0 = the model's own (default: 0)
+#   LATENCY_MODE  final or low-latency (default: per script)
+#   POINTS        points "x,y;x,y;..." or "t:x,y;..." (pixels of the first frame)
+#   GRID          N: track an N x N grid (default: per script, when POINTS and QUERY_FILE are unset)
+#   GRID_REGION   "x,y,w,h": the rectangle the grid covers (default: the whole frame)
+#   QUERY_FILE    CSV of "t,x,y" points
+#   TRACKS        also write the tracks to this CSV file
+#   TAPTR_EXTRA   more taptr properties, e.g. "visibility-threshold=0.6"
+#   OVERLAY_EXTRA more taptroverlay properties, e.g. "trail-length=30"
+#   GST_LAUNCH    the launcher (default: gst-launch-1.0)
+
+: "${GST_LAUNCH:=gst-launch-1.0}"
+: "${MODEL:=default}"
+: "${DEVICE:=auto}"
+: "${THREADS:=0}"
+: "${INPUT_SIZE:=0}"
+: "${POINTS:=}"
+: "${GRID_REGION:=}"
+: "${QUERY_FILE:=}"
+: "${TRACKS:=}"
+: "${TAPTR_EXTRA:=}"
+: "${OVERLAY_EXTRA:=}"
+
+die() {
+  echo "$(basename "$0"): $*" >&2
+  exit 1
+}
+
+# A sample video to run on when no input is given.
+default_input() {
+  local f
+  for f in /usr/share/doc/opencv-doc/examples/data/vtest.avi /usr/share/opencv4/samples/data/vtest.avi; do
+    if [ -r "$f" ]; then
+      echo "$f"
+      return
+    fi
+  done
+  die "no input file given (and no sample video found); usage: $USAGE"
+}
+
+# TAPTR=(taptr prop=value ...) from the settings; $1 = the default grid size
+# when no points are given.
+taptr_element() {
+  local grid=${GRID:-}
+  if [ -z "$grid" ] && [ -z "$POINTS" ] && [ -z "$QUERY_FILE" ]; then
+    grid=$1
+  fi
+  TAPTR=(taptr "model=$MODEL" "device=$DEVICE" "threads=$THREADS" "input-size=$INPUT_SIZE"
+         "latency-mode=${LATENCY_MODE:-final}")
+  [ -n "$POINTS" ] && TAPTR+=("points=$POINTS")
+  [ -n "$grid" ] && TAPTR+=("grid-size=$grid")
+  [ -n "$GRID_REGION" ] && TAPTR+=("grid-region=$GRID_REGION")
+  [ -n "$QUERY_FILE" ] && TAPTR+=("query-file=$QUERY_FILE")
+  [ -n "$TRACKS" ] && TAPTR+=("tracks-location=$TRACKS")
+  # shellcheck disable=SC2206  # extra properties are words on purpose
+  TAPTR+=($TAPTR_EXTRA)
+  return 0
+}
+
+# The file name without directory and extension.
+stem() {
+  local b
+  b=$(basename "$1")
+  echo "${b%.*}"
+}
+
+# Runs the launcher (in place of the shell with RUN_EXEC=1), its output on
+# stderr: stdout is for the lines saying what was written.
+run() {
+  echo "+ $GST_LAUNCH $*" >&2
+  if [ -n "${RUN_EXEC:-}" ]; then
+    exec "$GST_LAUNCH" "$@" >&2
+  fi
+  "$GST_LAUNCH" "$@" >&2
+}

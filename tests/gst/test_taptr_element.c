@@ -1,0 +1,1029 @@
+/* Tests of the taptr element: buffers, metadata, latency, events, point
+ * edits, properties, errors, state changes. The model is the small
+ * random-weight reference model: these tests check the plumbing, not the
+ * accuracy. */
+#include <gst/check/gstcheck.h>
+#include <gst/check/gstharness.h>
+#include <gst/video/video.h>
+#include <glib/gstdio.h>
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "gsttaptrmeta.h"
+
+#define FRAME_NS ((GstClockTime) 33333333) /* 30 fps, as gst_util_uint64_scale_int computes it */
+#define PTS_OFFSET ((GstClockTime) 1000)
+#define CAPS_64 "video/x-raw,format=RGB,width=64,height=64,framerate=30/1"
+
+static gchar *model_path;
+static gchar *scratch_dir;
+
+static void
+setup_paths (void)
+{
+  const gchar *data = g_getenv ("TAPTR_TEST_DATA");
+  const gchar *scratch = g_getenv ("TAPTR_TEST_SCRATCH");
+  model_path = g_build_filename (data ? data : "tests/data", "official-v1",
+      "tiny-r18.weights.safetensors", NULL);
+  scratch_dir = g_build_filename (scratch ? scratch : "/tmp", "element", NULL);
+  g_mkdir_with_parents (scratch_dir, 0755);
+  /* Load the plugin (and LibTorch) once, before the tests fork. */
+  {
+    GstElement *e = gst_element_factory_make ("taptr", NULL);
+    if (e)
+      gst_object_unref (e);
+  }
+}
+
+/* A taptr element with the test model and the given properties. */
+static GstElement *
+make_taptr (const gchar * first_property, ...)
+{
+  GstElement *e = gst_element_factory_make ("taptr", NULL);
+  va_list args;
+
+  fail_unless (e != NULL, "no taptr element (GST_PLUGIN_PATH?)");
+  g_object_set (e, "model", model_path, "device", "cpu", "input-size", 64, "threads", 1, NULL);
+  if (first_property) {
+    va_start (args, first_property);
+    g_object_set_valist (G_OBJECT (e), first_property, args);
+    va_end (args);
+  }
+  return e;
+}
+
+/* The element in a harness (PLAYING), optionally with a bus to read its
+ * messages. */
+static GstHarness *
+harness_for (GstElement * e, GstBus ** bus)
+{
+  GstHarness *h;
+
+  if (bus) {
+    *bus = gst_bus_new ();
+    gst_element_set_bus (e, *bus);
+  }
+  h = gst_harness_new_with_element (e, "sink", "src");
+  gst_object_unref (e);
+  gst_harness_set_src_caps_str (h, CAPS_64);
+  return h;
+}
+
+/* Queued messages hold the element, which holds the bus: drop them first. */
+static void
+teardown_with_bus (GstHarness * h, GstBus * bus)
+{
+  gst_bus_set_flushing (bus, TRUE);
+  gst_harness_teardown (h);
+  gst_object_unref (bus);
+}
+
+static void
+fill_frame (GstBuffer * buf, guint i)
+{
+  GstMapInfo map;
+  gsize k;
+
+  fail_unless (gst_buffer_map (buf, &map, GST_MAP_WRITE));
+  for (k = 0; k < map.size; k++)
+    map.data[k] = (guint8) ((k * 7 + i * 31) & 0xff);
+  gst_buffer_unmap (buf, &map);
+}
+
+static GstClockTime
+pts_of (guint i)
+{
+  return PTS_OFFSET + i * FRAME_NS;
+}
+
+/* Frame i: a data pattern of its own, PTS, DTS, duration and some flags. */
+static GstBuffer *
+make_frame_sized (guint i, gsize size)
+{
+  GstBuffer *buf = gst_buffer_new_allocate (NULL, size, NULL);
+
+  fill_frame (buf, i);
+  GST_BUFFER_PTS (buf) = pts_of (i);
+  GST_BUFFER_DTS (buf) = pts_of (i) - 500;
+  GST_BUFFER_DURATION (buf) = FRAME_NS;
+  if (i == 0)
+    GST_BUFFER_FLAG_SET (buf, GST_BUFFER_FLAG_DISCONT);
+  if (i % 2)
+    GST_BUFFER_FLAG_SET (buf, GST_BUFFER_FLAG_DELTA_UNIT);
+  if (i % 3 == 0)
+    GST_BUFFER_FLAG_SET (buf, GST_BUFFER_FLAG_MARKER);
+  return buf;
+}
+
+static GstBuffer *
+make_frame (guint i)
+{
+  return make_frame_sized (i, 64 * 64 * 3);
+}
+
+static GstBufferFlags
+flags_of (guint i)
+{
+  guint f = 0;
+  if (i == 0)
+    f |= GST_BUFFER_FLAG_DISCONT;
+  if (i % 2)
+    f |= GST_BUFFER_FLAG_DELTA_UNIT;
+  if (i % 3 == 0)
+    f |= GST_BUFFER_FLAG_MARKER;
+  return (GstBufferFlags) f;
+}
+
+static void
+push_frames (GstHarness * h, guint first, guint count)
+{
+  guint i;
+  for (i = first; i < first + count; i++)
+    fail_unless_equals_int (gst_harness_push (h, make_frame (i)), GST_FLOW_OK);
+}
+
+static gboolean
+data_matches (GstBuffer * buf, guint i)
+{
+  GstBuffer *expected = gst_buffer_new_allocate (NULL, gst_buffer_get_size (buf), NULL);
+  GstMapInfo map;
+  gboolean same;
+
+  fill_frame (expected, i);
+  gst_buffer_map (expected, &map, GST_MAP_READ);
+  same = gst_buffer_memcmp (buf, 0, map.data, map.size) == 0;
+  gst_buffer_unmap (expected, &map);
+  gst_buffer_unref (expected);
+  return same;
+}
+
+/* Pulls one buffer and checks it is input frame i, unmodified, with a meta
+ * of n_points points for a width x height frame. */
+static GstBuffer *
+pull_checked (GstHarness * h, guint i, guint64 frame_index, guint n_points, guint width, guint height)
+{
+  GstBuffer *buf = gst_harness_pull (h);
+  GstTaptrPointsMeta *meta;
+
+  fail_unless (buf != NULL);
+  fail_unless_equals_uint64 (GST_BUFFER_PTS (buf), pts_of (i));
+  fail_unless_equals_uint64 (GST_BUFFER_DTS (buf), pts_of (i) - 500);
+  fail_unless_equals_uint64 (GST_BUFFER_DURATION (buf), FRAME_NS);
+  fail_unless_equals_int (GST_BUFFER_FLAGS (buf) & (GST_BUFFER_FLAG_DISCONT | GST_BUFFER_FLAG_DELTA_UNIT |
+          GST_BUFFER_FLAG_MARKER), flags_of (i));
+  fail_unless (data_matches (buf, i), "data of frame %u changed", i);
+  meta = gst_buffer_get_taptr_points_meta (buf);
+  fail_unless (meta != NULL, "frame %u has no points meta", i);
+  fail_unless_equals_uint64 (meta->frame_index, frame_index);
+  fail_unless_equals_int (meta->width, width);
+  fail_unless_equals_int (meta->height, height);
+  fail_unless_equals_int (gst_taptr_points_meta_get_n_points (meta), n_points);
+  return buf;
+}
+
+static void
+pull_all_checked (GstHarness * h, guint count, guint n_points)
+{
+  guint i;
+  for (i = 0; i < count; i++)
+    gst_buffer_unref (pull_checked (h, i, i, n_points, 64, 64));
+}
+
+static gboolean
+point_of (GstBuffer * buf, guint id, GstTaptrPoint * p)
+{
+  GstTaptrPointsMeta *meta = gst_buffer_get_taptr_points_meta (buf);
+  return meta && gst_taptr_points_meta_find_point (meta, id, p);
+}
+
+/* Records the order of buffers and events leaving the element. */
+static GstPadProbeReturn
+record_probe (GstPad * pad, GstPadProbeInfo * info, gpointer user_data)
+{
+  GString *log = user_data;
+  if (info->type & GST_PAD_PROBE_TYPE_BUFFER) {
+    g_string_append (log, "B");
+  } else if (info->type & GST_PAD_PROBE_TYPE_EVENT_DOWNSTREAM) {
+    GstEvent *ev = GST_PAD_PROBE_INFO_EVENT (info);
+    switch (GST_EVENT_TYPE (ev)) {
+      case GST_EVENT_STREAM_START:
+      case GST_EVENT_SEGMENT:
+        break;
+      default:
+        g_string_append_printf (log, "[%s]", GST_EVENT_TYPE_NAME (ev));
+    }
+  }
+  return GST_PAD_PROBE_OK;
+}
+
+static GString *
+record_output (GstHarness * h)
+{
+  GString *log = g_string_new ("");
+  GstPad *src = gst_element_get_static_pad (h->element, "src");
+  gst_pad_add_probe (src, GST_PAD_PROBE_TYPE_BUFFER | GST_PAD_PROBE_TYPE_EVENT_DOWNSTREAM, record_probe, log, NULL);
+  gst_object_unref (src);
+  return log;
+}
+
+/* ------------------------------------------------------------------------ */
+
+GST_START_TEST (test_buffers_preserved)
+{
+  GstHarness *h = harness_for (make_taptr ("points", "10,10;32,32;50,20", NULL), NULL);
+
+  push_frames (h, 0, 13);
+  fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+  fail_unless_equals_int (gst_harness_buffers_received (h), 13);
+  pull_all_checked (h, 13, 3);
+  gst_harness_teardown (h);
+}
+GST_END_TEST;
+
+GST_START_TEST (test_first_output_final)
+{
+  GstHarness *h = harness_for (make_taptr ("points", "20,20", NULL), NULL);
+  gint window, stride, latency;
+
+  g_object_get (h->element, "window-size", &window, "stride", &stride, "latency-frames", &latency, NULL);
+  fail_unless_equals_int (window, 8);
+  fail_unless_equals_int (stride, 4);
+  fail_unless_equals_int (latency, 7);
+  push_frames (h, 0, 7);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 0);
+  push_frames (h, 7, 1);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 4);
+  push_frames (h, 8, 3);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 4);
+  push_frames (h, 11, 1);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 8);
+  pull_all_checked (h, 8, 1);
+  gst_harness_teardown (h);
+}
+GST_END_TEST;
+
+GST_START_TEST (test_first_output_low_latency)
+{
+  GstHarness *h = harness_for (make_taptr ("points", "20,20", "latency-mode", 1, NULL), NULL);
+  gint latency;
+
+  g_object_get (h->element, "latency-frames", &latency, NULL);
+  fail_unless_equals_int (latency, 3);
+  push_frames (h, 0, 3);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 0);
+  push_frames (h, 3, 1);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 4);
+  push_frames (h, 4, 3);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 4);
+  push_frames (h, 7, 1);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 8);
+  pull_all_checked (h, 8, 1);
+  gst_harness_teardown (h);
+}
+GST_END_TEST;
+
+static GstMessage *
+pop_message (GstBus * bus, GstMessageType type)
+{
+  return gst_bus_pop_filtered (bus, type);
+}
+
+GST_START_TEST (test_latency_query)
+{
+  GstBus *bus;
+  GstHarness *h = harness_for (make_taptr ("points", "20,20", NULL), &bus);
+  GstClockTime before, after;
+  GstMessage *msg;
+  GstQuery *q;
+  gboolean live;
+  GstClockTime min, max;
+
+  gst_harness_set_upstream_latency (h, 10 * GST_MSECOND);
+  /* Nothing processed yet: upstream + 7 frames. */
+  before = gst_harness_query_latency (h);
+  fail_unless_equals_uint64 (before, 10 * GST_MSECOND + 7 * FRAME_NS);
+  while ((msg = pop_message (bus, GST_MESSAGE_LATENCY)))
+    gst_message_unref (msg);
+
+  push_frames (h, 0, 8);
+  /* A window was decoded: its processing time is announced and added. */
+  msg = pop_message (bus, GST_MESSAGE_LATENCY);
+  fail_unless (msg != NULL, "no LATENCY message after the first window");
+  gst_message_unref (msg);
+  after = gst_harness_query_latency (h);
+  fail_unless (after > before, "processing time not in the latency");
+
+  /* Live stays live; an unbounded upstream maximum stays unbounded. */
+  q = gst_query_new_latency ();
+  fail_unless (gst_pad_peer_query (h->sinkpad, q));
+  gst_query_parse_latency (q, &live, &min, &max);
+  fail_unless (live);
+  fail_unless_equals_uint64 (min, after);
+  fail_unless (max == GST_CLOCK_TIME_NONE);
+  gst_query_unref (q);
+
+  teardown_with_bus (h, bus);
+}
+GST_END_TEST;
+
+GST_START_TEST (test_latency_query_low_latency)
+{
+  GstHarness *h = harness_for (make_taptr ("points", "20,20", "latency-mode", 1, NULL), NULL);
+
+  gst_harness_set_upstream_latency (h, 0);
+  fail_unless_equals_uint64 (gst_harness_query_latency (h), 3 * FRAME_NS);
+  gst_harness_teardown (h);
+}
+GST_END_TEST;
+
+static const guint eos_counts[] = { 0, 1, 5, 8, 13 };
+
+GST_START_TEST (test_eos_drains)
+{
+  const guint n = eos_counts[__i__];
+  GstHarness *h = harness_for (make_taptr ("points", "10,10;40,30", NULL), NULL);
+  GString *log = record_output (h);
+  GString *expected = g_string_new ("");
+  guint i;
+
+  push_frames (h, 0, n);
+  fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+  fail_unless_equals_int (gst_harness_buffers_received (h), n);
+  pull_all_checked (h, n, 2);
+  /* EOS leaves after every buffer. */
+  for (i = 0; i < n; i++)
+    g_string_append (expected, "B");
+  g_string_append (expected, "[eos]");
+  fail_unless (g_str_has_suffix (log->str, expected->str), "output order %s, expected ...%s", log->str, expected->str);
+  g_string_free (expected, TRUE);
+  g_string_free (log, TRUE);
+  gst_harness_teardown (h);
+}
+GST_END_TEST;
+
+GST_START_TEST (test_serialized_events_in_order)
+{
+  GstHarness *h = harness_for (make_taptr ("points", "20,20", NULL), NULL);
+  GString *log = record_output (h);
+  GstTagList *tags = gst_tag_list_new (GST_TAG_TITLE, "x", NULL);
+
+  push_frames (h, 0, 3);
+  fail_unless (gst_harness_push_event (h, gst_event_new_custom (GST_EVENT_CUSTOM_DOWNSTREAM,
+              gst_structure_new_empty ("test-marker"))));
+  push_frames (h, 3, 2);
+  fail_unless (gst_harness_push_event (h, gst_event_new_tag (tags)));
+  push_frames (h, 5, 5);
+  fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+  fail_unless (g_str_has_suffix (log->str, "BBB[custom-downstream]BB[tag]BBBBB[eos]"), "output order %s", log->str);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 10);
+  pull_all_checked (h, 10, 1);
+  g_string_free (log, TRUE);
+  gst_harness_teardown (h);
+}
+GST_END_TEST;
+
+GST_START_TEST (test_flush_mid_window)
+{
+  GstHarness *h = harness_for (make_taptr ("points", "20,20", NULL), NULL);
+  GstSegment segment;
+  guint i;
+
+  push_frames (h, 100, 5);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 0);
+  fail_unless (gst_harness_push_event (h, gst_event_new_flush_start ()));
+  fail_unless (gst_harness_push_event (h, gst_event_new_flush_stop (TRUE)));
+  gst_segment_init (&segment, GST_FORMAT_TIME);
+  fail_unless (gst_harness_push_event (h, gst_event_new_segment (&segment)));
+  /* The held frames are gone; tracking starts again at frame 0. */
+  push_frames (h, 0, 8);
+  fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+  fail_unless_equals_int (gst_harness_buffers_received (h), 8);
+  for (i = 0; i < 8; i++) {
+    GstBuffer *b = pull_checked (h, i, i, 1, 64, 64);
+    GstTaptrPoint p;
+    fail_unless (point_of (b, 0, &p));
+    if (i == 0) {               /* the query frame: the query position itself */
+      fail_unless_equals_int (p.status, GST_TAPTR_POINT_STATUS_TRACKING);
+      fail_unless (fabs (p.x - 20) < 1e-3 && fabs (p.y - 20) < 1e-3, "(%f, %f)", p.x, p.y);
+    }
+    gst_buffer_unref (b);
+  }
+  gst_harness_teardown (h);
+}
+GST_END_TEST;
+
+GST_START_TEST (test_caps_change_mid_window)
+{
+  GstHarness *h = harness_for (make_taptr ("points", "60,3;20,40", NULL), NULL);
+  GString *log = record_output (h);
+  GstTaptrPoint last[2];
+  guint i;
+
+  push_frames (h, 0, 5);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 0);
+  /* New geometry: the held frames are decoded and leave before the caps. */
+  gst_harness_set_src_caps_str (h, "video/x-raw,format=RGB,width=96,height=48,framerate=30/1");
+  fail_unless_equals_int (gst_harness_buffers_received (h), 5);
+  for (i = 5; i < 10; i++)
+    fail_unless_equals_int (gst_harness_push (h, make_frame_sized (i, 96 * 48 * 3)), GST_FLOW_OK);
+  fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+  fail_unless (g_str_has_suffix (log->str, "BBBBB[caps]BBBBB[eos]"), "output order %s", log->str);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 10);
+  for (i = 0; i < 10; i++) {
+    const gboolean old = i < 5;
+    GstBuffer *b = pull_checked (h, i, i, 2, old ? 64 : 96, old ? 64 : 48);
+    guint id;
+    for (id = 0; id < 2; id++) {
+      GstTaptrPoint p;
+      fail_unless (point_of (b, id, &p));
+      fail_unless (p.x >= 0 && p.x <= (old ? 63 : 95) && p.y >= 0 && p.y <= (old ? 63 : 47));
+      if (i == 0 && id == 0)
+        fail_unless (fabs (p.x - 60) < 1e-3 && fabs (p.y - 3) < 1e-3, "(%f, %f)", p.x, p.y);
+      if (i == 5) {
+        /* Tracking goes on from the last position, mapped to the new size. */
+        fail_unless_equals_int (p.status, GST_TAPTR_POINT_STATUS_TRACKING);
+        fail_unless (fabs (p.x - last[id].x / 63 * 95) < 1e-2, "x %f after %f", p.x, last[id].x);
+        fail_unless (fabs (p.y - last[id].y / 63 * 47) < 1e-2, "y %f after %f", p.y, last[id].y);
+      }
+      if (i == 4)
+        last[id] = p;
+    }
+    gst_buffer_unref (b);
+  }
+  g_string_free (log, TRUE);
+  gst_harness_teardown (h);
+}
+GST_END_TEST;
+
+GST_START_TEST (test_formats)
+{
+  static const gchar *formats[] = { "RGB", "BGR", "RGBx", "BGRx", "RGBA", "BGRA", "I420", "NV12" };
+  GstHarness *h = harness_for (make_taptr ("points", "30,30", NULL), NULL);
+  guint f, i = 0;
+
+  for (f = 0; f < G_N_ELEMENTS (formats); f++) {
+    gchar *caps = g_strdup_printf ("video/x-raw,format=%s,width=64,height=48,framerate=30/1", formats[f]);
+    GstCaps *c = gst_caps_from_string (caps);
+    GstVideoInfo info;
+    guint k;
+    gst_harness_set_src_caps_str (h, caps);
+    fail_unless (gst_video_info_from_caps (&info, c));
+    gst_caps_unref (c);
+    for (k = 0; k < 2; k++, i++)
+      fail_unless_equals_int (gst_harness_push (h, make_frame_sized (i, GST_VIDEO_INFO_SIZE (&info))), GST_FLOW_OK);
+    g_free (caps);
+  }
+  fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+  fail_unless_equals_int (gst_harness_buffers_received (h), 2 * G_N_ELEMENTS (formats));
+  for (i = 0; i < 2 * G_N_ELEMENTS (formats); i++)
+    gst_buffer_unref (pull_checked (h, i, i, 1, 64, 48));
+  gst_harness_teardown (h);
+}
+GST_END_TEST;
+
+GST_START_TEST (test_no_points_passthrough)
+{
+  GstHarness *h = harness_for (make_taptr (NULL), NULL);
+  guint i;
+
+  for (i = 0; i < 3; i++) {
+    GstBuffer *in = make_frame (i);
+    GstBuffer *out;
+    fail_unless_equals_int (gst_harness_push (h, gst_buffer_ref (in)), GST_FLOW_OK);
+    /* Out at once, the very same buffer, no meta. */
+    fail_unless_equals_int (gst_harness_buffers_received (h), i + 1);
+    out = gst_harness_pull (h);
+    fail_unless (out == in);
+    fail_unless (gst_buffer_get_taptr_points_meta (out) == NULL);
+    gst_buffer_unref (out);
+    gst_buffer_unref (in);
+  }
+  gst_harness_teardown (h);
+}
+GST_END_TEST;
+
+static void
+expect_point (GstBuffer * b, guint id, gdouble x, gdouble y, GstTaptrPointStatus status)
+{
+  GstTaptrPoint p;
+  fail_unless (point_of (b, id, &p), "no point %u", id);
+  fail_unless_equals_int (p.status, status);
+  if (x >= 0)
+    fail_unless (fabs (p.x - x) < 1e-3 && fabs (p.y - y) < 1e-3, "point %u at (%f, %f), expected (%f, %f)", id, p.x,
+        p.y, x, y);
+}
+
+GST_START_TEST (test_point_selection)
+{
+  gchar *qfile = g_build_filename (scratch_dir, "queries.csv", NULL);
+  GstHarness *h;
+  GstBuffer *b;
+  guint i;
+  const gdouble c3[3] = { -0.5 + 64.0 / 6, -0.5 + 64.0 / 2, -0.5 + 64.0 * 5 / 6 };
+
+  fail_unless (g_file_set_contents (qfile, "t,x,y\n# a comment\n0,5,6\n3,40,41\n", -1, NULL));
+  /* ids: listed points (0, 1), grid (2..10), query file (11, 12). */
+  h = harness_for (make_taptr ("points", "1,2; 2:60,61", "grid-size", 3, "query-file", qfile, NULL), NULL);
+  push_frames (h, 0, 5);
+  fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+  b = pull_checked (h, 0, 0, 13, 64, 64);
+  expect_point (b, 0, 1, 2, GST_TAPTR_POINT_STATUS_TRACKING);
+  expect_point (b, 1, 60, 61, GST_TAPTR_POINT_STATUS_NOT_STARTED);
+  for (i = 0; i < 9; i++)
+    expect_point (b, 2 + i, c3[i % 3], c3[i / 3], GST_TAPTR_POINT_STATUS_TRACKING);
+  expect_point (b, 11, 5, 6, GST_TAPTR_POINT_STATUS_TRACKING);
+  expect_point (b, 12, 40, 41, GST_TAPTR_POINT_STATUS_NOT_STARTED);
+  gst_buffer_unref (b);
+  for (i = 1; i < 5; i++) {
+    b = pull_checked (h, i, i, 13, 64, 64);
+    if (i == 2)
+      expect_point (b, 1, 60, 61, GST_TAPTR_POINT_STATUS_TRACKING);
+    if (i == 3)
+      expect_point (b, 12, 40, 41, GST_TAPTR_POINT_STATUS_TRACKING);
+    gst_buffer_unref (b);
+  }
+  gst_harness_teardown (h);
+
+  /* A grid over a region. */
+  h = harness_for (make_taptr ("grid-size", 2, "grid-region", "16,16,32,32", NULL), NULL);
+  push_frames (h, 0, 1);
+  fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+  b = pull_checked (h, 0, 0, 4, 64, 64);
+  expect_point (b, 0, 23.5, 23.5, GST_TAPTR_POINT_STATUS_TRACKING);
+  expect_point (b, 3, 39.5, 39.5, GST_TAPTR_POINT_STATUS_TRACKING);
+  gst_buffer_unref (b);
+  gst_harness_teardown (h);
+  g_free (qfile);
+}
+GST_END_TEST;
+
+GST_START_TEST (test_point_outside_frame)
+{
+  GstBus *bus;
+  GstHarness *h = harness_for (make_taptr ("points", "100,10;5,5", NULL), &bus);
+  GstMessage *msg;
+  GstBuffer *b;
+  GError *err = NULL;
+
+  push_frames (h, 0, 1);
+  fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+  msg = pop_message (bus, GST_MESSAGE_WARNING);
+  fail_unless (msg != NULL, "no warning for a point outside the frame");
+  gst_message_parse_warning (msg, &err, NULL);
+  fail_unless (strstr (err->message, "outside") != NULL, "%s", err->message);
+  g_error_free (err);
+  gst_message_unref (msg);
+  b = pull_checked (h, 0, 0, 1, 64, 64);
+  expect_point (b, 1, 5, 5, GST_TAPTR_POINT_STATUS_TRACKING);
+  gst_buffer_unref (b);
+  teardown_with_bus (h, bus);
+}
+GST_END_TEST;
+
+static gboolean
+has_point (GstBuffer * b, guint id)
+{
+  GstTaptrPoint p;
+  return point_of (b, id, &p);
+}
+
+GST_START_TEST (test_edit_points_playing)
+{
+  GstHarness *h = harness_for (make_taptr ("points", "10,10", NULL), NULL);
+  GstBuffer *b;
+  gint id;
+  gboolean ok;
+  guint i;
+
+  push_frames (h, 0, 8);        /* frames 0..3 out */
+  pull_all_checked (h, 4, 1);
+
+  /* Queried on the next frame (8); in the frames output after the next window. */
+  g_signal_emit_by_name (h->element, "add-point", 20.0, 21.0, &id);
+  fail_unless_equals_int (id, 1);
+  push_frames (h, 8, 4);        /* frames 4..7 out */
+  fail_unless_equals_int (gst_harness_buffers_received (h), 8);
+  for (i = 4; i < 8; i++) {
+    b = pull_checked (h, i, i, 2, 64, 64);
+    expect_point (b, 1, 20, 21, GST_TAPTR_POINT_STATUS_NOT_STARTED);
+    gst_buffer_unref (b);
+  }
+
+  g_signal_emit_by_name (h->element, "remove-point", 0, &ok);
+  fail_unless (ok);
+  g_signal_emit_by_name (h->element, "remove-point", 0, &ok);
+  fail_if (ok, "removed twice");
+  g_signal_emit_by_name (h->element, "remove-point", 999, &ok);
+  fail_if (ok, "unknown id removed");
+  g_signal_emit_by_name (h->element, "add-point", -1.0, 5.0, &id);
+  fail_unless_equals_int (id, -1);
+  g_signal_emit_by_name (h->element, "add-point", 64.0, 5.0, &id);
+  fail_unless_equals_int (id, -1);
+  push_frames (h, 12, 4);       /* frames 8..11 out, without point 0 */
+  for (i = 8; i < 12; i++) {
+    b = pull_checked (h, i, i, 1, 64, 64);
+    fail_if (has_point (b, 0));
+    expect_point (b, 1, i == 8 ? 20 : -1, 21, GST_TAPTR_POINT_STATUS_TRACKING);
+    gst_buffer_unref (b);
+  }
+
+  /* No points left: the held frames leave at once, then passthrough. */
+  g_signal_emit_by_name (h->element, "clear-points");
+  push_frames (h, 16, 2);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 18);
+  for (i = 12; i < 16; i++)
+    gst_buffer_unref (pull_checked (h, i, i, 0, 64, 64));
+  for (i = 16; i < 18; i++) {
+    b = gst_harness_pull (h);
+    fail_unless_equals_uint64 (GST_BUFFER_PTS (b), pts_of (i));
+    fail_unless (gst_buffer_get_taptr_points_meta (b) == NULL);
+    gst_buffer_unref (b);
+  }
+
+  /* A new point starts a new session on the next frame. */
+  g_signal_emit_by_name (h->element, "add-point", 30.0, 31.0, &id);
+  fail_unless_equals_int (id, 2);
+  push_frames (h, 18, 8);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 22);
+  for (i = 18; i < 22; i++) {
+    b = pull_checked (h, i, i, 1, 64, 64);
+    expect_point (b, 2, i == 18 ? 30 : -1, 31, GST_TAPTR_POINT_STATUS_TRACKING);
+    gst_buffer_unref (b);
+  }
+  gst_harness_teardown (h);
+}
+GST_END_TEST;
+
+typedef struct
+{
+  GstElement *element;
+  volatile gint stop;
+  gint edits;
+} EditThread;
+
+static gpointer
+edit_thread (gpointer data)
+{
+  EditThread *t = data;
+  while (!g_atomic_int_get (&t->stop)) {
+    gint id;
+    gboolean ok;
+    g_signal_emit_by_name (t->element, "add-point", 12.0, 13.0, &id);
+    fail_unless (id >= 0);
+    g_signal_emit_by_name (t->element, "remove-point", (guint) id, &ok);
+    fail_unless (ok);
+    if (t->edits < 3)           /* a few that stay */
+      g_signal_emit_by_name (t->element, "add-point", 40.0, 41.0, &id);
+    t->edits++;
+    g_usleep (5000);
+  }
+  return NULL;
+}
+
+GST_START_TEST (test_edit_points_from_another_thread)
+{
+  GstHarness *h = harness_for (make_taptr ("points", "10,10", NULL), NULL);
+  EditThread t = { h->element, 0, 0 };
+  GThread *thread = g_thread_new ("edits", edit_thread, &t);
+  guint i;
+
+  push_frames (h, 0, 16);
+  g_atomic_int_set (&t.stop, 1);
+  g_thread_join (thread);
+  fail_unless (t.edits > 0);
+  fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+  fail_unless_equals_int (gst_harness_buffers_received (h), 16);
+  for (i = 0; i < 16; i++) {
+    GstBuffer *b = gst_harness_pull (h);
+    fail_unless_equals_uint64 (GST_BUFFER_PTS (b), pts_of (i));
+    fail_unless (has_point (b, 0));
+    gst_buffer_unref (b);
+  }
+  gst_harness_teardown (h);
+}
+GST_END_TEST;
+
+static gchar *
+read_text (const gchar * path)
+{
+  gchar *text = NULL;
+  fail_unless (g_file_get_contents (path, &text, NULL, NULL), "cannot read %s", path);
+  return text;
+}
+
+static guint
+count_lines (const gchar * text)
+{
+  guint n = 0;
+  for (; *text; text++)
+    n += *text == '\n';
+  return n;
+}
+
+GST_START_TEST (test_tracks_csv)
+{
+  gchar *path = g_build_filename (scratch_dir, "tracks.csv", NULL);
+  GstHarness *h = harness_for (make_taptr ("points", "10,10;6:30,30", "tracks-location", path, NULL), NULL);
+  gchar *text, **lines;
+  guint i, rows = 0;
+
+  push_frames (h, 0, 8);
+  /* Written and flushed as soon as the first window is decoded. */
+  text = read_text (path);
+  fail_unless (g_str_has_prefix (text, "frame,pts_ns,id,x,y,visible,visibility\n"), "%s", text);
+  fail_unless_equals_int (count_lines (text), 1 + 4);
+  g_free (text);
+
+  push_frames (h, 8, 5);
+  fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+  text = read_text (path);
+  /* Point 0 on frames 0..12, point 1 from its query frame 6 on. */
+  fail_unless_equals_int (count_lines (text), 1 + 13 + 7);
+  lines = g_strsplit (text, "\n", -1);
+  for (i = 1; lines[i] && *lines[i]; i++, rows++) {
+    gchar **f = g_strsplit (lines[i], ",", -1);
+    guint64 frame;
+    gdouble vis;
+    fail_unless_equals_int (g_strv_length (f), 7);
+    frame = g_ascii_strtoull (f[0], NULL, 10);
+    fail_unless_equals_uint64 (g_ascii_strtoull (f[1], NULL, 10), pts_of (frame));
+    fail_unless (strcmp (f[2], "0") == 0 || (strcmp (f[2], "1") == 0 && frame >= 6), "%s", lines[i]);
+    vis = g_ascii_strtod (f[6], NULL);
+    fail_unless (vis >= 0 && vis <= 1);
+    fail_unless_equals_int (atoi (f[5]), vis > 0.5);
+    g_strfreev (f);
+  }
+  fail_unless_equals_int (rows, 20);
+  g_strfreev (lines);
+  g_free (text);
+  gst_harness_teardown (h);
+  g_free (path);
+}
+GST_END_TEST;
+
+GST_START_TEST (test_post_messages)
+{
+  GstBus *bus;
+  GstHarness *h = harness_for (make_taptr ("points", "10,10;20,30", "post-messages", TRUE, NULL), &bus);
+  GstMessage *msg;
+  guint n = 0;
+
+  push_frames (h, 0, 6);
+  fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+  while ((msg = pop_message (bus, GST_MESSAGE_ELEMENT))) {
+    const GstStructure *s = gst_message_get_structure (msg);
+    if (gst_structure_has_name (s, "taptr-points")) {
+      guint64 frame, ts;
+      const GValue *points;
+      GstBuffer *b = gst_harness_pull (h);
+      GstTaptrPointsMeta *meta = gst_buffer_get_taptr_points_meta (b);
+      guint k;
+      fail_unless (gst_structure_get_uint64 (s, "frame", &frame));
+      fail_unless_equals_uint64 (frame, n);
+      fail_unless (gst_structure_get_uint64 (s, "timestamp", &ts));
+      fail_unless_equals_uint64 (ts, pts_of (n));
+      points = gst_structure_get_value (s, "points");
+      fail_unless (GST_VALUE_HOLDS_ARRAY (points));
+      fail_unless_equals_int (gst_value_array_get_size (points), 2);
+      for (k = 0; k < 2; k++) {
+        const GstStructure *p = gst_value_get_structure (gst_value_array_get_value (points, k));
+        GstTaptrPoint mp;
+        guint id;
+        gdouble x, y;
+        fail_unless (gst_structure_get_uint (p, "id", &id));
+        fail_unless (gst_structure_get_double (p, "x", &x));
+        fail_unless (gst_structure_get_double (p, "y", &y));
+        fail_unless (gst_taptr_points_meta_get_point (meta, k, &mp));
+        fail_unless_equals_int (id, mp.id);
+        fail_unless (fabs (x - mp.x) < 1e-4 && fabs (y - mp.y) < 1e-4);
+        fail_unless (g_strcmp0 (gst_structure_get_string (p, "status"), "tracking") == 0);
+      }
+      gst_buffer_unref (b);
+      n++;
+    }
+    gst_message_unref (msg);
+  }
+  fail_unless_equals_int (n, 6);
+  teardown_with_bus (h, bus);
+}
+GST_END_TEST;
+
+GST_START_TEST (test_allocation_query)
+{
+  GstHarness *h = harness_for (make_taptr ("points", "10,10", NULL), NULL);
+  GstCaps *caps = gst_caps_from_string (CAPS_64);
+  GstQuery *q = gst_query_new_allocation (caps, TRUE);
+  guint size, min, max;
+
+  /* Upstream is asked for enough buffers to cover a held window. */
+  fail_unless (gst_pad_peer_query (h->srcpad, q));
+  fail_unless (gst_query_get_n_allocation_pools (q) >= 1);
+  gst_query_parse_nth_allocation_pool (q, 0, NULL, &size, &min, &max);
+  fail_unless (min >= 8, "min buffers %u", min);
+  gst_query_unref (q);
+  gst_caps_unref (caps);
+  gst_harness_teardown (h);
+}
+GST_END_TEST;
+
+GST_START_TEST (test_invalid_properties)
+{
+  GstElement *e = make_taptr ("points", "5,5", "grid-region", "1,2,3,4", NULL);
+  gchar *s;
+  gdouble threshold;
+  guint grid;
+  gint threads, mode;
+
+  ASSERT_WARNING (g_object_set (e, "device", "gpu", NULL));
+  ASSERT_WARNING (g_object_set (e, "device", "cuda:x", NULL));
+  g_object_get (e, "device", &s, NULL);
+  fail_unless_equals_string (s, "cpu");
+  g_free (s);
+
+  ASSERT_WARNING (g_object_set (e, "points", "1,2,3", NULL));
+  ASSERT_WARNING (g_object_set (e, "points", "abc", NULL));
+  ASSERT_WARNING (g_object_set (e, "points", "-1,4", NULL));
+  ASSERT_WARNING (g_object_set (e, "points", "x:1,4", NULL));
+  g_object_get (e, "points", &s, NULL);
+  fail_unless_equals_string (s, "5,5");
+  g_free (s);
+
+  ASSERT_WARNING (g_object_set (e, "grid-region", "1,2,3", NULL));
+  ASSERT_WARNING (g_object_set (e, "grid-region", "0,0,0,5", NULL));
+  g_object_get (e, "grid-region", &s, NULL);
+  fail_unless_equals_string (s, "1,2,3,4");
+  g_free (s);
+
+  ASSERT_WARNING (g_object_set (e, "model", "", NULL));
+  g_object_get (e, "model", &s, NULL);
+  fail_unless_equals_string (s, model_path);
+  g_free (s);
+
+  ASSERT_WARNING (g_object_set (e, "visibility-threshold", 1.5, NULL));
+  ASSERT_WARNING (g_object_set (e, "grid-size", 46, NULL));
+  ASSERT_WARNING (g_object_set (e, "threads", -1, NULL));
+  gst_util_set_object_arg (G_OBJECT (e), "latency-mode", "fastest");
+  g_object_get (e, "visibility-threshold", &threshold, "grid-size", &grid, "threads", &threads, "latency-mode", &mode,
+      NULL);
+  fail_unless (threshold == 0.5);
+  fail_unless_equals_int (grid, 0);
+  fail_unless_equals_int (threads, 1);
+  fail_unless_equals_int (mode, 0);
+
+  /* Valid values are taken. */
+  g_object_set (e, "points", "1:2.5,3; 4,5;", "grid-region", "", "device", "cuda:1", NULL);
+  gst_util_set_object_arg (G_OBJECT (e), "latency-mode", "low-latency");
+  g_object_get (e, "points", &s, "latency-mode", &mode, NULL);
+  fail_unless_equals_string (s, "1:2.5,3; 4,5;");
+  fail_unless_equals_int (mode, 1);
+  g_free (s);
+  gst_object_unref (e);
+}
+GST_END_TEST;
+
+/* A pipeline with a taptr whose start must fail; the error names the cause. */
+static void
+expect_start_error (GstElement * taptr, const gchar * expected)
+{
+  GstElement *pipeline = gst_pipeline_new (NULL);
+  GstElement *src = gst_element_factory_make ("videotestsrc", NULL);
+  GstElement *sink = gst_element_factory_make ("fakesink", NULL);
+  GstBus *bus = gst_element_get_bus (pipeline);
+  GstMessage *msg;
+  GError *err = NULL;
+  gchar *debug = NULL;
+
+  g_object_set (src, "num-buffers", 3, NULL);
+  gst_bin_add_many (GST_BIN (pipeline), src, taptr, sink, NULL);
+  fail_unless (gst_element_link_many (src, taptr, sink, NULL));
+  /* A model that does not load must not fail NULL to READY. */
+  fail_unless_equals_int (gst_element_set_state (pipeline, GST_STATE_READY), GST_STATE_CHANGE_SUCCESS);
+  fail_unless_equals_int (gst_element_set_state (pipeline, GST_STATE_PLAYING), GST_STATE_CHANGE_FAILURE);
+  msg = gst_bus_pop_filtered (bus, GST_MESSAGE_ERROR);
+  fail_unless (msg != NULL, "no error message");
+  fail_unless (GST_MESSAGE_SRC (msg) == GST_OBJECT (taptr));
+  gst_message_parse_error (msg, &err, &debug);
+  fail_unless (strstr (err->message, expected) != NULL, "error \"%s\" does not name \"%s\"", err->message, expected);
+  g_error_free (err);
+  g_free (debug);
+  gst_message_unref (msg);
+  fail_unless_equals_int (gst_element_set_state (pipeline, GST_STATE_NULL), GST_STATE_CHANGE_SUCCESS);
+  gst_object_unref (bus);
+  gst_object_unref (pipeline);
+}
+
+GST_START_TEST (test_model_errors)
+{
+  gchar *corrupt = g_build_filename (scratch_dir, "corrupt.safetensors", NULL);
+  gchar *truncated = g_build_filename (scratch_dir, "truncated.safetensors", NULL);
+  gchar *data = NULL;
+  gsize len = 0;
+
+  expect_start_error (make_taptr ("model", "/nonexistent/model.safetensors", "points", "1,1", NULL),
+      "/nonexistent/model.safetensors");
+
+  fail_unless (g_file_set_contents (corrupt, "this is not a model", -1, NULL));
+  expect_start_error (make_taptr ("model", corrupt, "points", "1,1", NULL), "Cannot load the model");
+
+  fail_unless (g_file_get_contents (model_path, &data, &len, NULL));
+  fail_unless (g_file_set_contents (truncated, data, len / 2, NULL));
+  expect_start_error (make_taptr ("model", truncated, "points", "1,1", NULL), truncated);
+  g_free (data);
+
+  /* The default model, when it is not where it should be. */
+  g_setenv ("TAPTR_DEFAULT_MODEL", "/nonexistent/default.safetensors", TRUE);
+  expect_start_error (make_taptr ("model", "default", NULL), "TAPTR_DEFAULT_MODEL");
+  g_unsetenv ("TAPTR_DEFAULT_MODEL");
+
+  expect_start_error (make_taptr ("device", "cuda:99", NULL), "cuda:99");
+  expect_start_error (make_taptr ("query-file", "/nonexistent/queries.csv", NULL), "/nonexistent/queries.csv");
+  expect_start_error (make_taptr ("tracks-location", "/nonexistent/dir/tracks.csv", NULL), "/nonexistent/dir/tracks.csv");
+  g_free (corrupt);
+  g_free (truncated);
+}
+GST_END_TEST;
+
+GST_START_TEST (test_state_cycling)
+{
+  GstElement *pipeline = gst_parse_launch ("videotestsrc pattern=ball num-buffers=12 ! "
+      "video/x-raw,format=I420,width=64,height=64,framerate=30/1 ! taptr name=t device=cpu input-size=64 threads=1 points=20,20 ! "
+      "fakesink sync=false", NULL);
+  GstElement *t = gst_bin_get_by_name (GST_BIN (pipeline), "t");
+  GstBus *bus = gst_element_get_bus (pipeline);
+  guint i;
+
+  g_object_set (t, "model", model_path, NULL);
+  for (i = 0; i < 20; i++) {
+    GstStateChangeReturn ret = gst_element_set_state (pipeline, GST_STATE_PLAYING);
+    fail_if (ret == GST_STATE_CHANGE_FAILURE, "cycle %u", i);
+    if (i % 2 == 0) {           /* every other cycle: wait for the preroll (8 frames in) */
+      ret = gst_element_get_state (pipeline, NULL, NULL, 120 * GST_SECOND);
+      fail_unless_equals_int (ret, GST_STATE_CHANGE_SUCCESS);
+    }
+    fail_unless_equals_int (gst_element_set_state (pipeline, GST_STATE_NULL), GST_STATE_CHANGE_SUCCESS);
+    fail_if (gst_bus_have_pending (bus) && gst_bus_pop_filtered (bus, GST_MESSAGE_ERROR) != NULL, "error in cycle %u",
+        i);
+  }
+  gst_object_unref (t);
+  gst_object_unref (bus);
+  gst_object_unref (pipeline);
+}
+GST_END_TEST;
+
+GST_START_TEST (test_pipeline_to_eos)
+{
+  GstElement *pipeline = gst_parse_launch ("videotestsrc pattern=ball num-buffers=10 ! "
+      "video/x-raw,format=NV12,width=64,height=64,framerate=30/1 ! taptr name=t device=cpu input-size=64 threads=1 grid-size=2 ! "
+      "fakesink name=sink sync=false signal-handoffs=true", NULL);
+  GstElement *t = gst_bin_get_by_name (GST_BIN (pipeline), "t");
+  GstBus *bus = gst_element_get_bus (pipeline);
+  GstMessage *msg;
+
+  g_object_set (t, "model", model_path, NULL);
+  fail_unless (gst_element_set_state (pipeline, GST_STATE_PLAYING) != GST_STATE_CHANGE_FAILURE);
+  msg = gst_bus_timed_pop_filtered (bus, 120 * GST_SECOND, GST_MESSAGE_EOS | GST_MESSAGE_ERROR);
+  fail_unless (msg != NULL && GST_MESSAGE_TYPE (msg) == GST_MESSAGE_EOS);
+  gst_message_unref (msg);
+  fail_unless_equals_int (gst_element_set_state (pipeline, GST_STATE_NULL), GST_STATE_CHANGE_SUCCESS);
+  gst_object_unref (t);
+  gst_object_unref (bus);
+  gst_object_unref (pipeline);
+}
+GST_END_TEST;
+
+static Suite *
+taptr_element_suite (void)
+{
+  Suite *s = suite_create ("taptr-element");
+  TCase *tc = tcase_create ("general");
+
+  setup_paths ();
+  suite_add_tcase (s, tc);
+  tcase_set_timeout (tc, 600);
+  tcase_add_test (tc, test_buffers_preserved);
+  tcase_add_test (tc, test_first_output_final);
+  tcase_add_test (tc, test_first_output_low_latency);
+  tcase_add_test (tc, test_latency_query);
+  tcase_add_test (tc, test_latency_query_low_latency);
+  tcase_add_loop_test (tc, test_eos_drains, 0, G_N_ELEMENTS (eos_counts));
+  tcase_add_test (tc, test_serialized_events_in_order);
+  tcase_add_test (tc, test_flush_mid_window);
+  tcase_add_test (tc, test_caps_change_mid_window);
+  tcase_add_test (tc, test_formats);
+  tcase_add_test (tc, test_no_points_passthrough);
+  tcase_add_test (tc, test_point_selection);
+  tcase_add_test (tc, test_point_outside_frame);
+  tcase_add_test (tc, test_edit_points_playing);
+  tcase_add_test (tc, test_edit_points_from_another_thread);
+  tcase_add_test (tc, test_tracks_csv);
+  tcase_add_test (tc, test_post_messages);
+  tcase_add_test (tc, test_allocation_query);
+  tcase_add_test (tc, test_invalid_properties);
+  tcase_add_test (tc, test_model_errors);
+  tcase_add_test (tc, test_state_cycling);
+  tcase_add_test (tc, test_pipeline_to_eos);
+  return s;
+}
+
+GST_CHECK_MAIN (taptr_element);

@@ -1,0 +1,210 @@
+// Training: the loss of a fixed clip goes down, every trained tensor gets a
+// gradient, and a resumed run takes exactly the steps of an uninterrupted one.
+
+#include <cmath>
+#include <set>
+#include <string>
+
+#include "taptr/frame_preprocessing.h"
+#include "taptr/model_file.h"
+#include "taptr/offline_tracker.h"
+#include "taptr/synthetic_video.h"
+#include "taptr/threads.h"
+#include "taptr/training/model_init.h"
+#include "taptr/training/tracking_loss.h"
+#include "taptr/training/trainer.h"
+#include "taptr/training/unrolled_tracker.h"
+#include "test_common.h"
+
+#include <check.h>
+
+namespace {
+
+taptr::ModelConfig test_config() {
+  taptr::ModelConfig c = taptr::ModelConfig::named("small");
+  c.backbone_base_width = 16;
+  c.hidden_dim = 32;
+  c.dim_feedforward = 64;
+  c.nheads = 2;
+  c.dec_layers = 2;
+  c.input_height = c.input_width = 64;
+  return c;
+}
+
+struct Batch {
+  torch::Tensor frames, queries, gt, occluded, qframes;
+};
+
+Batch make_batch(const taptr::ModelConfig& c, uint64_t seed) {
+  taptr::SyntheticVideoOptions o;
+  o.frames = 12;
+  o.height = c.input_height;
+  o.width = c.input_width;
+  o.points = 24;
+  auto v = taptr::generate_synthetic_video(o, seed);
+  auto norm = torch::tensor({1.0f / (o.width - 1), 1.0f / (o.height - 1)});
+  Batch b;
+  b.frames = taptr::prepare_frames(v.video, o.height, o.width);
+  b.queries = torch::cat({v.queries.narrow(1, 0, 1), v.queries.narrow(1, 1, 2) * norm}, 1);
+  b.gt = v.tracks * norm;
+  b.occluded = v.occluded.to(torch::kBool);
+  b.qframes = v.queries.select(1, 0).round().to(torch::kLong);
+  return b;
+}
+
+double loss_of(taptr::TaptrModel& m, const Batch& b) {
+  torch::NoGradGuard no_grad;
+  auto out = taptr::run_unrolled_windows(m, b.frames, b.queries, false);
+  return taptr::tracking_loss(out, b.gt, b.occluded, b.qframes).total.item<double>();
+}
+
+}  // namespace
+
+
+// The training forward (autograd-friendly buffers, the grid_sample paths of
+// deformable attention and cost volume) computes what inference computes.
+START_TEST(test_training_forward_equals_inference) {
+  auto m = taptr::load_model_file(taptr_test::fixture("tiny-r18.weights.safetensors"));
+  auto c = m->config();
+  taptr::SyntheticVideoOptions o;
+  o.frames = 14;
+  o.height = c.input_height;
+  o.width = c.input_width;
+  o.points = 20;
+  auto v = taptr::generate_synthetic_video(o, 11);
+  auto frames = taptr::prepare_frames(v.video, o.height, o.width);
+  auto norm = torch::tensor({1.0f / (o.width - 1), 1.0f / (o.height - 1)});
+  auto queries = torch::cat({v.queries.narrow(1, 0, 1), v.queries.narrow(1, 1, 2) * norm}, 1);
+  auto reference = taptr::track_offline(m, frames, queries);
+  for (auto& t : taptr::trainable_tensors(m)) t.tensor.requires_grad_(true);
+  auto out = taptr::run_unrolled_windows(m, frames, queries, false);
+  ck_assert(out.loc_logits.back().requires_grad());
+  for (int64_t l = 0; l < c.dec_layers; ++l) {
+    const double dl = (out.loc_logits[l].transpose(0, 1) - reference.loc_logits[l]).abs().max().item<double>();
+    const double dv = (out.vis_logits[l].transpose(0, 1) - reference.vis_logits[l]).abs().max().item<double>();
+    ck_assert_msg(dl < 1e-3 && dv < 1e-3, "layer %lld: location logits differ by %g, visibility by %g", (long long)l, dl, dv);
+  }
+}
+END_TEST
+
+START_TEST(test_loss_decreases_on_a_fixed_clip) {
+  auto c = test_config();
+  taptr::TaptrModel m(c);
+  taptr::initialize_for_training(m, 1);
+  auto b = make_batch(c, 7);
+  std::vector<torch::Tensor> params;
+  for (auto& t : taptr::trainable_tensors(m)) params.push_back(t.tensor.requires_grad_(true));
+  torch::optim::AdamW opt(params, torch::optim::AdamWOptions(2e-3));
+  const double before = loss_of(m, b);
+  ck_assert(std::isfinite(before) && before > 0);
+  for (int i = 0; i < 10; ++i) {
+    opt.zero_grad();
+    auto out = taptr::run_unrolled_windows(m, b.frames, b.queries, true);
+    taptr::tracking_loss(out, b.gt, b.occluded, b.qframes).total.backward();
+    torch::nn::utils::clip_grad_norm_(params, 1.0);
+    opt.step();
+  }
+  const double after = loss_of(m, b);
+  ck_assert_msg(after < 0.8 * before, "loss %.5f -> %.5f", before, after);
+}
+END_TEST
+
+START_TEST(test_every_trained_tensor_gets_a_gradient) {
+  auto c = test_config();
+  taptr::TaptrModel m(c);
+  taptr::initialize_for_training(m, 2);
+  auto b = make_batch(c, 8);
+  auto trainable = taptr::trainable_tensors(m);
+  std::vector<torch::Tensor> params;
+  for (auto& t : trainable) params.push_back(t.tensor.requires_grad_(true));
+  // One step first: at the official initialisation the deformable
+  // attention's offset and weight projections are zero, so what feeds only
+  // them (the level embedding) has a zero gradient until they move.
+  torch::optim::AdamW opt(params, torch::optim::AdamWOptions(1e-3));
+  for (int i = 0; i < 2; ++i) {
+    opt.zero_grad();
+    auto out = taptr::run_unrolled_windows(m, b.frames, b.queries, true);
+    taptr::tracking_loss(out, b.gt, b.occluded, b.qframes).total.backward();
+    if (i == 0) opt.step();
+  }
+  // As in the official criterion, only the last layer's visibility head has
+  // a loss: the other layers' class heads get no gradient.
+  const std::string last_cls = "class_embed." + std::to_string(c.dec_layers - 1) + ".";
+  int checked = 0;
+  for (auto& t : trainable) {
+    const bool unused = t.name.find("class_embed.") != std::string::npos && t.name.find(last_cls) == std::string::npos;
+    if (unused) continue;
+    ck_assert_msg(t.tensor.grad().defined(), "%s has no gradient", t.name.c_str());
+    const double norm = t.tensor.grad().norm().item<double>();
+    ck_assert_msg(std::isfinite(norm) && norm > 0, "%s: gradient norm %g", t.name.c_str(), norm);
+    ++checked;
+  }
+  ck_assert_int_gt(checked, 50);
+  // The aliased heads are trained once, under their first name.
+  std::set<std::string> names;
+  for (auto& t : trainable) names.insert(t.name);
+  ck_assert(names.count("transformer.decoder.bbox_embed.0.layers.0.weight") + names.count("bbox_embed.0.layers.0.weight") == 1);
+}
+END_TEST
+
+START_TEST(test_resume_takes_the_same_steps) {
+  const std::string root = taptr_test::scratch_dir("training-resume");
+  std::system(("rm -rf '" + root + "/a' '" + root + "/b'").c_str());
+  taptr::TrainOptions o;
+  o.config = test_config();
+  o.frames = 8;
+  o.points = 12;
+  o.accumulate = 2;
+  o.val_clips = 0;
+  o.validate_every = 0;
+  o.checkpoint_every = 1000;
+  o.seed = 3;
+  o.ema_decay = 0.5;  // so that three steps move the EMA weights measurably
+  o.lr_drop_steps = {2};
+  o.steps = 3;
+  std::vector<torch::Tensor> straight, resumed;
+  {
+    taptr::Trainer t(o, root + "/a");
+    while (t.step() < 3) t.train_step();
+    for (auto& p : t.ema_model()->named_parameters(true)) straight.push_back(p.value().detach().clone());
+  }
+  {
+    o.steps = 2;
+    taptr::Trainer t(o, root + "/b");
+    while (t.step() < 2) t.train_step();
+    t.save_checkpoint();
+  }
+  {
+    o.steps = 3;
+    taptr::Trainer t(o, root + "/b");
+    ck_assert(t.resumed());
+    ck_assert_int_eq(t.step(), 2);
+    t.train_step();
+    for (auto& p : t.ema_model()->named_parameters(true)) resumed.push_back(p.value().detach().clone());
+  }
+  ck_assert_int_eq(straight.size(), resumed.size());
+  double max_diff = 0;
+  for (size_t i = 0; i < straight.size(); ++i) max_diff = std::max(max_diff, (straight[i] - resumed[i]).abs().max().item<double>());
+  ck_assert_msg(max_diff < 1e-6, "resumed run differs by %g", max_diff);
+  // And training moved the weights at all.
+  taptr::TaptrModel fresh(o.config);
+  taptr::initialize_for_training(fresh, o.seed);
+  double moved = 0;
+  auto fp = fresh->named_parameters(true);
+  for (size_t i = 0; i < straight.size(); ++i) moved = std::max(moved, (straight[i] - fp[i].value()).abs().max().item<double>());
+  ck_assert_msg(moved > 1e-6, "three steps did not change the EMA weights");
+}
+END_TEST
+
+int main() {
+  taptr::set_cpu_threads(2);
+  Suite* s = suite_create("training");
+  TCase* tc = tcase_create("training");
+  tcase_set_timeout(tc, 600);
+  tcase_add_test(tc, test_training_forward_equals_inference);
+  tcase_add_test(tc, test_loss_decreases_on_a_fixed_clip);
+  tcase_add_test(tc, test_every_trained_tensor_gets_a_gradient);
+  tcase_add_test(tc, test_resume_takes_the_same_steps);
+  suite_add_tcase(s, tc);
+  return taptr_test::run_suite(s);
+}

@@ -1,0 +1,194 @@
+// taptr-train: trains a TAPTR model on synthetic clips (docs/training.md).
+//
+//   taptr-train --out DIR [--config NAME|FILE.json] [--steps N] [--export MODEL]
+//
+// DIR holds the checkpoint; running the same command again resumes it.
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <sstream>
+#include <string>
+
+#include "cli_common.h"
+#include "taptr/error.h"
+#include "taptr/offline_tracker.h"
+#include "taptr/training/trainer.h"
+
+namespace {
+
+const char* kUsage =
+    "Usage: taptr-train --out DIR [options]\n"
+    "Trains a TAPTR model on synthetic clips generated on the fly. DIR holds the\n"
+    "checkpoint (written every --checkpoint-every steps and at the end) and the log\n"
+    "train-log.csv; if DIR already holds a checkpoint the run resumes from it.\n"
+    "  --config NAME|FILE   architecture of a new run: a named config (small, tiny-r18,\n"
+    "                       full) or a JSON file in the taptr.config format (default small)\n"
+    "  --steps N            optimizer steps in all (default 10000)\n"
+    "  --accumulate K       clips per optimizer step (default 2)\n"
+    "  --frames T           training clip length (default 24)\n"
+    "  --points N           points per training clip (default 128)\n"
+    "  --lr X               learning rate (default 2e-4); --backbone-lr X (default 1e-4)\n"
+    "  --lr-drops A,B,...   steps where the rates drop x0.1 (default 80% and 95% of --steps)\n"
+    "  --ema-decay X        (default 0.999)\n"
+    "  --clip-norm X        max gradient norm (default 0.1)\n"
+    "  --seed S             (default 0)\n"
+    "  --validate-every N   steps between validations (default 500, 0 = never)\n"
+    "  --val-clips N        fixed validation clips (default 6)\n"
+    "  --checkpoint-every N (default 100)\n"
+    "  --textures BANK      real-photo texture bank (tools/make-texture-bank)\n"
+    "  --threads N          CPU threads (default all cores)\n"
+    "  --device D           cpu | cuda | cuda:N (default cpu)\n"
+    "  --max-minutes M      stop (with a checkpoint) after M minutes of training\n"
+    "  --export MODEL       write the EMA weights as a model file when done\n";
+
+std::string read_file(const std::string& path) {
+  std::ifstream f(path);
+  if (!f) throw taptr::Error("cannot read " + path);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+double parse_double(const std::string& flag, const std::string& v) {
+  size_t used = 0;
+  double x = 0;
+  try {
+    x = std::stod(v, &used);
+  } catch (...) {
+    used = 0;
+  }
+  if (used != v.size() || v.empty() || !std::isfinite(x)) throw taptr::Error(flag + " expects a number, got \"" + v + "\"");
+  return x;
+}
+
+std::string format_duration(double s) {
+  char buf[32];
+  const long t = std::lround(std::max(0.0, s));
+  std::snprintf(buf, sizeof buf, "%ld:%02ld:%02ld", t / 3600, (t / 60) % 60, t % 60);
+  return buf;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    std::string out_dir, config_spec = "small", export_path, device_name = "cpu", drops;
+    taptr::TrainOptions o;
+    int64_t threads = 0;
+    double max_minutes = 0;
+    bool drops_given = false;
+    for (int i = 1; i < argc; ++i) {
+      const std::string f = argv[i];
+      auto value = [&] { return taptr_cli::flag_value(argc, argv, i); };
+      if (f == "--help" || f == "-h") {
+        std::cout << kUsage;
+        return 0;
+      } else if (f == "--out") out_dir = value();
+      else if (f == "--config") config_spec = value();
+      else if (f == "--steps") o.steps = taptr_cli::parse_int(f, value(), 0, 100000000);
+      else if (f == "--accumulate") o.accumulate = taptr_cli::parse_int(f, value(), 1, 1024);
+      else if (f == "--frames") o.frames = taptr_cli::parse_int(f, value(), 1, 1000);
+      else if (f == "--points") o.points = taptr_cli::parse_int(f, value(), 1, 4096);
+      else if (f == "--lr") o.lr = parse_double(f, value());
+      else if (f == "--backbone-lr") o.backbone_lr = parse_double(f, value());
+      else if (f == "--ema-decay") o.ema_decay = parse_double(f, value());
+      else if (f == "--clip-norm") o.clip_norm = parse_double(f, value());
+      else if (f == "--lr-drops") drops = value(), drops_given = true;
+      else if (f == "--seed") o.seed = taptr_cli::parse_int(f, value(), 0, 1LL << 40);
+      else if (f == "--validate-every") o.validate_every = taptr_cli::parse_int(f, value(), 0, 100000000);
+      else if (f == "--val-clips") o.val_clips = taptr_cli::parse_int(f, value(), 0, 1000);
+      else if (f == "--checkpoint-every") o.checkpoint_every = taptr_cli::parse_int(f, value(), 1, 100000000);
+      else if (f == "--textures") o.texture_bank = value();
+      else if (f == "--threads") threads = taptr_cli::parse_int(f, value(), 1, 1024);
+      else if (f == "--device") device_name = value();
+      else if (f == "--max-minutes") max_minutes = parse_double(f, value());
+      else if (f == "--export") export_path = value();
+      else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
+    }
+    if (out_dir.empty()) throw taptr::Error("--out DIR is required (see --help)");
+    if (o.ema_decay < 0 || o.ema_decay >= 1) throw taptr::Error("--ema-decay must be in [0, 1)");
+    if (!(o.lr > 0) || !(o.backbone_lr >= 0)) throw taptr::Error("--lr must be > 0 and --backbone-lr >= 0");
+    if (!(o.clip_norm > 0)) throw taptr::Error("--clip-norm must be > 0");
+    if (config_spec.size() > 5 && config_spec.compare(config_spec.size() - 5, 5, ".json") == 0)
+      o.config = taptr::ModelConfig::from_json_text(read_file(config_spec), config_spec);
+    else
+      o.config = taptr::ModelConfig::named(config_spec);
+    if (drops_given) {
+      std::stringstream ss(drops);
+      std::string item;
+      while (std::getline(ss, item, ',')) o.lr_drop_steps.push_back(taptr_cli::parse_int("--lr-drops", item, 0, 100000000));
+    } else {
+      o.lr_drop_steps = {o.steps * 8 / 10, o.steps * 95 / 100};
+    }
+    taptr_cli::set_threads(threads);
+    auto device = taptr::parse_device(device_name);
+
+    taptr::Trainer trainer(o, out_dir, device);
+    const auto& opt = trainer.options();
+    std::fprintf(stderr, "taptr-train: %s %s at step %lld of %lld, %s (hidden %d, %d/%d enc/dec layers), input %dx%d, "
+                 "%lld frames x %lld points x %lld clips per step, %d threads, %s\n",
+                 trainer.resumed() ? "resuming" : "new run in", out_dir.c_str(), (long long)trainer.step(),
+                 (long long)opt.steps, opt.config.backbone.c_str(), opt.config.hidden_dim, opt.config.enc_layers,
+                 opt.config.dec_layers, opt.config.input_height, opt.config.input_width, (long long)opt.frames,
+                 (long long)opt.points, (long long)opt.accumulate, torch::get_num_threads(), device_name.c_str());
+
+    const std::string log_path = out_dir + "/train-log.csv";
+    const bool new_log = !std::ifstream(log_path).good();
+    auto t_start = std::chrono::steady_clock::now();
+    const int64_t first = trainer.step();
+    double smoothed = -1;
+    std::ofstream log;
+    auto open_log = [&] {
+      if (log.is_open()) return;
+      log.open(log_path, std::ios::app);
+      if (new_log) log << "step,loss,location,visibility,lr,step_seconds,val_aj,val_davg,val_oa\n";
+    };
+    while (trainer.step() < opt.steps) {
+      auto s = trainer.train_step();
+      open_log();
+      smoothed = smoothed < 0 ? s.loss : 0.98 * smoothed + 0.02 * s.loss;
+      const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+      const double per_step = elapsed / static_cast<double>(s.step - first);
+      const double eta = per_step * static_cast<double>(opt.steps - s.step);
+      std::string val;
+      char vbuf[96] = "";
+      if (opt.validate_every > 0 && (s.step % opt.validate_every == 0 || s.step == opt.steps)) {
+        auto v = trainer.validate();
+        std::snprintf(vbuf, sizeof vbuf, "%.2f,%.2f,%.2f", v.aj, v.davg, v.oa);
+        std::fprintf(stderr, "\nstep %lld: validation AJ %.2f  delta_avg %.2f  OA %.2f\n", (long long)s.step, v.aj,
+                     v.davg, v.oa);
+      } else {
+        std::snprintf(vbuf, sizeof vbuf, ",,");
+      }
+      log << s.step << ',' << s.loss << ',' << s.location << ',' << s.visibility << ',' << s.lr << ',' << s.seconds
+          << ',' << vbuf << '\n';
+      const int width = 30;
+      const int filled = static_cast<int>(width * static_cast<double>(s.step) / std::max<int64_t>(1, opt.steps));
+      std::fprintf(stderr, "\r[%.*s%*s] %lld/%lld loss %.4f (avg %.4f) %.2f s/step ETA %s   ", filled,
+                   "##############################", width - filled, "", (long long)s.step, (long long)opt.steps,
+                   s.loss, smoothed, per_step, format_duration(eta).c_str());
+      const bool stop_for_time = max_minutes > 0 && elapsed > 60 * max_minutes;
+      if (s.step % opt.checkpoint_every == 0 || s.step == opt.steps || stop_for_time) {
+        log.flush();
+        trainer.save_checkpoint();
+      }
+      if (stop_for_time) {
+        std::fprintf(stderr, "\nstopping after %.1f minutes at step %lld (resume with the same command)\n",
+                     elapsed / 60, (long long)s.step);
+        break;
+      }
+    }
+    std::fprintf(stderr, "\n");
+    if (trainer.step() == first) trainer.save_checkpoint();
+    if (!export_path.empty()) {
+      trainer.export_model(export_path);
+      std::printf("wrote %s (EMA weights at step %lld)\n", export_path.c_str(), (long long)trainer.step());
+    }
+    return 0;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "taptr-train: %s\n", taptr_cli::one_line(e.what()).c_str());
+    return 1;
+  }
+}
