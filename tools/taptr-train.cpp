@@ -29,6 +29,7 @@ const char* kUsage =
     "  --accumulate K       clips per optimizer step (default 2)\n"
     "  --frames T           training clip length (default 24)\n"
     "  --points N           points per training clip (default 128)\n"
+    "  --motion-scale F     scale of the synthetic motion (default 1)\n"
     "  --lr X               learning rate (default 2e-4); --backbone-lr X (default 1e-4)\n"
     "  --lr-drops A,B,...   steps where the rates drop x0.1 (default 80% and 95% of --steps)\n"
     "  --ema-decay X        (default 0.999)\n"
@@ -91,6 +92,7 @@ int main(int argc, char** argv) {
       else if (f == "--accumulate") o.accumulate = taptr_cli::parse_int(f, value(), 1, 1024);
       else if (f == "--frames") o.frames = taptr_cli::parse_int(f, value(), 1, 1000);
       else if (f == "--points") o.points = taptr_cli::parse_int(f, value(), 1, 4096);
+      else if (f == "--motion-scale") o.motion_scale = parse_double(f, value());
       else if (f == "--lr") o.lr = parse_double(f, value());
       else if (f == "--backbone-lr") o.backbone_lr = parse_double(f, value());
       else if (f == "--ema-decay") o.ema_decay = parse_double(f, value());

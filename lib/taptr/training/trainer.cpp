@@ -94,6 +94,7 @@ Json TrainOptions::to_json() const {
   j["lr_drop_steps"] = drops;
   j["frames"] = frames;
   j["points"] = points;
+  j["motion_scale"] = motion_scale;
   j["seed"] = static_cast<int64_t>(seed);
   j["validate_every"] = validate_every;
   j["val_clips"] = val_clips;
@@ -115,6 +116,7 @@ TrainOptions TrainOptions::from_json(const Json& j) {
   for (const auto& s : j.at("lr_drop_steps").as_array()) o.lr_drop_steps.push_back(s.as_int());
   o.frames = j.at("frames").as_int();
   o.points = j.at("points").as_int();
+  if (j.contains("motion_scale")) o.motion_scale = j.at("motion_scale").as_number();
   o.seed = static_cast<uint64_t>(j.at("seed").as_int());
   o.validate_every = j.at("validate_every").as_int();
   o.val_clips = j.at("val_clips").as_int();
@@ -212,6 +214,7 @@ StepStats Trainer::train_step() {
     vo.height = H;
     vo.width = W;
     vo.points = options_.points;
+    vo.motion_scale = options_.motion_scale;
     vo.textures = textures_.get();
     SyntheticVideo clip = generate_synthetic_video(vo, stream_seed(options_.seed, step_, c, 1));
     auto gen = at::make_generator<at::CPUGeneratorImpl>(stream_seed(options_.seed, step_, c, 2));

@@ -36,6 +36,7 @@ struct TrainOptions {
   std::vector<int64_t> lr_drop_steps; // the rates are multiplied by 0.1 at each
   int64_t frames = 24;                // training clip length
   int64_t points = 128;               // points per training clip
+  double motion_scale = 1.0;          // of the synthetic camera and object motion
   uint64_t seed = 0;
   int64_t validate_every = 500;       // steps; 0 = never
   int64_t val_clips = 6;              // fixed validation clips (256x256, 24 frames, 64 points)
