@@ -15,6 +15,12 @@
 #   OVERLAY_EXTRA more taptroverlay properties, e.g. "trail-length=30"
 #   GST_LAUNCH    the launcher (default: gst-launch-1.0)
 
+# Run from a source checkout: use the plugin of its build/ tree.
+_taptr_build=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)/build
+if [ -r "$_taptr_build/gst-taptr/libgsttaptr.so" ]; then
+  export GST_PLUGIN_PATH="$_taptr_build/gst-taptr${GST_PLUGIN_PATH:+:$GST_PLUGIN_PATH}"
+fi
+
 : "${GST_LAUNCH:=gst-launch-1.0}"
 : "${MODEL:=default}"
 : "${DEVICE:=auto}"

@@ -33,6 +33,7 @@ else
   message('OpenCV (core, imgproc, video) not found: taptr-baseline is not built')
 endif
 install_data('tapvid-to-clips', install_dir : get_option('bindir'), install_mode : 'rwxr-xr-x')
+install_data('plot-training-curve', install_dir : get_option('bindir'), install_mode : 'rwxr-xr-x')
 taptr_synth = executable('taptr-synth', 'taptr-synth.cpp',
   dependencies : libtaptr_dep, install : true)
 install_data('make-texture-bank', install_dir : get_option('bindir'), install_mode : 'rwxr-xr-x')

@@ -21,6 +21,7 @@ const char* kUsage =
     "Usage: taptr-track [--model MODEL.safetensors|default] --clip IN.safetensors --out OUT.safetensors\n"
     "                   [--device cpu|cuda|cuda:N] [--threads N] [--input-size HxW|native]\n"
     "                   [--official-hw-swap] [--offline | --bidirectional]\n"
+    "                   [--mode final|low-latency] [--live [--content-gap N]]\n"
     "\n"
     "Tracks every query point of a TAP clip through the clip's video with a TAPTR model.\n"
     "\n"
@@ -42,6 +43,10 @@ const char* kUsage =
     "  --bidirectional     also track backwards from each query frame (over the reversed clip), so\n"
     "                      frames before a query frame get tracks too ('strided' evaluation); those\n"
     "                      frames are then not marked occluded\n"
+    "  --mode M            online emit mode: final (default; the official result) or low-latency\n"
+    "                      (each frame from the first window containing it; docs/online-tracker.md)\n"
+    "  --live              treat the clip as a live stream of unknown length (the last window is\n"
+    "                      padded; content copied forward after every --content-gap-th window, default 1)\n"
     "  --help              this text\n"
     "\n"
     "A summary (frames, points, time, points/s) goes to stderr. On bad input the exit status is 1\n"
@@ -53,6 +58,9 @@ struct Args {
   bool hw_swap = false;
   bool offline = false;
   bool bidirectional = false;
+  bool low_latency = false;
+  bool live = false;
+  int64_t content_gap = 1;
 };
 
 Args parse_args(int argc, char** argv) {
@@ -72,12 +80,16 @@ Args parse_args(int argc, char** argv) {
     else if (f == "--official-hw-swap") a.hw_swap = true;
     else if (f == "--offline") a.offline = true;
     else if (f == "--bidirectional") a.bidirectional = true;
+    else if (f == "--mode") a.low_latency = taptr::parse_emit_mode(value()) == taptr::EmitMode::LowLatency;
+    else if (f == "--live") a.live = true;
+    else if (f == "--content-gap") a.content_gap = taptr_cli::parse_int(f, value(), 1, 1000000);
     else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
   }
   if (a.model.empty()) a.model = "default";
   if (a.clip.empty()) throw taptr::Error("--clip is required (see --help)");
   if (a.out.empty()) throw taptr::Error("--out is required (see --help)");
   if (a.offline && a.bidirectional) throw taptr::Error("--offline and --bidirectional cannot be combined");
+  if (a.offline && (a.low_latency || a.live)) throw taptr::Error("--mode and --live apply to the online tracker, not --offline");
   return a;
 }
 
@@ -103,6 +115,9 @@ int main(int argc, char** argv) {
     parse_input_size(args.input_size, opts);
     opts.device = taptr::parse_device(args.device);
     opts.offline.official_hw_swap = args.hw_swap;
+    opts.low_latency = args.low_latency;
+    opts.live = args.live;
+    opts.live_content_padding_gap = args.content_gap;
 
     if (args.model == "default") args.model = taptr::default_model_path();
     taptr::TaptrModel model = taptr::load_model_file(args.model);

@@ -49,6 +49,13 @@ struct ClipOptions {
   int64_t input_width = 0;   // -1 = the video's own size
   torch::Device device = torch::kCPU;
   OfflineOptions offline;
+  // Online tracking of a clip (track_clip_online): the result of the first
+  // window containing each frame instead of the last (low-latency mode), and
+  // the clip treated as a live stream of unknown length, with the given
+  // content-padding gap.
+  bool low_latency = false;
+  bool live = false;
+  int64_t live_content_padding_gap = 1;
 };
 
 struct ClipTracks {

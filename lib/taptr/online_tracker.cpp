@@ -490,7 +490,9 @@ ClipTracks track_clip_online(TaptrModel& model, const torch::Tensor& video, cons
   const int64_t T = video.size(0), H = video.size(1), W = video.size(2), N = queries.size(0);
   validate_queries(queries, T, H, W, "queries");
   OnlineOptions o;
-  o.stream_length = T;
+  o.stream_length = options.live ? -1 : T;
+  o.content_padding_gap = options.live_content_padding_gap;
+  o.mode = options.low_latency ? EmitMode::LowLatency : EmitMode::Final;
   o.official_hw_swap = options.offline.official_hw_swap;
   o.device = options.device;
   if (options.input_height < 0 || options.input_width < 0) {
