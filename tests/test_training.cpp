@@ -8,6 +8,8 @@
 #include "taptr/frame_preprocessing.h"
 #include "taptr/model_file.h"
 #include "taptr/offline_tracker.h"
+#include "taptr/online_tracker.h"
+#include "taptr/tapvid_metrics.h"
 #include "taptr/synthetic_video.h"
 #include "taptr/threads.h"
 #include "taptr/training/model_init.h"
@@ -84,6 +86,27 @@ START_TEST(test_training_forward_equals_inference) {
     const double dv = (out.vis_logits[l].transpose(0, 1) - reference.vis_logits[l]).abs().max().item<double>();
     ck_assert_msg(dl < 1e-3 && dv < 1e-3, "layer %lld: location logits differ by %g, visibility by %g", (long long)l, dl, dv);
   }
+}
+END_TEST
+
+// The shipped default model loads and tracks synthetic clips. The bar is
+// low because the model is (docs/training.md): its measured AJ on these
+// clips is in docs/benchmarks.md; 3.0 leaves a margin below it.
+START_TEST(test_default_model_tracks_synthetic_clips) {
+  auto m = taptr::load_model_spec("default");
+  std::vector<taptr::TapVidMetrics> per_clip;
+  for (uint64_t i = 0; i < 3; ++i) {
+    taptr::SyntheticVideoOptions o;
+    o.frames = 24;
+    o.points = 64;
+    auto v = taptr::generate_synthetic_video(o, taptr::synthetic_clip_seed(4242, i));
+    auto tracks = taptr::track_clip_online(m, v.video, v.queries);
+    per_clip.push_back(taptr::compute_tapvid_metrics(v.queries.select(1, 0), v.occluded, v.tracks, tracks.occluded,
+                                                     tracks.tracks, taptr::EvalMode::First));
+  }
+  auto mean = taptr::mean_tapvid_metrics(per_clip);
+  ck_assert_msg(100 * mean.average_jaccard > 3.0, "default model: AJ %.2f", 100 * mean.average_jaccard);
+  ck_assert_msg(100 * mean.occlusion_accuracy > 50.0, "default model: OA %.2f", 100 * mean.occlusion_accuracy);
 }
 END_TEST
 
@@ -203,6 +226,7 @@ int main() {
   tcase_set_timeout(tc, 600);
   tcase_add_test(tc, test_training_forward_equals_inference);
   tcase_add_test(tc, test_loss_decreases_on_a_fixed_clip);
+  tcase_add_test(tc, test_default_model_tracks_synthetic_clips);
   tcase_add_test(tc, test_every_trained_tensor_gets_a_gradient);
   tcase_add_test(tc, test_resume_takes_the_same_steps);
   suite_add_tcase(s, tc);
