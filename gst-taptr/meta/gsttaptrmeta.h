@@ -33,7 +33,7 @@ GType gst_taptr_point_status_get_type (void);
  * @x: horizontal position, in pixels of the frame the meta refers to
  *   (pixel centres at integer coordinates)
  * @y: vertical position, in pixels, same convention as @x
- * @visible: whether @visibility reached the producer's threshold
+ * @visible: whether @visibility is above the producer's threshold
  * @visibility: probability that the point is visible, 0 to 1
  * @status: a #GstTaptrPointStatus
  *
