@@ -36,6 +36,7 @@ libtaptr_sources = files(
   'taptr/training/model_init.cpp',
   'taptr/training/training_augmentation.cpp',
   'taptr/training/trainer.cpp',
+  'taptr/training/cost_volume_check.cpp',
 )
 
 libtaptr_inc = include_directories('.')

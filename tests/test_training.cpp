@@ -219,6 +219,77 @@ START_TEST(test_resume_takes_the_same_steps) {
 }
 END_TEST
 
+// The matching loss on a hand-made correlation: one level of 3 x 3 cells,
+// one point queried on frame 0.
+START_TEST(test_matching_loss_values) {
+  const double a = 2.0;
+  auto corr = torch::zeros({4, 1, 3, 3});
+  corr.index_put_({torch::indexing::Slice(), 0, 1, 1}, a);  // every frame peaks at the centre cell
+  // Frame 0: the query frame (not counted); 1: the truth on the centre cell;
+  // 2: halfway between the centre and the right cell; 3: occluded.
+  auto gt = torch::tensor({0.5f, 0.5f, 0.5f, 0.5f, 0.75f, 0.5f, 0.0f, 0.0f}).view({1, 4, 2});
+  auto occluded = torch::tensor({false, false, false, true}).view({1, 4});
+  auto qframes = torch::zeros({1}, torch::kLong);
+  const double log_z = std::log(std::exp(a) + 8);
+  const double centre = -(a - log_z), right = -(0 - log_z);
+  const double expected = (centre + 0.5 * centre + 0.5 * right) / 2;
+  const double got = taptr::matching_loss({corr}, gt, occluded, qframes).item<double>();
+  ck_assert_msg(std::abs(got - expected) < 1e-5, "matching loss %.6f, expected %.6f", got, expected);
+  // A second, coarser level: the truth at the first level's cell (1, 1) is
+  // at (0.5, 0.5) there, spread over its four cells.
+  auto coarse = torch::zeros({4, 1, 2, 2});
+  const double both = taptr::matching_loss({corr, coarse}, gt, occluded, qframes).item<double>();
+  ck_assert_msg(std::abs(both - (expected + std::log(4.0)) / 2) < 1e-5, "two levels: %.6f", both);
+  // Off by default; on, it is part of the total.
+  taptr::UnrolledOutput out;
+  out.loc_logits = {torch::zeros({4, 1, 4})};
+  out.vis_logits = {torch::zeros({4, 1, 3})};
+  out.query_correlation = {corr};
+  auto off = taptr::tracking_loss(out, gt, occluded, qframes);
+  taptr::TrackingLossWeights w;
+  w.matching = 3;
+  auto on = taptr::tracking_loss(out, gt, occluded, qframes, w);
+  ck_assert(off.matching.item<double>() == 0);
+  ck_assert(std::abs(on.total.item<double>() - off.total.item<double>() - 3 * expected) < 1e-4);
+}
+END_TEST
+
+// Alone, the matching loss trains the backbone and lowers itself on a fixed clip.
+START_TEST(test_matching_loss_trains_the_features) {
+  auto c = test_config();
+  taptr::TaptrModel m(c);
+  taptr::initialize_for_training(m, 4);
+  auto b = make_batch(c, 9);
+  std::vector<torch::Tensor> params;
+  for (auto& t : taptr::trainable_tensors(m)) params.push_back(t.tensor.requires_grad_(true));
+  taptr::TrackingLossWeights w;
+  w.location = 0;
+  w.visibility = 0;
+  w.matching = 1;
+  auto matching_of = [&] {
+    torch::NoGradGuard no_grad;
+    auto out = taptr::run_unrolled_windows(m, b.frames, b.queries, false, true);
+    ck_assert_int_eq(out.query_correlation.size(), c.num_feature_levels);
+    return taptr::tracking_loss(out, b.gt, b.occluded, b.qframes, w).total.item<double>();
+  };
+  const double before = matching_of();
+  torch::optim::AdamW opt(params, torch::optim::AdamWOptions(2e-3));
+  for (int i = 0; i < 10; ++i) {
+    opt.zero_grad();
+    auto out = taptr::run_unrolled_windows(m, b.frames, b.queries, true, true);
+    taptr::tracking_loss(out, b.gt, b.occluded, b.qframes, w).total.backward();
+    if (i == 0) {
+      auto g = m->backbone->named_parameters(true).front().value().grad();
+      ck_assert(g.defined() && g.norm().item<double>() > 0);
+    }
+    torch::nn::utils::clip_grad_norm_(params, 1.0);
+    opt.step();
+  }
+  const double after = matching_of();
+  ck_assert_msg(after < 0.9 * before, "matching loss %.5f -> %.5f", before, after);
+}
+END_TEST
+
 int main() {
   taptr::set_cpu_threads(2);
   Suite* s = suite_create("training");
@@ -229,6 +300,8 @@ int main() {
   tcase_add_test(tc, test_default_model_tracks_synthetic_clips);
   tcase_add_test(tc, test_every_trained_tensor_gets_a_gradient);
   tcase_add_test(tc, test_resume_takes_the_same_steps);
+  tcase_add_test(tc, test_matching_loss_values);
+  tcase_add_test(tc, test_matching_loss_trains_the_features);
   suite_add_tcase(s, tc);
   return taptr_test::run_suite(s);
 }

@@ -6,6 +6,8 @@ taptr_eval = executable('taptr-eval', 'taptr-eval.cpp',
   dependencies : libtaptr_dep, install : true)
 taptr_train = executable('taptr-train', 'taptr-train.cpp',
   dependencies : libtaptr_dep, install : true)
+taptr_cost_volume_check = executable('taptr-cost-volume-check', 'taptr-cost-volume-check.cpp',
+  dependencies : libtaptr_dep, install : true)
 install_data('convert-official-checkpoint', install_dir : get_option('bindir'), install_mode : 'rwxr-xr-x')
 
 # taptr-baseline needs OpenCV (core, imgproc, video). Debian's per-module

@@ -30,8 +30,12 @@ const char* kUsage =
     "  --frames T           training clip length (default 24)\n"
     "  --points N           points per training clip (default 128)\n"
     "  --motion-scale F     scale of the synthetic motion (default 1)\n"
+    "  --matching-loss W    weight of the matching loss on the query correlation, which\n"
+    "                       teaches a from-scratch backbone to match (default 0: the\n"
+    "                       official criterion only; docs/training.md)\n"
     "  --lr X               learning rate (default 2e-4); --backbone-lr X (default 1e-4)\n"
-    "  --lr-drops A,B,...   steps where the rates drop x0.1 (default 80% and 95% of --steps)\n"
+    "  --lr-drops A,B,...   steps where the rates drop x0.1 (default 80% and 95% of --steps;\n"
+    "                       given when resuming, it replaces the run's schedule)\n"
     "  --ema-decay X        (default 0.999)\n"
     "  --clip-norm X        max gradient norm (default 0.1)\n"
     "  --seed S             (default 0)\n"
@@ -93,6 +97,7 @@ int main(int argc, char** argv) {
       else if (f == "--frames") o.frames = taptr_cli::parse_int(f, value(), 1, 1000);
       else if (f == "--points") o.points = taptr_cli::parse_int(f, value(), 1, 4096);
       else if (f == "--motion-scale") o.motion_scale = parse_double(f, value());
+      else if (f == "--matching-loss") o.matching_loss = parse_double(f, value());
       else if (f == "--lr") o.lr = parse_double(f, value());
       else if (f == "--backbone-lr") o.backbone_lr = parse_double(f, value());
       else if (f == "--ema-decay") o.ema_decay = parse_double(f, value());
@@ -128,6 +133,9 @@ int main(int argc, char** argv) {
     auto device = taptr::parse_device(device_name);
 
     taptr::Trainer trainer(o, out_dir, device);
+    // A resumed run keeps its options, except the length and, when given,
+    // the schedule.
+    if (trainer.resumed() && drops_given) trainer.set_lr_drop_steps(o.lr_drop_steps);
     const auto& opt = trainer.options();
     std::fprintf(stderr, "taptr-train: %s %s at step %lld of %lld, %s (hidden %d, %d/%d enc/dec layers), input %dx%d, "
                  "%lld frames x %lld points x %lld clips per step, %d threads, %s\n",
@@ -145,7 +153,8 @@ int main(int argc, char** argv) {
     auto open_log = [&] {
       if (log.is_open()) return;
       log.open(log_path, std::ios::app);
-      if (new_log) log << "step,loss,location,visibility,lr,step_seconds,val_aj,val_davg,val_oa\n";
+      if (!log) throw taptr::Error("cannot write the training log " + log_path);
+      if (new_log) log << "step,loss,location,visibility,lr,step_seconds,val_aj,val_davg,val_oa,matching\n";
     };
     while (trainer.step() < opt.steps) {
       auto s = trainer.train_step();
@@ -165,7 +174,7 @@ int main(int argc, char** argv) {
         std::snprintf(vbuf, sizeof vbuf, ",,");
       }
       log << s.step << ',' << s.loss << ',' << s.location << ',' << s.visibility << ',' << s.lr << ',' << s.seconds
-          << ',' << vbuf << '\n';
+          << ',' << vbuf << ',' << s.matching << '\n';
       const int width = 30;
       const int filled = static_cast<int>(width * static_cast<double>(s.step) / std::max<int64_t>(1, opt.steps));
       std::fprintf(stderr, "\r[%.*s%*s] %lld/%lld loss %.4f (avg %.4f) %.2f s/step ETA %s   ", filled,

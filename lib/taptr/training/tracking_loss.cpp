@@ -1,5 +1,9 @@
 #include "taptr/training/tracking_loss.h"
 
+#include <cmath>
+
+#include "taptr/error.h"
+
 namespace taptr {
 
 torch::Tensor sigmoid_focal_loss(const torch::Tensor& logits, const torch::Tensor& targets, double alpha, double gamma) {
@@ -9,6 +13,42 @@ torch::Tensor sigmoid_focal_loss(const torch::Tensor& logits, const torch::Tenso
   auto loss = ce * torch::pow(1 - p_t, gamma);
   if (alpha >= 0) loss = loss * (alpha * targets + (1 - alpha) * (1 - targets));
   return loss;
+}
+
+torch::Tensor matching_loss(const std::vector<torch::Tensor>& correlation, const torch::Tensor& gt_tracks,
+                            const torch::Tensor& gt_occluded, const torch::Tensor& query_frames) {
+  if (correlation.empty()) throw Error("the matching loss needs the query correlation (run_unrolled_windows)");
+  const int64_t T = correlation.front().size(0), N = correlation.front().size(1);
+  auto gt = gt_tracks.transpose(0, 1).to(correlation.front().dtype());  // [T, N, 2]
+  auto t_idx = torch::arange(T, query_frames.options()).unsqueeze(1);
+  auto inside = (gt >= 0).all(-1) & (gt <= 1).all(-1);
+  auto mask = ((t_idx > query_frames.unsqueeze(0)) & ~gt_occluded.transpose(0, 1) & inside).to(gt.dtype());  // [T, N]
+  auto count = torch::clamp_min(mask.sum(), 1.0);
+  auto total = torch::zeros({}, gt.options());
+  const double h0 = static_cast<double>(correlation.front().size(2)), w0 = static_cast<double>(correlation.front().size(3));
+  for (size_t l = 0; l < correlation.size(); ++l) {
+    const auto& corr = correlation[l];
+    const int64_t h = corr.size(2), w = corr.size(3);
+    // Cell coordinates of the truth as the cost volume samples it: the first
+    // level's corners at 0 and 1, each further level at half the scale.
+    const double div = std::pow(2.0, static_cast<double>(l));
+    auto u = gt.select(-1, 0) * ((w0 - 1) / div), v = gt.select(-1, 1) * ((h0 - 1) / div);
+    auto u0 = u.floor(), v0 = v.floor();
+    auto fu = u - u0, fv = v - v0;
+    auto target = torch::zeros({T, N, h * w}, gt.options());
+    for (int dy = 0; dy < 2; ++dy)
+      for (int dx = 0; dx < 2; ++dx) {
+        auto cu = u0 + dx, cv = v0 + dy;
+        auto weight = (dx ? fu : 1 - fu) * (dy ? fv : 1 - fv);
+        auto valid = (cu >= 0) & (cu <= w - 1) & (cv >= 0) & (cv <= h - 1);
+        auto index = (cv.clamp(0, h - 1) * w + cu.clamp(0, w - 1)).to(torch::kLong);
+        target.scatter_add_(2, index.unsqueeze(-1), (weight * valid.to(gt.dtype())).unsqueeze(-1));
+      }
+    target = target / torch::clamp_min(target.sum(-1, true), 1e-6);
+    auto log_p = torch::log_softmax(corr.reshape({T, N, h * w}), -1);
+    total = total + (-(target * log_p).sum(-1) * mask).sum() / count;
+  }
+  return total / static_cast<double>(correlation.size());
 }
 
 TrackingLoss tracking_loss(const UnrolledOutput& out, const torch::Tensor& gt_tracks, const torch::Tensor& gt_occluded,
@@ -39,6 +79,12 @@ TrackingLoss tracking_loss(const UnrolledOutput& out, const torch::Tensor& gt_tr
   auto visibility = w.visibility * (focal * vis_mask).sum() / torch::clamp_min(vis_mask.sum(), 1.0);
 
   res.total = location + visibility;
+  res.matching = torch::zeros({}, gt.options());
+  if (w.matching > 0) {
+    auto matching = w.matching * matching_loss(out.query_correlation, gt_tracks, gt_occluded, query_frames);
+    res.total = res.total + matching;
+    res.matching = matching.detach();
+  }
   res.location = location.detach();
   res.visibility = visibility.detach();
   return res;

@@ -95,6 +95,7 @@ Json TrainOptions::to_json() const {
   j["frames"] = frames;
   j["points"] = points;
   j["motion_scale"] = motion_scale;
+  j["matching_loss"] = matching_loss;
   j["seed"] = static_cast<int64_t>(seed);
   j["validate_every"] = validate_every;
   j["val_clips"] = val_clips;
@@ -117,6 +118,7 @@ TrainOptions TrainOptions::from_json(const Json& j) {
   o.frames = j.at("frames").as_int();
   o.points = j.at("points").as_int();
   if (j.contains("motion_scale")) o.motion_scale = j.at("motion_scale").as_number();
+  if (j.contains("matching_loss")) o.matching_loss = j.at("matching_loss").as_number();
   o.seed = static_cast<uint64_t>(j.at("seed").as_int());
   o.validate_every = j.at("validate_every").as_int();
   o.val_clips = j.at("val_clips").as_int();
@@ -137,11 +139,13 @@ Trainer::Trainer(const TrainOptions& options, const std::string& directory, torc
     ema_ = load_model_file(dir_ + "/ema.safetensors");
     resumed_ = true;
   } else {
+    make_directory(dir_);  // the log is written from the first step on
     options_.config.validate("training config");
     if (options_.frames < options_.config.sliding_window_size)
       throw Error("training clips need at least " + std::to_string(options_.config.sliding_window_size) + " frames");
     if (options_.points < 1 || options_.accumulate < 1 || options_.steps < 0)
       throw Error("points and accumulate must be >= 1, steps >= 0");
+    if (!(options_.matching_loss >= 0)) throw Error("the matching-loss weight must be >= 0");
     model_ = TaptrModel(options_.config);
     initialize_for_training(model_, options_.seed);
     ema_ = TaptrModel(options_.config);
@@ -230,12 +234,15 @@ StepStats Trainer::train_step() {
     auto occluded = clip.occluded.to(device_, torch::kBool);
     auto qframes = q.select(1, 0).round().to(torch::kLong);
 
-    auto out = run_unrolled_windows(model_, frames, queries, true);
-    auto loss = tracking_loss(out, gt, occluded, qframes);
+    TrackingLossWeights weights;
+    weights.matching = options_.matching_loss;
+    auto out = run_unrolled_windows(model_, frames, queries, true, weights.matching > 0);
+    auto loss = tracking_loss(out, gt, occluded, qframes, weights);
     (loss.total / static_cast<double>(options_.accumulate)).backward();
     stats.loss += loss.total.item<double>() / options_.accumulate;
     stats.location += loss.location.item<double>() / options_.accumulate;
     stats.visibility += loss.visibility.item<double>() / options_.accumulate;
+    stats.matching += loss.matching.item<double>() / options_.accumulate;
   }
   if (!std::isfinite(stats.loss)) throw Error("training diverged: loss is " + std::to_string(stats.loss) +
                                               " at step " + std::to_string(step_));

@@ -37,6 +37,7 @@ struct TrainOptions {
   int64_t frames = 24;                // training clip length
   int64_t points = 128;               // points per training clip
   double motion_scale = 1.0;          // of the synthetic camera and object motion
+  double matching_loss = 0.0;         // weight of the matching loss (tracking_loss.h); 0 = the official criterion
   uint64_t seed = 0;
   int64_t validate_every = 500;       // steps; 0 = never
   int64_t val_clips = 6;              // fixed validation clips (256x256, 24 frames, 64 points)
@@ -50,7 +51,7 @@ struct TrainOptions {
 
 struct StepStats {
   int64_t step = 0;  // steps done after this one
-  double loss = 0, location = 0, visibility = 0;  // means over the step's clips
+  double loss = 0, location = 0, visibility = 0, matching = 0;  // means over the step's clips
   double lr = 0;
   double seconds = 0;  // wall time of the step
 };
@@ -65,6 +66,9 @@ class Trainer {
   bool resumed() const { return resumed_; }
   int64_t step() const { return step_; }
   const TrainOptions& options() const { return options_; }
+
+  // A new learning-rate schedule, e.g. when a resumed run is extended.
+  void set_lr_drop_steps(const std::vector<int64_t>& steps) { options_.lr_drop_steps = steps; }
 
   StepStats train_step();
   // Mean 'first'-mode AJ / delta_avg / OA (x100) of the EMA model on the

@@ -1,5 +1,6 @@
 #include "taptr/training/unrolled_tracker.h"
 
+#include <cmath>
 #include <set>
 
 #include "taptr/error.h"
@@ -24,7 +25,7 @@ void put_rows(std::vector<torch::Tensor>& rows, int64_t head, const torch::Tenso
 }  // namespace
 
 UnrolledOutput run_unrolled_windows(TaptrModel& model, const torch::Tensor& frames, const torch::Tensor& queries,
-                                    bool training) {
+                                    bool training, bool query_correlation) {
   const ModelConfig& cfg = model->config();
   const int64_t S = cfg.sliding_window_size, stride = cfg.sliding_window_stride, D = cfg.dec_layers;
   const int64_t T = frames.size(0), N = queries.size(0);
@@ -67,6 +68,20 @@ UnrolledOutput run_unrolled_windows(TaptrModel& model, const torch::Tensor& fram
   frame_features.reserve(T);
   for (int64_t t = 0; t < T; ++t) frame_features.push_back(model->transformer->decoder->frame_features(memory[t], levels));
 
+  UnrolledOutput result;
+  if (query_correlation) {
+    auto cq = model->transformer->decoder->corr_query_proj->forward(f0);  // [N, C]
+    const double scale = 1.0 / std::sqrt(static_cast<double>(cq.size(1)));
+    for (int64_t l = 0; l < levels.count(); ++l) {
+      std::vector<torch::Tensor> per_frame;
+      for (int64_t t = 0; t < T; ++t) {
+        const auto& m = frame_features[t].corr_maps[l];  // [C, H_l, W_l]
+        per_frame.push_back(torch::matmul(cq, m.reshape({m.size(0), -1})).view({N, m.size(1), m.size(2)}) * scale);
+      }
+      result.query_correlation.push_back(torch::stack(per_frame, 0));
+    }
+  }
+
   const auto windows = window_schedule(T, S, stride);
   const int64_t gap = cfg.dropout_update_query_between_window > 0 ? content_padding_gap(T) : 1;
   for (size_t wi = 0; wi < windows.size(); ++wi) {
@@ -102,7 +117,6 @@ UnrolledOutput run_unrolled_windows(TaptrModel& model, const torch::Tensor& fram
     }
   }
 
-  UnrolledOutput result;
   for (int64_t l = 0; l < D; ++l) {
     result.loc_logits.push_back(torch::stack(E[l], 0));
     result.vis_logits.push_back(torch::stack(V[l], 0));

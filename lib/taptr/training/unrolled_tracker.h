@@ -16,12 +16,17 @@ struct UnrolledOutput {
   // Full-sequence buffers after the last window, per decoder layer:
   // location logits [T, N, 4] (E_l) and visibility logits [T, N, 3] (V_l).
   std::vector<torch::Tensor> loc_logits, vis_logits;
+  // With `query_correlation`: per feature level, the cost-volume correlation
+  // of each point's initial content (its query appearance) with every
+  // position of every frame, [T, N, H_l, W_l], scaled as in the cost volume.
+  // Not part of the official model output: the matching loss reads it.
+  std::vector<torch::Tensor> query_correlation;
 };
 
 // frames: normalised [T, 3, H, W] (prepare_frames), T >= window size.
 // queries: [N, 3] (t, x, y) with x, y normalised to [0, 1] (pixel / (size - 1)).
 // `training` turns on the dropout of the between-window content delta.
 UnrolledOutput run_unrolled_windows(TaptrModel& model, const torch::Tensor& frames, const torch::Tensor& queries,
-                                    bool training);
+                                    bool training, bool query_correlation = false);
 
 }  // namespace taptr
