@@ -288,6 +288,32 @@ END_TEST
 
 // Each check can mark points occluded on its own: set to reject everything,
 // it flags nearly every frame of the plain moving clip.
+// static keeps every point at its query position, visible from there on.
+START_TEST(test_static_keeps_the_query_position) {
+  const std::string dir = taptr_test::scratch_dir("baseline-static");
+  const auto pts = points();
+  const std::string clip = dir + "/clip.safetensors", pred = dir + "/pred.safetensors";
+  write_clip(clip, moving_video(), pts, all_visible(pts.size()));
+  Run r = baseline("--method static --clip " + q(clip) + " --out " + q(pred), dir);
+  ck_assert_msg(r.status == 0, "taptr-baseline --method static failed: %s", r.err.c_str());
+  SafetensorsFile f = read_safetensors(pred);
+  const auto& tracks = f.tensors.at("tracks");
+  const auto& occ = f.tensors.at("occluded");
+  const auto gt = gt_tracks(pts);
+  for (size_t n = 0; n < pts.size(); ++n) {
+    const int qf = pts[n].query_frame;
+    for (int t = 0; t < kT; ++t) {
+      ck_assert(tracks[n][t][0].item<float>() == gt[n][qf][0].item<float>() &&
+                tracks[n][t][1].item<float>() == gt[n][qf][1].item<float>());
+      ck_assert_int_eq(occ[n][t].item<int>(), t < qf ? 1 : 0);
+    }
+  }
+  ck_assert_str_eq(f.metadata.at("taptr.baseline").c_str(), "static");
+  // The points move, so static scores below a tracker.
+  ck_assert_msg(max_error_after_query(tracks, gt, pts) > 1.0, "the test motion is too small");
+}
+END_TEST
+
 START_TEST(test_checks_are_applied) {
   const std::string dir = taptr_test::scratch_dir("baseline-checks");
   const auto pts = points();
@@ -345,7 +371,7 @@ START_TEST(test_bad_input) {
 
   // (Option parsing is shared with the other tools; only this tool's own options are tried.)
   expect_failure("--method lk --clip " + q(dir + "/missing.safetensors") + " --out " + q(out), dir, out, "missing.safetensors");
-  expect_failure("--method sift --clip " + q(clip) + " --out " + q(out), dir, out, "--method expects lk or dis");
+  expect_failure("--method sift --clip " + q(clip) + " --out " + q(out), dir, out, "--method expects lk, dis or static");
   expect_failure("--method lk --clip " + q(clip) + " --out " + q(out) + " --fb-threshold -1", dir, out, "--fb-threshold");
   expect_failure("--method lk --clip " + q(clip) + " --out " + q(out) + " --min-similarity 2", dir, out, "--min-similarity");
 
@@ -382,6 +408,7 @@ int main() {
   tcase_add_test(tc, test_dis_recovers_motion);
   tcase_add_test(tc, test_lk_flags_occlusion);
   tcase_add_test(tc, test_dis_flags_occlusion);
+  tcase_add_test(tc, test_static_keeps_the_query_position);
   tcase_add_test(tc, test_checks_are_applied);
   tcase_add_test(tc, test_directories);
   tcase_add_test(tc, test_bad_input);

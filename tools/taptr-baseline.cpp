@@ -2,7 +2,7 @@
 // dense-flow chaining) writing the same prediction files as taptr-track, so
 // that taptr-eval scores them the same way.
 //
-//   taptr-baseline --method lk|dis --clip CLIP --out PRED [--threads N] [--fb-threshold PX]
+//   taptr-baseline --method lk|dis|static --clip CLIP --out PRED [--threads N] [--fb-threshold PX]
 //                  [--min-similarity S]
 #include <sys/stat.h>
 #include <unistd.h>
@@ -30,7 +30,7 @@
 namespace {
 
 const char* kUsage =
-    "Usage: taptr-baseline --method lk|dis --clip CLIP --out PRED [--threads N] [--fb-threshold PX]\n"
+    "Usage: taptr-baseline --method lk|dis|static --clip CLIP --out PRED [--threads N] [--fb-threshold PX]\n"
     "                      [--min-similarity S]\n"
     "\n"
     "Tracks every query point of a TAP clip forward from its query frame with a classical\n"
@@ -38,7 +38,8 @@ const char* kUsage =
     "\n"
     "  --method M          lk: pyramidal Lucas-Kanade (window 21x21, 3 pyramid levels) per frame\n"
     "                      pair; dis: OpenCV DIS dense optical flow (preset MEDIUM) per frame pair,\n"
-    "                      sampled bilinearly at each point and chained\n"
+    "                      sampled bilinearly at each point and chained; static: every point\n"
+    "                      stays at its query position, visible (what a tracker must beat)\n"
     "  --clip CLIP         TAP clip: video uint8 [T,H,W,3] RGB, queries float32 [N,3] rows (t, x, y)\n"
     "                      in pixels, pixel centres at integer coordinates; or a directory of clips\n"
     "  --out PRED          written atomically: tracks float32 [N,T,2], visibility float32 [N,T]\n"
@@ -59,7 +60,7 @@ const char* kUsage =
     "the query position and are occluded (forward tracking only: 'first' mode).\n"
     "On bad input the exit status is 1 with a one-line reason, and nothing is written.\n";
 
-enum class Method { LK, DIS };
+enum class Method { LK, DIS, Static };
 
 struct Args {
   std::string method_name, clip, out;
@@ -101,10 +102,11 @@ Args parse_args(int argc, char** argv) {
     else if (f == "--min-similarity") a.min_similarity = parse_number(f, value(), -1, 1);
     else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
   }
-  if (a.method_name.empty()) throw taptr::Error("--method is required: lk or dis (see --help)");
+  if (a.method_name.empty()) throw taptr::Error("--method is required: lk, dis or static (see --help)");
   if (a.method_name == "lk") a.method = Method::LK;
   else if (a.method_name == "dis") a.method = Method::DIS;
-  else throw taptr::Error("--method expects lk or dis, got \"" + a.method_name + "\"");
+  else if (a.method_name == "static") a.method = Method::Static;
+  else throw taptr::Error("--method expects lk, dis or static, got \"" + a.method_name + "\"");
   if (a.clip.empty()) throw taptr::Error("--clip is required (see --help)");
   if (a.out.empty()) throw taptr::Error("--out is required (see --help)");
   return a;
@@ -224,7 +226,8 @@ class Tracker {
         if (qt[n] <= t) active.push_back(static_cast<int>(n));
       if (active.empty()) continue;
       if (method_ == Method::LK) step_lk(t, active, state);
-      else step_dis(t, active, state);
+      else if (method_ == Method::DIS) step_dis(t, active, state);
+      // Static: the state keeps the query position, visible.
       for (int n : active) {
         tr[n][t + 1][0] = state[n].pos.x;
         tr[n][t + 1][1] = state[n].pos.y;
@@ -389,6 +392,8 @@ int main(int argc, char** argv) {
     if (args.method == Method::LK)
       std::snprintf(params, sizeof params, "window=%dx%d levels=%d fb_threshold=%g min_similarity=%g",
                     kLkWindow.width, kLkWindow.height, kLkLevels, args.fb_threshold, args.min_similarity);
+    else if (args.method == Method::Static)
+      std::snprintf(params, sizeof params, "none");
     else
       std::snprintf(params, sizeof params, "preset=medium fb_threshold=%g min_similarity=%g", args.fb_threshold,
                     args.min_similarity);
