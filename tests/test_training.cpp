@@ -12,6 +12,7 @@
 #include "taptr/tapvid_metrics.h"
 #include "taptr/synthetic_video.h"
 #include "taptr/threads.h"
+#include "taptr/training/cost_volume_check.h"
 #include "taptr/training/model_init.h"
 #include "taptr/training/tracking_loss.h"
 #include "taptr/training/trainer.h"
@@ -89,9 +90,11 @@ START_TEST(test_training_forward_equals_inference) {
 }
 END_TEST
 
-// The shipped default model loads and tracks synthetic clips. The bar is
-// low because the model is (docs/training.md): its measured AJ on these
-// clips is in docs/benchmarks.md; 3.0 leaves a margin below it.
+// The shipped default model loads and tracks synthetic clips: it scored
+// AJ 32.0 on these three clips when it was trained (docs/training.md); 22
+// leaves a margin for other CPUs and LibTorch versions. A model that keeps
+// every point at its query position scores far less (the static row of
+// docs/benchmarks.md).
 START_TEST(test_default_model_tracks_synthetic_clips) {
   auto m = taptr::load_model_spec("default");
   std::vector<taptr::TapVidMetrics> per_clip;
@@ -105,8 +108,30 @@ START_TEST(test_default_model_tracks_synthetic_clips) {
                                                      tracks.tracks, taptr::EvalMode::First));
   }
   auto mean = taptr::mean_tapvid_metrics(per_clip);
-  ck_assert_msg(100 * mean.average_jaccard > 3.0, "default model: AJ %.2f", 100 * mean.average_jaccard);
+  ck_assert_msg(100 * mean.average_jaccard > 22.0, "default model: AJ %.2f", 100 * mean.average_jaccard);
   ck_assert_msg(100 * mean.occlusion_accuracy > 50.0, "default model: OA %.2f", 100 * mean.occlusion_accuracy);
+}
+END_TEST
+
+// The shipped model's cost volume locates points far better than at the
+// training initialisation (the matching loss, docs/training.md).
+START_TEST(test_default_model_cost_volume_matches) {
+  auto m = taptr::load_model_spec("default");
+  std::vector<taptr::SyntheticVideo> clips;
+  for (uint64_t i = 0; i < 2; ++i) {
+    taptr::SyntheticVideoOptions o;
+    o.frames = 16;
+    o.points = 48;
+    o.height = m->config().input_height;
+    o.width = m->config().input_width;
+    clips.push_back(taptr::generate_synthetic_video(o, taptr::synthetic_clip_seed(5000, i)));
+  }
+  taptr::TaptrModel init(m->config());
+  taptr::initialize_for_training(init, 0);
+  const double trained = taptr::check_cost_volume(m, clips).levels.at(0).peak_within_cell;
+  const double start = taptr::check_cost_volume(init, clips).levels.at(0).peak_within_cell;
+  ck_assert_msg(trained > 0.45 && trained > start + 0.2, "level-0 peak within one cell: %.3f (initialisation %.3f)",
+                trained, start);
 }
 END_TEST
 
@@ -298,6 +323,7 @@ int main() {
   tcase_add_test(tc, test_training_forward_equals_inference);
   tcase_add_test(tc, test_loss_decreases_on_a_fixed_clip);
   tcase_add_test(tc, test_default_model_tracks_synthetic_clips);
+  tcase_add_test(tc, test_default_model_cost_volume_matches);
   tcase_add_test(tc, test_every_trained_tensor_gets_a_gradient);
   tcase_add_test(tc, test_resume_takes_the_same_steps);
   tcase_add_test(tc, test_matching_loss_values);

@@ -134,6 +134,8 @@ Trainer::Trainer(const TrainOptions& options, const std::string& directory, torc
     Json state = Json::parse(read_text(state_path));
     options_ = TrainOptions::from_json(state.at("options"));
     options_.steps = options.steps;
+    // The same texture bank may live elsewhere on another machine.
+    if (!options.texture_bank.empty()) options_.texture_bank = options.texture_bank;
     step_ = state.at("step").as_int();
     model_ = load_model_file(dir_ + "/model.safetensors");
     ema_ = load_model_file(dir_ + "/ema.safetensors");

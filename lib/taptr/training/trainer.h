@@ -59,7 +59,8 @@ struct StepStats {
 class Trainer {
  public:
   // A new run in an empty (or absent) directory, or resumes the checkpoint
-  // found there (its options win, except `steps`, which may be extended).
+  // found there (its options win, except `steps`, which may be extended,
+  // and a non-empty `texture_bank` path).
   Trainer(const TrainOptions& options, const std::string& directory, torch::Device device = torch::kCPU);
   ~Trainer();
 
