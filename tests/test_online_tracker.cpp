@@ -155,6 +155,7 @@ START_TEST(test_unknown_length_finish) {
   for (int64_t n : {0, 1, 5, 8, 13}) {
     OnlineOptions opts;
     opts.input_height = opts.input_width = 128;
+    opts.content_padding_gap = 1;  // the official rule for a padded clip this short
     if (n == 0) {
       OnlineTracker tracker(fixture_model(), opts);
       ck_assert(tracker.finish().empty());

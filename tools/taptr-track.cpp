@@ -46,7 +46,7 @@ const char* kUsage =
     "  --mode M            online emit mode: final (default; the official result) or low-latency\n"
     "                      (each frame from the first window containing it; docs/online-tracker.md)\n"
     "  --live              treat the clip as a live stream of unknown length (the last window is\n"
-    "                      padded; content copied forward after every --content-gap-th window, default 1)\n"
+    "                      padded; content copied forward after every --content-gap-th window, default 10)\n"
     "  --help              this text\n"
     "\n"
     "A summary (frames, points, time, points/s) goes to stderr. On bad input the exit status is 1\n"
@@ -60,7 +60,7 @@ struct Args {
   bool bidirectional = false;
   bool low_latency = false;
   bool live = false;
-  int64_t content_gap = 1;
+  int64_t content_gap = 10;
 };
 
 Args parse_args(int argc, char** argv) {

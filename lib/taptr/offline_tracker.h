@@ -55,7 +55,7 @@ struct ClipOptions {
   // content-padding gap.
   bool low_latency = false;
   bool live = false;
-  int64_t live_content_padding_gap = 1;
+  int64_t live_content_padding_gap = 10;  // OnlineOptions::content_padding_gap
 };
 
 struct ClipTracks {
