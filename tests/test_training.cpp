@@ -55,6 +55,19 @@ Batch make_batch(const taptr::ModelConfig& c, uint64_t seed) {
   return b;
 }
 
+// Clips base_seed's 0..n-1 (synthetic_clip_seed), frames x size x size.
+std::vector<taptr::SyntheticVideo> synthetic_set(uint64_t base_seed, int n, int64_t frames, int64_t points, int64_t size) {
+  std::vector<taptr::SyntheticVideo> set;
+  for (int i = 0; i < n; ++i) {
+    taptr::SyntheticVideoOptions o;
+    o.frames = frames;
+    o.points = points;
+    o.height = o.width = size;
+    set.push_back(taptr::generate_synthetic_video(o, taptr::synthetic_clip_seed(base_seed, static_cast<uint64_t>(i))));
+  }
+  return set;
+}
+
 double loss_of(taptr::TaptrModel& m, const Batch& b) {
   torch::NoGradGuard no_grad;
   auto out = taptr::run_unrolled_windows(m, b.frames, b.queries, false);
@@ -91,18 +104,14 @@ START_TEST(test_training_forward_equals_inference) {
 END_TEST
 
 // The shipped default model loads and tracks synthetic clips: it scored
-// AJ 32.0 on these three clips when it was trained (docs/training.md); 22
-// leaves a margin for other CPUs and LibTorch versions. A model that keeps
-// every point at its query position scores far less (the static row of
-// docs/benchmarks.md).
+// AJ 32.0 on these three clips when it was shipped; 22 leaves a margin for
+// other CPUs and LibTorch versions. Keeping every point at its query
+// position scores far less (the static row of docs/benchmarks.md: 5.5 on
+// the first set).
 START_TEST(test_default_model_tracks_synthetic_clips) {
   auto m = taptr::load_model_spec("default");
   std::vector<taptr::TapVidMetrics> per_clip;
-  for (uint64_t i = 0; i < 3; ++i) {
-    taptr::SyntheticVideoOptions o;
-    o.frames = 24;
-    o.points = 64;
-    auto v = taptr::generate_synthetic_video(o, taptr::synthetic_clip_seed(4242, i));
+  for (const auto& v : synthetic_set(4242, 3, 24, 64, 256)) {
     auto tracks = taptr::track_clip_online(m, v.video, v.queries);
     per_clip.push_back(taptr::compute_tapvid_metrics(v.queries.select(1, 0), v.occluded, v.tracks, tracks.occluded,
                                                      tracks.tracks, taptr::EvalMode::First));
@@ -117,15 +126,8 @@ END_TEST
 // training initialisation (the matching loss, docs/training.md).
 START_TEST(test_default_model_cost_volume_matches) {
   auto m = taptr::load_model_spec("default");
-  std::vector<taptr::SyntheticVideo> clips;
-  for (uint64_t i = 0; i < 2; ++i) {
-    taptr::SyntheticVideoOptions o;
-    o.frames = 16;
-    o.points = 48;
-    o.height = m->config().input_height;
-    o.width = m->config().input_width;
-    clips.push_back(taptr::generate_synthetic_video(o, taptr::synthetic_clip_seed(5000, i)));
-  }
+  ck_assert_int_eq(m->config().input_height, m->config().input_width);
+  auto clips = synthetic_set(5000, 2, 16, 48, m->config().input_height);
   taptr::TaptrModel init(m->config());
   taptr::initialize_for_training(init, 0);
   const double trained = taptr::check_cost_volume(m, clips).levels.at(0).peak_within_cell;

@@ -2,6 +2,7 @@
 
 #include "taptr/error.h"
 #include "taptr/frame_preprocessing.h"
+#include "taptr/training/tracking_loss.h"
 #include "taptr/training/unrolled_tracker.h"
 
 namespace taptr {
@@ -34,18 +35,15 @@ CostVolumeCheck check_cost_volume(TaptrModel& model, const std::vector<Synthetic
     auto mask = (t_idx > qframe.unsqueeze(0)) & ~clip.occluded.transpose(0, 1).to(torch::kBool) & inside;
     result.entries += mask.sum().item<int64_t>();
     if (hits.empty()) hits.assign(out.query_correlation.size(), 0.0);
-    const double w0 = static_cast<double>(out.query_correlation.front().size(3));
-    const double h0 = static_cast<double>(out.query_correlation.front().size(2));
+    const int64_t h0 = out.query_correlation.front().size(2), w0 = out.query_correlation.front().size(3);
     for (size_t l = 0; l < out.query_correlation.size(); ++l) {
       auto corr = out.query_correlation[l].cpu();  // [T, N, h, w]
       const int64_t h = corr.size(2), w = corr.size(3);
       if (result.levels.size() <= l) result.levels.push_back({h, w, 0});
       auto am = corr.flatten(2).argmax(-1);
       auto cx = (am % w).to(torch::kFloat), cy = (am / w).to(torch::kFloat);
-      // The cost volume's cell coordinates (cost_volume.cpp, matching_loss).
-      const double div = static_cast<double>(int64_t(1) << l);
-      auto ux = gt.select(-1, 0) * ((w0 - 1) / div), uy = gt.select(-1, 1) * ((h0 - 1) / div);
-      auto within = ((cx - ux).abs() <= 1) & ((cy - uy).abs() <= 1);
+      auto cells = cost_volume_cells(gt, static_cast<int64_t>(l), h0, w0);
+      auto within = ((cx - cells.select(-1, 0)).abs() <= 1) & ((cy - cells.select(-1, 1)).abs() <= 1);
       hits[l] += (within & mask).sum().item<double>();
     }
   }

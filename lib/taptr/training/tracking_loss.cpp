@@ -15,6 +15,13 @@ torch::Tensor sigmoid_focal_loss(const torch::Tensor& logits, const torch::Tenso
   return loss;
 }
 
+torch::Tensor cost_volume_cells(const torch::Tensor& xy, int64_t level, int64_t h0, int64_t w0) {
+  const double div = std::pow(2.0, static_cast<double>(level));
+  return torch::stack({xy.select(-1, 0) * ((static_cast<double>(w0) - 1) / div),
+                       xy.select(-1, 1) * ((static_cast<double>(h0) - 1) / div)},
+                      -1);
+}
+
 torch::Tensor matching_loss(const std::vector<torch::Tensor>& correlation, const torch::Tensor& gt_tracks,
                             const torch::Tensor& gt_occluded, const torch::Tensor& query_frames) {
   if (correlation.empty()) throw Error("the matching loss needs the query correlation (run_unrolled_windows)");
@@ -25,14 +32,12 @@ torch::Tensor matching_loss(const std::vector<torch::Tensor>& correlation, const
   auto mask = ((t_idx > query_frames.unsqueeze(0)) & ~gt_occluded.transpose(0, 1) & inside).to(gt.dtype());  // [T, N]
   auto count = torch::clamp_min(mask.sum(), 1.0);
   auto total = torch::zeros({}, gt.options());
-  const double h0 = static_cast<double>(correlation.front().size(2)), w0 = static_cast<double>(correlation.front().size(3));
+  const int64_t h0 = correlation.front().size(2), w0 = correlation.front().size(3);
   for (size_t l = 0; l < correlation.size(); ++l) {
     const auto& corr = correlation[l];
     const int64_t h = corr.size(2), w = corr.size(3);
-    // Cell coordinates of the truth as the cost volume samples it: the first
-    // level's corners at 0 and 1, each further level at half the scale.
-    const double div = std::pow(2.0, static_cast<double>(l));
-    auto u = gt.select(-1, 0) * ((w0 - 1) / div), v = gt.select(-1, 1) * ((h0 - 1) / div);
+    auto cells = cost_volume_cells(gt, static_cast<int64_t>(l), h0, w0);
+    auto u = cells.select(-1, 0), v = cells.select(-1, 1);
     auto u0 = u.floor(), v0 = v.floor();
     auto fu = u - u0, fv = v - v0;
     auto target = torch::zeros({T, N, h * w}, gt.options());

@@ -32,6 +32,11 @@ struct TrackingLoss {
 TrackingLoss tracking_loss(const UnrolledOutput& out, const torch::Tensor& gt_tracks, const torch::Tensor& gt_occluded,
                            const torch::Tensor& query_frames, const TrackingLossWeights& weights = {});
 
+// Cell coordinates (x, y) at feature level `level` of normalised positions
+// xy [..., 2], as CostVolume::sample() places them: the first level's
+// (h0 x w0 cells) corners at 0 and 1, each further level at half the scale.
+torch::Tensor cost_volume_cells(const torch::Tensor& xy, int64_t level, int64_t h0, int64_t w0);
+
 // The matching loss: per feature level, the cross-entropy between the softmax
 // of a point's query correlation over the frame's positions and the bilinear
 // weights of its true position, over the frames after the query frame where
