@@ -243,6 +243,27 @@ START_TEST(test_resume_takes_the_same_steps) {
   auto fp = fresh->named_parameters(true);
   for (size_t i = 0; i < straight.size(); ++i) moved = std::max(moved, (straight[i] - fp[i].value()).abs().max().item<double>());
   ck_assert_msg(moved > 1e-6, "three steps did not change the EMA weights");
+  // A later stage with longer clips and fewer points: the new size is used
+  // and kept by the checkpoint.
+  {
+    taptr::Trainer t(o, root + "/b");  // resumes at step 2
+    t.set_clip_size(10, 7);
+    t.train_step();
+    t.save_checkpoint();
+  }
+  {
+    taptr::Trainer t(o, root + "/b");
+    ck_assert_int_eq(t.step(), 3);
+    ck_assert_int_eq(t.options().frames, 10);
+    ck_assert_int_eq(t.options().points, 7);
+    bool refused = false;
+    try {
+      t.set_clip_size(o.config.sliding_window_size - 1, 7);
+    } catch (const taptr::Error&) {
+      refused = true;
+    }
+    ck_assert_msg(refused, "clips shorter than a window were accepted");
+  }
 }
 END_TEST
 

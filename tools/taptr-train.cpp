@@ -28,7 +28,8 @@ const char* kUsage =
     "  --steps N            optimizer steps in all (default 10000)\n"
     "  --accumulate K       clips per optimizer step (default 2)\n"
     "  --frames T           training clip length (default 24)\n"
-    "  --points N           points per training clip (default 128)\n"
+    "  --points N           points per training clip (default 128); --frames and --points\n"
+    "                       given when resuming change the run's clips from then on\n"
     "  --motion-scale F     scale of the synthetic motion (default 1)\n"
     "  --matching-loss W    weight of the matching loss on the query correlation, which\n"
     "                       teaches a from-scratch backbone to match (default 0: the\n"
@@ -84,7 +85,7 @@ int main(int argc, char** argv) {
     taptr::TrainOptions o;
     int64_t threads = 0;
     double max_minutes = 0;
-    bool drops_given = false;
+    bool drops_given = false, frames_given = false, points_given = false;
     for (int i = 1; i < argc; ++i) {
       const std::string f = argv[i];
       auto value = [&] { return taptr_cli::flag_value(argc, argv, i); };
@@ -95,8 +96,8 @@ int main(int argc, char** argv) {
       else if (f == "--config") config_spec = value();
       else if (f == "--steps") o.steps = taptr_cli::parse_int(f, value(), 0, 100000000);
       else if (f == "--accumulate") o.accumulate = taptr_cli::parse_int(f, value(), 1, 1024);
-      else if (f == "--frames") o.frames = taptr_cli::parse_int(f, value(), 1, 1000);
-      else if (f == "--points") o.points = taptr_cli::parse_int(f, value(), 1, 4096);
+      else if (f == "--frames") o.frames = taptr_cli::parse_int(f, value(), 1, 1000), frames_given = true;
+      else if (f == "--points") o.points = taptr_cli::parse_int(f, value(), 1, 4096), points_given = true;
       else if (f == "--motion-scale") o.motion_scale = parse_double(f, value());
       else if (f == "--matching-loss") o.matching_loss = parse_double(f, value());
       else if (f == "--lr") o.lr = parse_double(f, value());
@@ -135,8 +136,11 @@ int main(int argc, char** argv) {
 
     taptr::Trainer trainer(o, out_dir, device);
     // A resumed run keeps its options, except the length and, when given,
-    // the schedule.
+    // the schedule and the clip size.
     if (trainer.resumed() && drops_given) trainer.set_lr_drop_steps(o.lr_drop_steps);
+    if (trainer.resumed() && (frames_given || points_given))
+      trainer.set_clip_size(frames_given ? o.frames : trainer.options().frames,
+                            points_given ? o.points : trainer.options().points);
     const auto& opt = trainer.options();
     std::fprintf(stderr, "taptr-train: %s %s at step %lld of %lld, %s (hidden %d, %d/%d enc/dec layers), input %dx%d, "
                  "%lld frames x %lld points x %lld clips per step, %d threads, %s\n",

@@ -174,6 +174,14 @@ Trainer::Trainer(const TrainOptions& options, const std::string& directory, torc
 
 Trainer::~Trainer() = default;
 
+void Trainer::set_clip_size(int64_t frames, int64_t points) {
+  if (frames < options_.config.sliding_window_size)
+    throw Error("training clips need at least " + std::to_string(options_.config.sliding_window_size) + " frames");
+  if (points < 1) throw Error("training clips need at least 1 point");
+  options_.frames = frames;
+  options_.points = points;
+}
+
 void Trainer::build_optimizer() {
   std::vector<torch::Tensor> body, backbone;
   trainable_.clear();

@@ -70,6 +70,9 @@ class Trainer {
 
   // A new learning-rate schedule, e.g. when a resumed run is extended.
   void set_lr_drop_steps(const std::vector<int64_t>& steps) { options_.lr_drop_steps = steps; }
+  // Longer clips or more points from here on (a later training stage);
+  // the validation set does not change.
+  void set_clip_size(int64_t frames, int64_t points);
 
   StepStats train_step();
   // Mean 'first'-mode AJ / delta_avg / OA (x100) of the EMA model on the
