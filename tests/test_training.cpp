@@ -5,6 +5,7 @@
 #include <set>
 #include <string>
 
+#include "taptr/error.h"
 #include "taptr/frame_preprocessing.h"
 #include "taptr/model_file.h"
 #include "taptr/offline_tracker.h"
