@@ -106,9 +106,9 @@ END_TEST
 
 // The shipped default model loads and tracks synthetic clips: it scored
 // AJ 43.9 on these three clips when it was shipped (the 3,000-step model
-// before it: 32.0); 33 leaves a margin for other CPUs and LibTorch versions. Keeping every point at its query
-// position scores far less (the static row of docs/benchmarks.md: 5.5 on
-// the first set).
+// before it: 32.0); 33 leaves a margin for other CPUs and LibTorch
+// versions. Keeping every point at its query position scores far less (the
+// static row of docs/benchmarks.md: 5.5 on the first set).
 START_TEST(test_default_model_tracks_synthetic_clips) {
   auto m = taptr::load_model_spec("default");
   std::vector<taptr::TapVidMetrics> per_clip;
