@@ -286,8 +286,6 @@ END_TEST
 START_TEST(test_dis_flags_occlusion) { check_occlusion_flagged("dis"); }
 END_TEST
 
-// Each check can mark points occluded on its own: set to reject everything,
-// it flags nearly every frame of the plain moving clip.
 // static keeps every point at its query position, visible from there on.
 START_TEST(test_static_keeps_the_query_position) {
   const std::string dir = taptr_test::scratch_dir("baseline-static");
@@ -314,6 +312,8 @@ START_TEST(test_static_keeps_the_query_position) {
 }
 END_TEST
 
+// Each check can mark points occluded on its own: set to reject everything,
+// it flags nearly every frame of the plain moving clip.
 START_TEST(test_checks_are_applied) {
   const std::string dir = taptr_test::scratch_dir("baseline-checks");
   const auto pts = points();

@@ -60,7 +60,7 @@ struct Args {
   bool bidirectional = false;
   bool low_latency = false;
   bool live = false;
-  int64_t content_gap = 10;
+  int64_t content_gap = taptr::kLiveContentPaddingGap;
 };
 
 Args parse_args(int argc, char** argv) {

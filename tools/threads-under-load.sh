@@ -11,11 +11,11 @@ frames=${1:-100}
 bench=build/tools/taptr-bench
 run() {
   load=$1 threads=$2 policy=$3
-  if [ "$policy" = passive ]; then
-    line=$(OMP_WAIT_POLICY=PASSIVE "$bench" --model default --size 256 --points 256 --frames "$frames" --stream --threads "$threads" 2>/dev/null | tail -1)
-  else
-    line=$(env -u OMP_WAIT_POLICY "$bench" --model default --size 256 --points 256 --frames "$frames" --stream --threads "$threads" 2>/dev/null | tail -1)
-  fi
+  wait_env="-u OMP_WAIT_POLICY"
+  [ "$policy" = passive ] && wait_env="OMP_WAIT_POLICY=PASSIVE"
+  # $wait_env is split on purpose: env's own arguments.
+  line=$(env $wait_env "$bench" --model default --size 256 --points 256 --frames "$frames" --stream \
+    --threads "$threads" 2>/dev/null | tail -1)
   echo "load=$load threads=$threads wait=$policy $line"
 }
 for spec in "1 spin" "2 spin" "2 passive"; do

@@ -42,6 +42,11 @@ struct OfflineResult {
 OfflineResult track_offline(TaptrModel& model, const torch::Tensor& frames, const torch::Tensor& queries,
                             const OfflineOptions& options = {});
 
+// Content-padding gap of live streams, whose length (and so the official
+// rule's gap) is unknown: measured best on long synthetic clips
+// (docs/online-tracker.md).
+constexpr int64_t kLiveContentPaddingGap = 10;
+
 // A clip in pixels: uint8 video [T, H, W, 3] RGB and queries [N, 3] (t, x, y)
 // in pixels of that video.
 struct ClipOptions {
@@ -55,7 +60,7 @@ struct ClipOptions {
   // content-padding gap.
   bool low_latency = false;
   bool live = false;
-  int64_t live_content_padding_gap = 10;  // OnlineOptions::content_padding_gap
+  int64_t live_content_padding_gap = kLiveContentPaddingGap;
 };
 
 struct ClipTracks {

@@ -57,9 +57,8 @@ struct OnlineOptions {
   // of schedule. -1 = unknown (live).
   int64_t stream_length = -1;
   // Live streams: content is copied forward to new frames only after every
-  // gap-th window (the official rule uses T//24, unknown live). 1 = always;
-  // 10 was measured best on long synthetic clips (docs/online-tracker.md).
-  int64_t content_padding_gap = 10;
+  // gap-th window (the official rule uses T//24, unknown live). 1 = always.
+  int64_t content_padding_gap = kLiveContentPaddingGap;
   bool official_hw_swap = false;
   torch::Device device = torch::kCPU;
   // Model input size frames are resized to; 0 = the model config's input_size.
