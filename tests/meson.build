@@ -48,6 +48,10 @@ test_training = executable('test_training', 'test_training.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
 test('training', test_training, env : test_env, timeout : 600, is_parallel : false)
 
+test_training_augmentation = executable('test_training_augmentation', 'test_training_augmentation.cpp',
+  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+test('training-augmentation', test_training_augmentation, env : test_env, timeout : 120)
+
 if opencv_found
   test_taptr_baseline = executable('test_taptr_baseline', 'test_taptr_baseline.cpp',
     cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])

@@ -212,6 +212,8 @@ START_TEST(test_resume_takes_the_same_steps) {
   o.checkpoint_every = 1000;
   o.seed = 3;
   o.ema_decay = 0.5;  // so that three steps move the EMA weights measurably
+  o.augmentation.paste_probability = 0.5;  // the optional augmentations resume too
+  o.augmentation.blur_probability = 0.5;
   o.lr_drop_steps = {2};
   o.steps = 3;
   std::vector<torch::Tensor> straight, resumed;
@@ -245,11 +247,13 @@ START_TEST(test_resume_takes_the_same_steps) {
   auto fp = fresh->named_parameters(true);
   for (size_t i = 0; i < straight.size(); ++i) moved = std::max(moved, (straight[i] - fp[i].value()).abs().max().item<double>());
   ck_assert_msg(moved > 1e-6, "three steps did not change the EMA weights");
-  // A later stage with longer clips and fewer points: the new size is used
-  // and kept by the checkpoint.
+  // A later stage with longer clips, fewer points and other augmentation:
+  // the change is used and kept by the checkpoint.
   {
     taptr::Trainer t(o, root + "/b");  // resumes at step 2
+    ck_assert(t.options().augmentation.paste_probability == 0.5 && t.options().augmentation.blur_probability == 0.5);
     t.set_clip_size(10, 7);
+    t.set_augmentation_probabilities(0.25, 0);
     t.train_step();
     t.save_checkpoint();
   }
@@ -258,6 +262,14 @@ START_TEST(test_resume_takes_the_same_steps) {
     ck_assert_int_eq(t.step(), 3);
     ck_assert_int_eq(t.options().frames, 10);
     ck_assert_int_eq(t.options().points, 7);
+    ck_assert(t.options().augmentation.paste_probability == 0.25 && t.options().augmentation.blur_probability == 0);
+    bool refused_probability = false;
+    try {
+      t.set_augmentation_probabilities(1.5, 0);
+    } catch (const taptr::Error&) {
+      refused_probability = true;
+    }
+    ck_assert_msg(refused_probability, "a paste probability of 1.5 was accepted");
     bool refused = false;
     try {
       t.set_clip_size(o.config.sliding_window_size - 1, 7);

@@ -34,6 +34,10 @@ const char* kUsage =
     "  --matching-loss W    weight of the matching loss on the query correlation, which\n"
     "                       teaches a from-scratch backbone to match (default 0: the\n"
     "                       official criterion only; docs/training.md)\n"
+    "  --paste-probability P  per frame, paste boxes from a colour-jittered copy of the\n"
+    "                       clip (default 0; official 0.5)\n"
+    "  --blur-probability P per clip, blur every frame (sigma 0.1-2 px; default 0; official\n"
+    "                       0.25); both given when resuming apply from then on\n"
     "  --lr X               learning rate (default 2e-4); --backbone-lr X (default 1e-4)\n"
     "  --lr-drops A,B,...   steps where the rates drop x0.1 (default 80% and 95% of --steps;\n"
     "                       given when resuming, it replaces the run's schedule)\n"
@@ -85,7 +89,7 @@ int main(int argc, char** argv) {
     taptr::TrainOptions o;
     int64_t threads = 0;
     double max_minutes = 0;
-    bool drops_given = false, frames_given = false, points_given = false;
+    bool drops_given = false, frames_given = false, points_given = false, paste_given = false, blur_given = false;
     for (int i = 1; i < argc; ++i) {
       const std::string f = argv[i];
       auto value = [&] { return taptr_cli::flag_value(argc, argv, i); };
@@ -100,6 +104,8 @@ int main(int argc, char** argv) {
       else if (f == "--points") o.points = taptr_cli::parse_int(f, value(), 1, 4096), points_given = true;
       else if (f == "--motion-scale") o.motion_scale = parse_double(f, value());
       else if (f == "--matching-loss") o.matching_loss = parse_double(f, value());
+      else if (f == "--paste-probability") o.augmentation.paste_probability = parse_double(f, value()), paste_given = true;
+      else if (f == "--blur-probability") o.augmentation.blur_probability = parse_double(f, value()), blur_given = true;
       else if (f == "--lr") o.lr = parse_double(f, value());
       else if (f == "--backbone-lr") o.backbone_lr = parse_double(f, value());
       else if (f == "--ema-decay") o.ema_decay = parse_double(f, value());
@@ -141,13 +147,17 @@ int main(int argc, char** argv) {
     if (trainer.resumed() && (frames_given || points_given))
       trainer.set_clip_size(frames_given ? o.frames : trainer.options().frames,
                             points_given ? o.points : trainer.options().points);
+    if (trainer.resumed() && (paste_given || blur_given))
+      trainer.set_augmentation_probabilities(paste_given ? o.augmentation.paste_probability : trainer.options().augmentation.paste_probability,
+                                             blur_given ? o.augmentation.blur_probability : trainer.options().augmentation.blur_probability);
     const auto& opt = trainer.options();
     std::fprintf(stderr, "taptr-train: %s %s at step %lld of %lld, %s (hidden %d, %d/%d enc/dec layers), input %dx%d, "
-                 "%lld frames x %lld points x %lld clips per step, %d threads, %s\n",
+                 "%lld frames x %lld points x %lld clips per step, paste %g, blur %g, %d threads, %s\n",
                  trainer.resumed() ? "resuming" : "new run in", out_dir.c_str(), (long long)trainer.step(),
                  (long long)opt.steps, opt.config.backbone.c_str(), opt.config.hidden_dim, opt.config.enc_layers,
                  opt.config.dec_layers, opt.config.input_height, opt.config.input_width, (long long)opt.frames,
-                 (long long)opt.points, (long long)opt.accumulate, torch::get_num_threads(), device_name.c_str());
+                 (long long)opt.points, (long long)opt.accumulate, opt.augmentation.paste_probability,
+                 opt.augmentation.blur_probability, torch::get_num_threads(), device_name.c_str());
 
     const std::string log_path = out_dir + "/train-log.csv";
     const bool new_log = !std::ifstream(log_path).good();

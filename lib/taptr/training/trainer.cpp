@@ -101,6 +101,7 @@ Json TrainOptions::to_json() const {
   j["val_clips"] = val_clips;
   j["checkpoint_every"] = checkpoint_every;
   j["texture_bank"] = texture_bank;
+  j["augmentation"] = augmentation.to_json();
   return j;
 }
 
@@ -124,6 +125,8 @@ TrainOptions TrainOptions::from_json(const Json& j) {
   o.val_clips = j.at("val_clips").as_int();
   o.checkpoint_every = j.at("checkpoint_every").as_int();
   o.texture_bank = j.at("texture_bank").as_string();
+  if (j.contains("augmentation")) o.augmentation = AugmentationOptions::from_json(j.at("augmentation"));
+  else o.augmentation = AugmentationOptions::from_json(Json::object());
   return o;
 }
 
@@ -141,13 +144,14 @@ Trainer::Trainer(const TrainOptions& options, const std::string& directory, torc
     ema_ = load_model_file(dir_ + "/ema.safetensors");
     resumed_ = true;
   } else {
-    make_directory(dir_);  // the log is written from the first step on
     options_.config.validate("training config");
     if (options_.frames < options_.config.sliding_window_size)
       throw Error("training clips need at least " + std::to_string(options_.config.sliding_window_size) + " frames");
     if (options_.points < 1 || options_.accumulate < 1 || options_.steps < 0)
       throw Error("points and accumulate must be >= 1, steps >= 0");
     if (!(options_.matching_loss >= 0)) throw Error("the matching-loss weight must be >= 0");
+    set_augmentation_probabilities(options_.augmentation.paste_probability, options_.augmentation.blur_probability);
+    make_directory(dir_);  // the log is written from the first step on
     model_ = TaptrModel(options_.config);
     initialize_for_training(model_, options_.seed);
     ema_ = TaptrModel(options_.config);
@@ -180,6 +184,13 @@ void Trainer::set_clip_size(int64_t frames, int64_t points) {
   if (points < 1) throw Error("training clips need at least 1 point");
   options_.frames = frames;
   options_.points = points;
+}
+
+void Trainer::set_augmentation_probabilities(double paste, double blur) {
+  if (!(paste >= 0 && paste <= 1) || !(blur >= 0 && blur <= 1))
+    throw Error("augmentation probabilities must be in [0, 1]");
+  options_.augmentation.paste_probability = paste;
+  options_.augmentation.blur_probability = blur;
 }
 
 void Trainer::build_optimizer() {

@@ -73,6 +73,8 @@ class Trainer {
   // Longer clips or more points from here on (a later training stage);
   // the validation set does not change.
   void set_clip_size(int64_t frames, int64_t points);
+  // The optional official augmentations (paste, blur) from here on.
+  void set_augmentation_probabilities(double paste, double blur);
 
   StepStats train_step();
   // Mean 'first'-mode AJ / delta_avg / OA (x100) of the EMA model on the

@@ -1,23 +1,34 @@
 // Training-time augmentation of a synthetic clip, after the official
 // pipeline (reference §10), scaled to small inputs: boxes erased with their
-// mean colour (covered points become occluded), per-frame colour jitter,
-// whole-clip flips, and random trajectory restarts. Camera panning, blur
-// and lighting changes come from the generator itself.
+// mean colour and boxes pasted from a colour-jittered copy of the clip
+// (covered points become occluded), per-frame colour jitter, per-frame
+// Gaussian blur, whole-clip flips, and random trajectory restarts. Camera
+// panning and lighting changes come from the generator itself.
 #pragma once
 
 #include <torch/torch.h>
 
+#include "taptr/json.h"
 #include "taptr/synthetic_video.h"
 
 namespace taptr {
 
 struct AugmentationOptions {
   double erase_probability = 0.5;   // per frame after the first
-  int64_t max_erase_boxes = 3;
+  int64_t max_erase_boxes = 3;      // per frame, for erased and for pasted boxes
   double erase_min_side = 0.03, erase_max_side = 0.2;  // fractions of the frame side
+  // Per frame after the first (official: 0.5). 0 draws no random numbers,
+  // so runs made before this option existed take the same steps.
+  double paste_probability = 0.0;
   double color_jitter_probability = 0.25;  // per clip
+  double blur_probability = 0.0;           // per clip (official: 0.25); sigma per frame in [0.1, 2] px
   double flip_probability = 0.5;           // each of horizontal, vertical
   double restart_fraction = 0.25;          // points whose query moves to a later visible frame
+
+  // Only the options a run may change (paste and blur); absent keys mean 0,
+  // the behaviour of runs recorded before they existed.
+  Json to_json() const;
+  static AugmentationOptions from_json(const Json& j);
 };
 
 // Changes v in place, consistently (video, tracks, occlusion, queries).
