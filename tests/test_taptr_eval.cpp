@@ -260,6 +260,35 @@ START_TEST(test_modes) {
 }
 END_TEST
 
+START_TEST(test_frames_from_query_ranges) {
+  // before_query_case in strided mode: frames 0 and 1 (2 and 1 from the
+  // query) are 100 px off, frame 3 (1 from the query) exact.
+  const std::string dir = taptr_test::scratch_dir("eval-ranges");
+  write_gt(dir + "/gt.safetensors", before_query_case());
+  write_pred(dir + "/pred.safetensors", before_query_case());
+  const std::string base = "--gt '" + dir + "/gt.safetensors' --pred '" + dir + "/pred.safetensors' --mode strided";
+  Run r = run(base + " --by-frames-from-query 1,2,5 --json '" + dir + "/r.json'", dir);
+  ck_assert_msg(r.status == 0, "%s", r.err.c_str());
+  // 1 from the query: frames 1 (off, predicted visible) and 3: pts 1/2, jaccard 1/3, OA 1.
+  ck_assert_msg(has_line(r.out, "frames from the query 1-1: AJ=33.3 DAVG=50.0 OA=100.0 (1 clip)"), "%s", r.out.c_str());
+  // 2: frame 0, off and predicted occluded: jaccard 0 / 1, OA 0.
+  ck_assert_msg(has_line(r.out, "frames from the query 2-4: AJ=0.0 DAVG=0.0 OA=0.0 (1 clip)"), "%s", r.out.c_str());
+  ck_assert_msg(has_line(r.out, "frames from the query 5+: AJ=nan DAVG=nan OA=nan (0 clips)"), "%s", r.out.c_str());
+  expect_last_line(r.out, "AJ=25.0 DAVG=33.3 OA=66.7");  // unchanged by the ranges
+  Json j = Json::parse(slurp(dir + "/r.json"));
+  const auto& ranges = j.at("by_frames_from_query").as_array();
+  ck_assert_int_eq(ranges.size(), 3);
+  ck_assert_int_eq(ranges[1].at("first").as_int(), 2);
+  ck_assert_int_eq(ranges[1].at("last").as_int(), 4);
+  ck_assert(ranges[2].at("last").is_null());
+  ck_assert_int_eq(ranges[0].at("num_clips").as_int(), 1);
+  expect_near(ranges[0].at("mean").at("pts_within_4").as_number(), 50, "range 1 pts_within_4");
+  ck_assert(ranges[2].at("mean").at("average_jaccard").is_null());
+  expect_failure(base + " --by-frames-from-query 3,2", dir, "must increase");
+  expect_failure(base + " --by-frames-from-query 0,4", dir, "--by-frames-from-query");
+}
+END_TEST
+
 START_TEST(test_nan_is_reported) {
   // One point, 3 frames, query at 0, GT occluded at both evaluated frames and
   // predicted occluded: pts_within and jaccard are 0/0; OA = 100 %.
@@ -400,6 +429,7 @@ int main() {
   tcase_add_test(tc, test_perfect_prediction);
   tcase_add_test(tc, test_directory_mean);
   tcase_add_test(tc, test_modes);
+  tcase_add_test(tc, test_frames_from_query_ranges);
   tcase_add_test(tc, test_nan_is_reported);
   tcase_add_test(tc, test_bad_inputs);
   tcase_add_test(tc, test_bad_directories);

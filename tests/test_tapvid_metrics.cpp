@@ -295,6 +295,39 @@ START_TEST(test_mean_over_clips) {
 }
 END_TEST
 
+START_TEST(test_frames_from_query) {
+  // 1 point, 6 frames, query at 2, visible; frames 0 and 5 are 100 px off,
+  // frames 1, 3 and 4 exact. Distances from the query: 2, 1, -, 1, 2, 3.
+  auto gt = gt_positions(1, 6);
+  auto vis = flags({{0, 0, 0, 0, 0, 0}});
+  auto pred = gt.clone();
+  shift(pred, 0, 0, 100.f, 0.f);
+  shift(pred, 0, 5, 100.f, 0.f);
+  auto m = [&](EvalMode mode, int64_t first, int64_t last) {
+    return taptr::compute_tapvid_metrics(frames({2}), vis, gt, vis, pred, mode, {first, last});
+  };
+  // 'first', 1-2 frames after: frames 3, 4, exact.
+  expect(m(EvalMode::First, 1, 2), 1, kAllOne, kAllOne, "first 1-2");
+  // 'first', 3 and on: frame 5, off: pts 0, jaccard 0 / (1 + 1).
+  expect(m(EvalMode::First, 3, -1), 1, {0, 0, 0, 0, 0}, {0, 0, 0, 0, 0}, "first 3+");
+  // 'strided', exactly 2 from the query: frames 0 (off) and 4 (exact): pts 1/2,
+  // jaccard 1 / (2 + 1).
+  const double third = 1.0 / 3;
+  expect(m(EvalMode::Strided, 2, 2), 1, {0.5, 0.5, 0.5, 0.5, 0.5}, {third, third, third, third, third}, "strided 2");
+  // No entry in range: NaN everywhere; the default range is every frame.
+  auto none = m(EvalMode::First, 4, -1);
+  ck_assert(std::isnan(none.occlusion_accuracy) && std::isnan(none.average_jaccard));
+  auto all = taptr::compute_tapvid_metrics(frames({2}), vis, gt, vis, pred, EvalMode::First);
+  near(m(EvalMode::First, 0, -1).average_jaccard, all.average_jaccard, "whole range");
+  near(all.average_pts_within_thresh, 2.0 / 3, "all frames after the query");
+  // The mean of defined values skips the clip without entries.
+  auto mean = taptr::mean_of_defined_tapvid_metrics({m(EvalMode::First, 3, -1), none});
+  expect(mean, 1, {0, 0, 0, 0, 0}, {0, 0, 0, 0, 0}, "mean of defined");
+  ck_assert(std::isnan(taptr::mean_of_defined_tapvid_metrics({none}).average_jaccard));
+  ck_assert(std::isnan(taptr::mean_tapvid_metrics({m(EvalMode::First, 3, -1), none}).average_jaccard));
+}
+END_TEST
+
 START_TEST(test_query_frames_rounding_and_range) {
   // Float query frames are rounded half to even (numpy.round): 1.4 -> 1,
   // 0.5 -> 0, 1.5 -> 2. With one point of 4 frames, all visible, and a miss
@@ -362,6 +395,7 @@ int main() {
   tcase_add_test(tc, test_no_visible_point_gives_nan);
   tcase_add_test(tc, test_hand_worked_multi_point);
   tcase_add_test(tc, test_mean_over_clips);
+  tcase_add_test(tc, test_frames_from_query);
   tcase_add_test(tc, test_query_frames_rounding_and_range);
   tcase_add_test(tc, test_bad_shapes_and_dtypes);
   suite_add_tcase(s, tc);

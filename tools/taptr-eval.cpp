@@ -1,6 +1,6 @@
 // taptr-eval: TAP-Vid metrics of predicted tracks against ground truth.
 //
-//   taptr-eval --gt GT --pred PRED [--mode first|strided] [--json OUT.json]
+//   taptr-eval --gt GT --pred PRED [--mode first|strided] [--json OUT.json] [--by-frames-from-query A,B,...]
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -15,6 +15,7 @@
 #include <iostream>
 #include <iterator>
 #include <map>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -27,6 +28,7 @@ namespace {
 
 const char* kUsage =
     "Usage: taptr-eval --gt GT --pred PRED [--mode first|strided] [--json OUT.json]\n"
+    "                  [--by-frames-from-query A,B,...]\n"
     "\n"
     "TAP-Vid metrics (average Jaccard AJ, average points within threshold DAVG, occlusion\n"
     "accuracy OA) of predicted tracks against ground truth, as tapnet's compute_tapvid_metrics\n"
@@ -42,6 +44,12 @@ const char* kUsage =
     "                 (every frame but the query frame)\n"
     "  --json FILE    all 13 metrics x100 per clip and their mean over clips, written atomically;\n"
     "                 NaN (no ground-truth-visible evaluated point) is written as null\n"
+    "  --by-frames-from-query A,B,...\n"
+    "                 also the metrics of the entries |t - q| frames from their query frame,\n"
+    "                 in the ranges A..B-1, B..C-1, ..., and from the last edge on (increasing\n"
+    "                 edges >= 1): how accuracy decays as tracks age. Each range is the mean over\n"
+    "                 the clips that reach it (not in tapnet); printed before the overall mean,\n"
+    "                 and in the JSON under \"by_frames_from_query\"\n"
     "  --help         this text\n"
     "\n"
     "Prints one line per clip, then the mean over clips; the last line is\n"
@@ -53,7 +61,23 @@ const char* kUsage =
 struct Args {
   std::string gt, pred, json;
   taptr::EvalMode mode = taptr::EvalMode::First;
+  std::vector<taptr::FramesFromQuery> ranges;  // --by-frames-from-query
 };
+
+std::vector<taptr::FramesFromQuery> parse_ranges(const std::string& v) {
+  std::vector<int64_t> edges;
+  std::stringstream ss(v);
+  for (std::string item; std::getline(ss, item, ',');)
+    edges.push_back(taptr_cli::parse_int("--by-frames-from-query", item, 1, 1000000));
+  if (edges.empty()) throw taptr::Error("--by-frames-from-query expects increasing frame counts like 1,2,5,9");
+  std::vector<taptr::FramesFromQuery> ranges;
+  for (size_t i = 0; i < edges.size(); ++i) {
+    if (i > 0 && edges[i] <= edges[i - 1])
+      throw taptr::Error("--by-frames-from-query edges must increase, got \"" + v + "\"");
+    ranges.push_back({edges[i], i + 1 < edges.size() ? edges[i + 1] - 1 : -1});
+  }
+  return ranges;
+}
 
 Args parse_args(int argc, char** argv) {
   Args a;
@@ -66,6 +90,7 @@ Args parse_args(int argc, char** argv) {
     } else if (f == "--gt") a.gt = value();
     else if (f == "--pred") a.pred = value();
     else if (f == "--json") a.json = value();
+    else if (f == "--by-frames-from-query") a.ranges = parse_ranges(value());
     else if (f == "--mode") {
       const std::string m = value();
       if (m != "first" && m != "strided") throw taptr::Error("--mode expects first or strided, got \"" + m + "\"");
@@ -173,7 +198,9 @@ bool same_shape(const torch::Tensor& t, std::initializer_list<int64_t> s) {
   return t.sizes() == c10::IntArrayRef(s);
 }
 
-taptr::TapVidMetrics evaluate(const ClipPair& c, taptr::EvalMode mode) {
+// The metrics of every frame, then of each range.
+std::vector<taptr::TapVidMetrics> evaluate(const ClipPair& c, taptr::EvalMode mode,
+                                           const std::vector<taptr::FramesFromQuery>& ranges) {
   const taptr::SafetensorsFile g = taptr::read_safetensors(c.gt);
   const char* gt_what = "expected a TAP clip with ground truth";
   const auto& queries = need(g, c.gt, "queries", gt_what);
@@ -211,7 +238,11 @@ taptr::TapVidMetrics evaluate(const ClipPair& c, taptr::EvalMode mode) {
                        c.gt + " has [" + std::to_string(N) + ", " + std::to_string(T) + "]");
 
   try {
-    return taptr::compute_tapvid_metrics(queries.select(1, 0), gt_occ, gt_tracks, pred_occ, pred_tracks, mode);
+    std::vector<taptr::TapVidMetrics> m{
+        taptr::compute_tapvid_metrics(queries.select(1, 0), gt_occ, gt_tracks, pred_occ, pred_tracks, mode)};
+    for (const auto& r : ranges)
+      m.push_back(taptr::compute_tapvid_metrics(queries.select(1, 0), gt_occ, gt_tracks, pred_occ, pred_tracks, mode, r));
+    return m;
   } catch (const taptr::Error& e) {
     throw taptr::Error(c.gt + ": " + e.what());
   }
@@ -266,8 +297,24 @@ int main(int argc, char** argv) {
     const std::vector<ClipPair> clips = match_inputs(args);
 
     std::vector<taptr::TapVidMetrics> per_clip;
-    for (const auto& c : clips) per_clip.push_back(evaluate(c, args.mode));
+    std::vector<std::vector<taptr::TapVidMetrics>> per_range(args.ranges.size());
+    for (const auto& c : clips) {
+      auto m = evaluate(c, args.mode, args.ranges);
+      per_clip.push_back(m[0]);
+      for (size_t r = 0; r < args.ranges.size(); ++r) per_range[r].push_back(m[r + 1]);
+    }
     const taptr::TapVidMetrics mean = taptr::mean_tapvid_metrics(per_clip);
+    std::vector<taptr::TapVidMetrics> range_means;
+    std::vector<int64_t> range_clips;  // clips where the range has an evaluated entry
+    for (const auto& r : per_range) {
+      range_means.push_back(taptr::mean_of_defined_tapvid_metrics(r));
+      int64_t n = 0;
+      for (const auto& m : r) n += !std::isnan(m.occlusion_accuracy);
+      range_clips.push_back(n);
+    }
+    auto range_name = [](const taptr::FramesFromQuery& r) {
+      return std::to_string(r.first) + (r.last < 0 ? "+" : "-" + std::to_string(r.last));
+    };
 
     if (!args.json.empty()) {
       taptr::Json j = taptr::Json::object();
@@ -280,11 +327,26 @@ int main(int argc, char** argv) {
       for (size_t i = 0; i < clips.size(); ++i) per[clips[i].name] = metrics_json(per_clip[i]);
       j["clips"] = per;
       j["mean"] = metrics_json(mean);
+      if (!args.ranges.empty()) {
+        taptr::Json ranges = taptr::Json::array();
+        for (size_t r = 0; r < args.ranges.size(); ++r) {
+          taptr::Json o = taptr::Json::object();
+          o["first"] = taptr::Json(args.ranges[r].first);
+          o["last"] = args.ranges[r].last < 0 ? taptr::Json() : taptr::Json(args.ranges[r].last);
+          o["num_clips"] = taptr::Json(range_clips[r]);
+          o["mean"] = metrics_json(range_means[r]);
+          ranges.push_back(o);
+        }
+        j["by_frames_from_query"] = ranges;
+      }
       write_file_atomically(args.json, j.dump() + "\n");
     }
 
     std::string out;
     for (size_t i = 0; i < clips.size(); ++i) out += clips[i].name + ": " + summary(per_clip[i]) + "\n";
+    for (size_t r = 0; r < args.ranges.size(); ++r)
+      out += "frames from the query " + range_name(args.ranges[r]) + ": " + summary(range_means[r]) + " (" +
+             std::to_string(range_clips[r]) + (range_clips[r] == 1 ? " clip)\n" : " clips)\n");
     out += "mean of " + std::to_string(clips.size()) + (clips.size() == 1 ? " clip" : " clips") + " (mode " +
            taptr::eval_mode_name(args.mode) + "):\n";
     out += summary(mean) + "\n";

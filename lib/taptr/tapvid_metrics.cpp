@@ -74,7 +74,8 @@ double TapVidMetrics::at(const std::string& key) const {
 
 TapVidMetrics compute_tapvid_metrics(const torch::Tensor& query_frames, const torch::Tensor& gt_occluded,
                                      const torch::Tensor& gt_tracks, const torch::Tensor& pred_occluded,
-                                     const torch::Tensor& pred_tracks, EvalMode mode) {
+                                     const torch::Tensor& pred_tracks, EvalMode mode,
+                                     FramesFromQuery frames_from_query) {
   if (query_frames.dim() != 1) throw Error("query frames must have shape [N], found " + shape_str(query_frames));
   const int64_t N = query_frames.size(0);
   if (gt_occluded.dim() != 2) throw Error("gt_occluded must have shape [N, T], found " + shape_str(gt_occluded));
@@ -121,7 +122,10 @@ TapVidMetrics compute_tapvid_metrics(const torch::Tensor& query_frames, const to
   for (int64_t n = 0; n < N; ++n)
     for (int64_t t = 0; t < T; ++t) {
       const bool evaluated = mode == EvalMode::First ? t > q[n] : t != q[n];
-      if (!evaluated) continue;
+      const int64_t distance = t > q[n] ? t - q[n] : q[n] - t;
+      if (!evaluated || distance < frames_from_query.first ||
+          (frames_from_query.last >= 0 && distance > frames_from_query.last))
+        continue;
       const int64_t i = n * T + t;
       const bool vis = !go[i], pvis = !po[i];
       n_eval += 1;
@@ -172,6 +176,28 @@ TapVidMetrics mean_tapvid_metrics(const std::vector<TapVidMetrics>& clips) {
   }
   m.average_jaccard /= count;
   m.average_pts_within_thresh /= count;
+  return m;
+}
+
+TapVidMetrics mean_of_defined_tapvid_metrics(const std::vector<TapVidMetrics>& clips) {
+  auto mean = [&](auto get) {
+    double sum = 0, count = 0;
+    for (const auto& c : clips) {
+      const double v = get(c);
+      if (std::isnan(v)) continue;
+      sum += v;
+      count += 1;
+    }
+    return sum / count;  // 0/0 = NaN
+  };
+  TapVidMetrics m;
+  m.occlusion_accuracy = mean([](const TapVidMetrics& c) { return c.occlusion_accuracy; });
+  for (int k = 0; k < 5; ++k) {
+    m.pts_within[k] = mean([k](const TapVidMetrics& c) { return c.pts_within[k]; });
+    m.jaccard[k] = mean([k](const TapVidMetrics& c) { return c.jaccard[k]; });
+  }
+  m.average_jaccard = mean([](const TapVidMetrics& c) { return c.average_jaccard; });
+  m.average_pts_within_thresh = mean([](const TapVidMetrics& c) { return c.average_pts_within_thresh; });
   return m;
 }
 

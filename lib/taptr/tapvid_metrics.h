@@ -55,12 +55,24 @@ struct TapVidMetrics {
 //   pred_tracks    [N, T, 2], like gt_tracks
 // Throws taptr::Error for wrong shapes or dtypes, and for query frames that
 // are not finite or (after rounding) outside [0, T-1].
+// `frames_from_query` (not in tapnet) keeps only the evaluated entries whose
+// distance |t - q| from their query frame lies in [first, last] (last < 0:
+// no upper bound), e.g. to see how accuracy decays as a track ages.
+struct FramesFromQuery {
+  int64_t first = 0, last = -1;
+};
 TapVidMetrics compute_tapvid_metrics(const torch::Tensor& query_frames, const torch::Tensor& gt_occluded,
                                      const torch::Tensor& gt_tracks, const torch::Tensor& pred_occluded,
-                                     const torch::Tensor& pred_tracks, EvalMode mode);
+                                     const torch::Tensor& pred_tracks, EvalMode mode,
+                                     FramesFromQuery frames_from_query = {});
 
 // The plain mean over clips of every metric (a NaN in any clip makes that
 // metric's mean NaN, like numpy.mean); all NaN for an empty list.
 TapVidMetrics mean_tapvid_metrics(const std::vector<TapVidMetrics>& clips);
+
+// The mean over the clips where each metric is defined (NaN entries are
+// skipped; NaN only when no clip defines it). For subsets of frames
+// (FramesFromQuery), which some clips do not reach.
+TapVidMetrics mean_of_defined_tapvid_metrics(const std::vector<TapVidMetrics>& clips);
 
 }  // namespace taptr
