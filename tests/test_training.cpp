@@ -2,6 +2,7 @@
 // gradient, and a resumed run takes exactly the steps of an uninterrupted one.
 
 #include <cmath>
+#include <fstream>
 #include <set>
 #include <string>
 
@@ -281,6 +282,49 @@ START_TEST(test_resume_takes_the_same_steps) {
 }
 END_TEST
 
+// A checkpoint whose files come from different steps (the process stopped
+// while saving) is refused with a clear message, not resumed; the log loses
+// the lines after the checkpoint's step.
+START_TEST(test_incomplete_checkpoint_and_log_trim) {
+  const std::string root = taptr_test::scratch_dir("training-incomplete");
+  taptr::TrainOptions o;
+  o.config = test_config();
+  o.frames = 8;
+  o.points = 6;
+  o.accumulate = 1;
+  o.val_clips = 0;
+  o.validate_every = 0;
+  o.steps = 2;
+  const std::string dir = root + "/run";
+  {
+    taptr::Trainer t(o, dir);
+    t.train_step();
+    t.save_checkpoint();
+    std::system(("cp '" + dir + "/model.safetensors' '" + root + "/model-step1.safetensors'").c_str());
+    t.train_step();
+    t.save_checkpoint();
+  }
+  { taptr::Trainer t(o, dir); ck_assert_int_eq(t.step(), 2); }  // complete: resumes
+  std::system(("cp '" + root + "/model-step1.safetensors' '" + dir + "/model.safetensors'").c_str());
+  std::string message;
+  try {
+    taptr::Trainer t(o, dir);
+  } catch (const taptr::Error& e) {
+    message = e.what();
+  }
+  ck_assert_msg(message.find("incomplete checkpoint") != std::string::npos && message.find("step 1") != std::string::npos,
+                "mixed checkpoint not refused: \"%s\"", message.c_str());
+
+  const std::string log = root + "/train-log.csv";
+  std::ofstream(log) << "step,loss\n1,0.5\n2,0.4\n3,0.3\n4,0.2\n5,0.";
+  ck_assert_int_eq(taptr::trim_training_log(log, 2), 3);
+  const std::string trimmed = taptr_test::slurp(log);
+  ck_assert_str_eq(trimmed.c_str(), "step,loss\n1,0.5\n2,0.4\n");
+  ck_assert_int_eq(taptr::trim_training_log(log, 2), 0);
+  ck_assert_int_eq(taptr::trim_training_log(root + "/absent.csv", 2), 0);
+}
+END_TEST
+
 // The matching loss on a hand-made correlation: one level of 3 x 3 cells,
 // one point queried on frame 0.
 START_TEST(test_matching_loss_values) {
@@ -363,6 +407,7 @@ int main() {
   tcase_add_test(tc, test_default_model_cost_volume_matches);
   tcase_add_test(tc, test_every_trained_tensor_gets_a_gradient);
   tcase_add_test(tc, test_resume_takes_the_same_steps);
+  tcase_add_test(tc, test_incomplete_checkpoint_and_log_trim);
   tcase_add_test(tc, test_matching_loss_values);
   tcase_add_test(tc, test_matching_loss_trains_the_features);
   suite_add_tcase(s, tc);

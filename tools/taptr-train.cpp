@@ -160,6 +160,12 @@ int main(int argc, char** argv) {
                  opt.augmentation.blur_probability, torch::get_num_threads(), device_name.c_str());
 
     const std::string log_path = out_dir + "/train-log.csv";
+    if (trainer.resumed()) {
+      const int64_t dropped = taptr::trim_training_log(log_path, trainer.step());
+      if (dropped > 0)
+        std::fprintf(stderr, "taptr-train: dropped %lld log lines after the checkpoint's step %lld\n", (long long)dropped,
+                     (long long)trainer.step());
+    }
     const bool new_log = !std::ifstream(log_path).good();
     auto t_start = std::chrono::steady_clock::now();
     const int64_t first = trainer.step();

@@ -13,6 +13,7 @@
 #include "taptr/error.h"
 #include "taptr/frame_preprocessing.h"
 #include "taptr/model_file.h"
+#include "taptr/safetensors.h"
 #include "taptr/online_tracker.h"
 #include "taptr/tapvid_metrics.h"
 #include "taptr/training/model_init.h"
@@ -140,6 +141,15 @@ Trainer::Trainer(const TrainOptions& options, const std::string& directory, torc
     // The same texture bank may live elsewhere on another machine.
     if (!options.texture_bank.empty()) options_.texture_bank = options.texture_bank;
     step_ = state.at("step").as_int();
+    // The files of a checkpoint are replaced one by one (trainer.json last):
+    // an interruption in between leaves weights of a later step.
+    for (const char* name : {"model.safetensors", "ema.safetensors"}) {
+      const auto meta = read_safetensors(dir_ + "/" + name).metadata;
+      const auto it = meta.find("taptr.training_step");
+      if (it != meta.end() && it->second != std::to_string(step_))
+        throw Error(dir_ + ": incomplete checkpoint: " + name + " is from step " + it->second +
+                    " but trainer.json from step " + std::to_string(step_) + " (interrupted while saving?)");
+    }
     model_ = load_model_file(dir_ + "/model.safetensors");
     ema_ = load_model_file(dir_ + "/ema.safetensors");
     resumed_ = true;
@@ -306,6 +316,29 @@ void Trainer::save_checkpoint() {
 
 void Trainer::export_model(const std::string& path) {
   save_model_file(path, ema_, {{"taptr.training_step", std::to_string(step_)}});
+}
+
+int64_t trim_training_log(const std::string& path, int64_t step) {
+  std::ifstream in(path);
+  if (!in) return 0;
+  std::string header, line, kept;
+  std::getline(in, header);
+  kept = header + "\n";
+  int64_t dropped = 0;
+  while (std::getline(in, line)) {
+    if (line.empty()) continue;
+    long long s = -1;
+    try {
+      s = std::stoll(line.substr(0, line.find(',')));
+    } catch (...) {
+      s = -1;  // a torn last line
+    }
+    if (s >= 1 && s <= step) kept += line + "\n";
+    else ++dropped;
+  }
+  in.close();
+  if (dropped > 0) write_text_atomic(path, kept);
+  return dropped;
 }
 
 }  // namespace taptr

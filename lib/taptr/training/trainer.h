@@ -108,4 +108,9 @@ class Trainer {
   std::vector<SyntheticVideo> validation_;
 };
 
+// Drops the lines of train-log.csv after `step` (steps logged after the
+// last checkpoint of a run that was stopped, taken again on resumption) and
+// torn lines; returns how many were dropped. A missing log is no error.
+int64_t trim_training_log(const std::string& path, int64_t step);
+
 }  // namespace taptr
