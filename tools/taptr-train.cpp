@@ -3,13 +3,16 @@
 //   taptr-train --out DIR [--config NAME|FILE.json] [--steps N] [--export MODEL]
 //
 // DIR holds the checkpoint; running the same command again resumes it.
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
 #include <iostream>
+#include <iterator>
 #include <sstream>
 #include <string>
+#include <vector>
 
 #include "cli_common.h"
 #include "taptr/error.h"
@@ -90,9 +93,15 @@ int main(int argc, char** argv) {
     int64_t threads = 0;
     double max_minutes = 0;
     bool drops_given = false, frames_given = false, points_given = false, paste_given = false, blur_given = false;
+    std::vector<std::string> kept_on_resume;  // options a checkpoint's own values override
     for (int i = 1; i < argc; ++i) {
       const std::string f = argv[i];
       auto value = [&] { return taptr_cli::flag_value(argc, argv, i); };
+      static const char* kResumable[] = {"--out", "--steps", "--lr-drops", "--frames", "--points", "--paste-probability",
+                                         "--blur-probability", "--textures", "--threads", "--device", "--max-minutes",
+                                         "--export", "--help", "-h"};
+      if (f.rfind("--", 0) == 0 && std::find(std::begin(kResumable), std::end(kResumable), f) == std::end(kResumable))
+        kept_on_resume.push_back(f);
       if (f == "--help" || f == "-h") {
         std::cout << kUsage;
         return 0;
@@ -150,6 +159,11 @@ int main(int argc, char** argv) {
     if (trainer.resumed() && (paste_given || blur_given))
       trainer.set_augmentation_probabilities(paste_given ? o.augmentation.paste_probability : trainer.options().augmentation.paste_probability,
                                              blur_given ? o.augmentation.blur_probability : trainer.options().augmentation.blur_probability);
+    if (trainer.resumed() && !kept_on_resume.empty()) {
+      std::string list;
+      for (const auto& f : kept_on_resume) list += (list.empty() ? "" : ", ") + f;
+      std::fprintf(stderr, "taptr-train: note: resuming keeps the checkpoint's values of %s\n", list.c_str());
+    }
     const auto& opt = trainer.options();
     std::fprintf(stderr, "taptr-train: %s %s at step %lld of %lld, %s (hidden %d, %d/%d enc/dec layers), input %dx%d, "
                  "%lld frames x %lld points x %lld clips per step, paste %g, blur %g, %d threads, %s\n",
