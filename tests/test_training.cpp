@@ -313,7 +313,8 @@ START_TEST(test_incomplete_checkpoint_and_log_trim) {
   } catch (const taptr::Error& e) {
     message = e.what();
   }
-  ck_assert_msg(message.find("incomplete checkpoint") != std::string::npos && message.find("step 1") != std::string::npos,
+  ck_assert_msg(message.find("incomplete checkpoint") != std::string::npos &&
+                    message.find("step 1") != std::string::npos,
                 "mixed checkpoint not refused: \"%s\"", message.c_str());
 
   const std::string log = root + "/train-log.csv";

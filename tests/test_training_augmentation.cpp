@@ -147,7 +147,9 @@ START_TEST(test_blur_changes_pixels_not_tracks) {
   // A blur keeps the mean colour (reflected edges) and lowers the gradient energy.
   auto f0 = clip.video.to(torch::kFloat32), f1 = v.video.to(torch::kFloat32);
   ck_assert_double_lt(std::abs(f0.mean().item<double>() - f1.mean().item<double>()), 1.0);
-  auto grad = [](const torch::Tensor& f) { return (f.narrow(2, 1, f.size(2) - 1) - f.narrow(2, 0, f.size(2) - 1)).abs().mean().item<double>(); };
+  auto grad = [](const torch::Tensor& f) {
+    return (f.narrow(2, 1, f.size(2) - 1) - f.narrow(2, 0, f.size(2) - 1)).abs().mean().item<double>();
+  };
   ck_assert_double_lt(grad(f1), grad(f0));
 }
 END_TEST
@@ -180,8 +182,8 @@ START_TEST(test_a_seed_gives_one_result) {
   o.paste_probability = 0.5;
   o.blur_probability = 0.5;
   auto a = augmented(clip, o, 7), b = augmented(clip, o, 7), c = augmented(clip, o, 8);
-  ck_assert(torch::equal(a.video, b.video) && torch::equal(a.tracks, b.tracks) && torch::equal(a.occluded, b.occluded) &&
-            torch::equal(a.queries, b.queries));
+  ck_assert(torch::equal(a.video, b.video) && torch::equal(a.tracks, b.tracks));
+  ck_assert(torch::equal(a.occluded, b.occluded) && torch::equal(a.queries, b.queries));
   ck_assert(!torch::equal(a.video, c.video) || !torch::equal(a.queries, c.queries));
   // The input clip is left as it was.
   ck_assert(torch::equal(clip.video, make_clip(16).video));

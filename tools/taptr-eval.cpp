@@ -241,7 +241,8 @@ std::vector<taptr::TapVidMetrics> evaluate(const ClipPair& c, taptr::EvalMode mo
     std::vector<taptr::TapVidMetrics> m{
         taptr::compute_tapvid_metrics(queries.select(1, 0), gt_occ, gt_tracks, pred_occ, pred_tracks, mode)};
     for (const auto& r : ranges)
-      m.push_back(taptr::compute_tapvid_metrics(queries.select(1, 0), gt_occ, gt_tracks, pred_occ, pred_tracks, mode, r));
+      m.push_back(
+          taptr::compute_tapvid_metrics(queries.select(1, 0), gt_occ, gt_tracks, pred_occ, pred_tracks, mode, r));
     return m;
   } catch (const taptr::Error& e) {
     throw taptr::Error(c.gt + ": " + e.what());

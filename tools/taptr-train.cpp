@@ -97,9 +97,10 @@ int main(int argc, char** argv) {
     for (int i = 1; i < argc; ++i) {
       const std::string f = argv[i];
       auto value = [&] { return taptr_cli::flag_value(argc, argv, i); };
-      static const char* kResumable[] = {"--out", "--steps", "--lr-drops", "--frames", "--points", "--paste-probability",
-                                         "--blur-probability", "--textures", "--threads", "--device", "--max-minutes",
-                                         "--export", "--help", "-h"};
+      static const char* kResumable[] = {"--out",     "--steps",   "--lr-drops",    "--frames",
+                                         "--points",  "--textures", "--threads",    "--device",
+                                         "--max-minutes", "--export", "--paste-probability",
+                                         "--blur-probability", "--help", "-h"};
       if (f.rfind("--", 0) == 0 && std::find(std::begin(kResumable), std::end(kResumable), f) == std::end(kResumable))
         kept_on_resume.push_back(f);
       if (f == "--help" || f == "-h") {
@@ -113,8 +114,10 @@ int main(int argc, char** argv) {
       else if (f == "--points") o.points = taptr_cli::parse_int(f, value(), 1, 4096), points_given = true;
       else if (f == "--motion-scale") o.motion_scale = parse_double(f, value());
       else if (f == "--matching-loss") o.matching_loss = parse_double(f, value());
-      else if (f == "--paste-probability") o.augmentation.paste_probability = parse_double(f, value()), paste_given = true;
-      else if (f == "--blur-probability") o.augmentation.blur_probability = parse_double(f, value()), blur_given = true;
+      else if (f == "--paste-probability")
+        o.augmentation.paste_probability = parse_double(f, value()), paste_given = true;
+      else if (f == "--blur-probability")
+        o.augmentation.blur_probability = parse_double(f, value()), blur_given = true;
       else if (f == "--lr") o.lr = parse_double(f, value());
       else if (f == "--backbone-lr") o.backbone_lr = parse_double(f, value());
       else if (f == "--ema-decay") o.ema_decay = parse_double(f, value());
@@ -156,9 +159,11 @@ int main(int argc, char** argv) {
     if (trainer.resumed() && (frames_given || points_given))
       trainer.set_clip_size(frames_given ? o.frames : trainer.options().frames,
                             points_given ? o.points : trainer.options().points);
-    if (trainer.resumed() && (paste_given || blur_given))
-      trainer.set_augmentation_probabilities(paste_given ? o.augmentation.paste_probability : trainer.options().augmentation.paste_probability,
-                                             blur_given ? o.augmentation.blur_probability : trainer.options().augmentation.blur_probability);
+    if (trainer.resumed() && (paste_given || blur_given)) {
+      const auto& kept = trainer.options().augmentation;
+      trainer.set_augmentation_probabilities(paste_given ? o.augmentation.paste_probability : kept.paste_probability,
+                                             blur_given ? o.augmentation.blur_probability : kept.blur_probability);
+    }
     if (trainer.resumed() && !kept_on_resume.empty()) {
       std::string list;
       for (const auto& f : kept_on_resume) list += (list.empty() ? "" : ", ") + f;
@@ -177,8 +182,8 @@ int main(int argc, char** argv) {
     if (trainer.resumed()) {
       const int64_t dropped = taptr::trim_training_log(log_path, trainer.step());
       if (dropped > 0)
-        std::fprintf(stderr, "taptr-train: dropped %lld log lines after the checkpoint's step %lld\n", (long long)dropped,
-                     (long long)trainer.step());
+        std::fprintf(stderr, "taptr-train: dropped %lld log lines after the checkpoint's step %lld\n",
+                     (long long)dropped, (long long)trainer.step());
     }
     const bool new_log = !std::ifstream(log_path).good();
     auto t_start = std::chrono::steady_clock::now();

@@ -27,7 +27,9 @@ Box random_box(int64_t H, int64_t W, const AugmentationOptions& o, torch::Genera
   return b;
 }
 
-torch::Tensor box_of(const torch::Tensor& frame, const Box& b) { return frame.narrow(0, b.y0, b.h).narrow(1, b.x0, b.w); }
+torch::Tensor box_of(const torch::Tensor& frame, const Box& b) {
+  return frame.narrow(0, b.y0, b.h).narrow(1, b.x0, b.w);
+}
 
 torch::Tensor covered_by(const SyntheticVideo& v, int64_t t, const Box& b) {
   auto xy = v.tracks.select(1, t);  // [N, 2]
@@ -42,7 +44,9 @@ bool covers_a_query(const SyntheticVideo& v, int64_t t, const Box& b, const torc
   return (covered_by(v, t, b) & (qframes == t)).any().item<bool>();
 }
 
-void occlude_covered(SyntheticVideo& v, int64_t t, const Box& b) { v.occluded.select(1, t).logical_or_(covered_by(v, t, b)); }
+void occlude_covered(SyntheticVideo& v, int64_t t, const Box& b) {
+  v.occluded.select(1, t).logical_or_(covered_by(v, t, b));
+}
 
 torch::Tensor query_frames(const SyntheticVideo& v) { return v.queries.select(1, 0).round().to(torch::kLong); }
 
@@ -109,9 +113,11 @@ void blur_frames(SyntheticVideo& v, torch::Generator& gen) {
     const double sigma = uniform(gen, 0.1, 2.0);
     auto k = torch::exp(-taps * taps / (2 * sigma * sigma));
     k = k / k.sum();
-    auto x = torch::nn::functional::pad(f.narrow(0, t, 1), torch::nn::functional::PadFuncOptions({5, 5, 5, 5}).mode(torch::kReflect));
-    x = torch::nn::functional::conv2d(x, k.view({1, 1, 1, 11}).expand({3, 1, 1, 11}).contiguous(), torch::nn::functional::Conv2dFuncOptions().groups(3));
-    x = torch::nn::functional::conv2d(x, k.view({1, 1, 11, 1}).expand({3, 1, 11, 1}).contiguous(), torch::nn::functional::Conv2dFuncOptions().groups(3));
+    namespace F = torch::nn::functional;
+    auto x = F::pad(f.narrow(0, t, 1), F::PadFuncOptions({5, 5, 5, 5}).mode(torch::kReflect));
+    const auto per_channel = F::Conv2dFuncOptions().groups(3);
+    x = F::conv2d(x, k.view({1, 1, 1, 11}).expand({3, 1, 1, 11}).contiguous(), per_channel);
+    x = F::conv2d(x, k.view({1, 1, 11, 1}).expand({3, 1, 11, 1}).contiguous(), per_channel);
     f.narrow(0, t, 1).copy_(x);
   }
   v.video = f.permute({0, 2, 3, 1}).clamp(0, 255).round().to(torch::kUInt8).contiguous();
