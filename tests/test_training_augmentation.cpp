@@ -21,7 +21,9 @@ taptr::SyntheticVideo make_clip(uint64_t seed) {
   o.height = 64;
   o.width = 80;  // not square, so that the two flips differ
   o.points = 48;
-  return taptr::generate_synthetic_video(o, seed);
+  auto v = taptr::generate_synthetic_video(o, seed);
+  v.occluded = v.occluded.to(torch::kBool);
+  return v;
 }
 
 // Nothing happens unless a test turns it on.
@@ -33,6 +35,14 @@ taptr::AugmentationOptions nothing() {
   o.blur_probability = 0;
   o.flip_probability = 0;
   o.restart_fraction = 0;
+  return o;
+}
+
+// Boxes large enough to cover some of the clip's points in every frame.
+taptr::AugmentationOptions large_boxes() {
+  auto o = nothing();
+  o.erase_min_side = 0.2;
+  o.erase_max_side = 0.4;
   return o;
 }
 
@@ -94,7 +104,7 @@ START_TEST(test_flips_move_tracks_with_pixels) {
   ck_assert(torch::allclose(v.tracks.select(2, 1), expected_y));
   ck_assert(torch::allclose(v.queries.select(1, 1), (W - 1) - clip.queries.select(1, 1)));
   ck_assert(torch::allclose(v.queries.select(1, 2), (H - 1) - clip.queries.select(1, 2)));
-  ck_assert(torch::equal(v.occluded, clip.occluded.to(torch::kBool)));
+  ck_assert(torch::equal(v.occluded, clip.occluded));
   // And so the colour under every point is the same as before.
   ck_assert(torch::equal(colour_under_points(v), colour_under_points(clip)));
 }
@@ -102,11 +112,8 @@ END_TEST
 
 START_TEST(test_erased_boxes_occlude_what_they_cover) {
   auto clip = make_clip(12);
-  clip.occluded = clip.occluded.to(torch::kBool);
-  auto o = nothing();
+  auto o = large_boxes();
   o.erase_probability = 1;
-  o.erase_min_side = 0.2;
-  o.erase_max_side = 0.4;
   auto v = augmented(clip, o, 2);
   ck_assert(!torch::equal(v.video, clip.video));
   const int64_t newly = check_box_occlusion(clip, v);
@@ -116,11 +123,8 @@ END_TEST
 
 START_TEST(test_pasted_boxes_come_from_the_clip_and_occlude) {
   auto clip = make_clip(13);
-  clip.occluded = clip.occluded.to(torch::kBool);
-  auto o = nothing();
+  auto o = large_boxes();
   o.paste_probability = 1;
-  o.erase_min_side = 0.2;
-  o.erase_max_side = 0.4;
   auto v = augmented(clip, o, 3);
   ck_assert(!torch::equal(v.video, clip.video));
   const int64_t newly = check_box_occlusion(clip, v);
@@ -137,7 +141,6 @@ END_TEST
 
 START_TEST(test_blur_changes_pixels_not_tracks) {
   auto clip = make_clip(14);
-  clip.occluded = clip.occluded.to(torch::kBool);
   auto o = nothing();
   o.blur_probability = 1;
   auto v = augmented(clip, o, 4);
@@ -156,7 +159,6 @@ END_TEST
 
 START_TEST(test_restarts_move_queries_to_later_visible_frames) {
   auto clip = make_clip(15);
-  clip.occluded = clip.occluded.to(torch::kBool);
   auto o = nothing();
   o.restart_fraction = 1;
   auto v = augmented(clip, o, 5);

@@ -156,35 +156,16 @@ TapVidMetrics compute_tapvid_metrics(const torch::Tensor& query_frames, const to
   return m;
 }
 
-TapVidMetrics mean_tapvid_metrics(const std::vector<TapVidMetrics>& clips) {
-  const double count = static_cast<double>(clips.size());  // 0: 0/0 = NaN everywhere
-  TapVidMetrics m;
-  m.occlusion_accuracy = m.average_jaccard = m.average_pts_within_thresh = 0;
-  for (const auto& c : clips) {
-    m.occlusion_accuracy += c.occlusion_accuracy;
-    for (int k = 0; k < 5; ++k) {
-      m.pts_within[k] += c.pts_within[k];
-      m.jaccard[k] += c.jaccard[k];
-    }
-    m.average_jaccard += c.average_jaccard;
-    m.average_pts_within_thresh += c.average_pts_within_thresh;
-  }
-  m.occlusion_accuracy /= count;
-  for (int k = 0; k < 5; ++k) {
-    m.pts_within[k] /= count;
-    m.jaccard[k] /= count;
-  }
-  m.average_jaccard /= count;
-  m.average_pts_within_thresh /= count;
-  return m;
-}
+namespace {
 
-TapVidMetrics mean_of_defined_tapvid_metrics(const std::vector<TapVidMetrics>& clips) {
+// The mean over clips of every metric; skip_nan leaves out the clips where
+// a metric is NaN (0 clips: NaN).
+TapVidMetrics mean_over_clips(const std::vector<TapVidMetrics>& clips, bool skip_nan) {
   auto mean = [&](auto get) {
     double sum = 0, count = 0;
     for (const auto& c : clips) {
       const double v = get(c);
-      if (std::isnan(v)) continue;
+      if (skip_nan && std::isnan(v)) continue;
       sum += v;
       count += 1;
     }
@@ -199,6 +180,14 @@ TapVidMetrics mean_of_defined_tapvid_metrics(const std::vector<TapVidMetrics>& c
   m.average_jaccard = mean([](const TapVidMetrics& c) { return c.average_jaccard; });
   m.average_pts_within_thresh = mean([](const TapVidMetrics& c) { return c.average_pts_within_thresh; });
   return m;
+}
+
+}  // namespace
+
+TapVidMetrics mean_tapvid_metrics(const std::vector<TapVidMetrics>& clips) { return mean_over_clips(clips, false); }
+
+TapVidMetrics mean_of_defined_tapvid_metrics(const std::vector<TapVidMetrics>& clips) {
+  return mean_over_clips(clips, true);
 }
 
 }  // namespace taptr
