@@ -249,22 +249,40 @@ START_TEST(test_resume_takes_the_same_steps) {
   auto fp = fresh->named_parameters(true);
   for (size_t i = 0; i < straight.size(); ++i) moved = std::max(moved, (straight[i] - fp[i].value()).abs().max().item<double>());
   ck_assert_msg(moved > 1e-6, "three steps did not change the EMA weights");
-  // A later stage with longer clips, fewer points and other augmentation:
-  // the change is used and kept by the checkpoint.
+  // A later stage with longer clips, fewer points, other augmentation and
+  // another input size: the change is used and kept by the checkpoint.
   {
     taptr::Trainer t(o, root + "/b");  // resumes at step 2
     ck_assert(t.options().augmentation.paste_probability == 0.5 && t.options().augmentation.blur_probability == 0.5);
     t.set_clip_size(10, 7);
     t.set_augmentation_probabilities(0.25, 0);
-    t.train_step();
+    t.set_input_size(96, 80);
+    t.set_matching_loss(0.5);
+    const auto s = t.train_step();
+    ck_assert_msg(std::isfinite(s.loss), "no finite loss at 96x80");
     t.save_checkpoint();
+    t.export_model(root + "/b-export.safetensors");
   }
+  ck_assert_int_eq(taptr::load_model_file(root + "/b-export.safetensors")->config().input_height, 96);
+  ck_assert_int_eq(taptr::load_model_file(root + "/b-export.safetensors")->config().input_width, 80);
   {
     taptr::Trainer t(o, root + "/b");
     ck_assert_int_eq(t.step(), 3);
     ck_assert_int_eq(t.options().frames, 10);
     ck_assert_int_eq(t.options().points, 7);
     ck_assert(t.options().augmentation.paste_probability == 0.25 && t.options().augmentation.blur_probability == 0);
+    ck_assert_int_eq(t.options().config.input_height, 96);
+    ck_assert_int_eq(t.ema_model()->config().input_width, 80);
+    ck_assert_int_eq(t.model()->config().input_height, 96);
+    ck_assert(t.options().matching_loss == 0.5);
+    bool refused_size = false;
+    try {
+      t.set_input_size(16, 16);
+    } catch (const taptr::Error&) {
+      refused_size = true;
+    }
+    ck_assert_msg(refused_size, "an input size of 16x16 was accepted");
+    ck_assert_int_eq(t.ema_model()->config().input_height, 96);
     bool refused_probability = false;
     try {
       t.set_augmentation_probabilities(1.5, 0);

@@ -30,13 +30,16 @@ const char* kUsage =
     "                       full) or a JSON file in the taptr.config format (default small)\n"
     "  --steps N            optimizer steps in all (default 10000)\n"
     "  --accumulate K       clips per optimizer step (default 2)\n"
+    "  --input-size HxW     model input size (default the config's); given when resuming,\n"
+    "                       a later stage at this resolution (clips, validation, export)\n"
     "  --frames T           training clip length (default 24)\n"
     "  --points N           points per training clip (default 128); --frames and --points\n"
     "                       given when resuming change the run's clips from then on\n"
     "  --motion-scale F     scale of the synthetic motion (default 1)\n"
     "  --matching-loss W    weight of the matching loss on the query correlation, which\n"
     "                       teaches a from-scratch backbone to match (default 0: the\n"
-    "                       official criterion only; docs/training.md)\n"
+    "                       official criterion only; docs/training.md); given when\n"
+    "                       resuming, the weight from then on\n"
     "  --paste-probability P  per frame, paste boxes from a colour-jittered copy of the\n"
     "                       clip (default 0; official 0.5)\n"
     "  --blur-probability P per clip, blur every frame (sigma 0.1-2 px; default 0; official\n"
@@ -92,15 +95,17 @@ int main(int argc, char** argv) {
     taptr::TrainOptions o;
     int64_t threads = 0;
     double max_minutes = 0;
+    int input_h = 0, input_w = 0;
+    bool matching_given = false;
     bool drops_given = false, frames_given = false, points_given = false, paste_given = false, blur_given = false;
     std::vector<std::string> kept_on_resume;  // options a checkpoint's own values override
     for (int i = 1; i < argc; ++i) {
       const std::string f = argv[i];
       auto value = [&] { return taptr_cli::flag_value(argc, argv, i); };
       static const char* kResumable[] = {"--out",     "--steps",   "--lr-drops",    "--frames",
-                                         "--points",  "--textures", "--threads",    "--device",
+                                         "--points",  "--input-size", "--textures", "--threads",    "--device",
                                          "--max-minutes", "--export", "--paste-probability",
-                                         "--blur-probability", "--help", "-h"};
+                                         "--blur-probability", "--matching-loss", "--help", "-h"};
       if (f.rfind("--", 0) == 0 && std::find(std::begin(kResumable), std::end(kResumable), f) == std::end(kResumable))
         kept_on_resume.push_back(f);
       if (f == "--help" || f == "-h") {
@@ -108,12 +113,18 @@ int main(int argc, char** argv) {
         return 0;
       } else if (f == "--out") out_dir = value();
       else if (f == "--config") config_spec = value();
-      else if (f == "--steps") o.steps = taptr_cli::parse_int(f, value(), 0, 100000000);
+      else if (f == "--input-size") {
+        const std::string v = value();
+        const size_t x = v.find('x');
+        if (x == std::string::npos) throw taptr::Error("--input-size expects HxW, got \"" + v + "\"");
+        input_h = static_cast<int>(taptr_cli::parse_int(f, v.substr(0, x), 32, 4096));
+        input_w = static_cast<int>(taptr_cli::parse_int(f, v.substr(x + 1), 32, 4096));
+      } else if (f == "--steps") o.steps = taptr_cli::parse_int(f, value(), 0, 100000000);
       else if (f == "--accumulate") o.accumulate = taptr_cli::parse_int(f, value(), 1, 1024);
       else if (f == "--frames") o.frames = taptr_cli::parse_int(f, value(), 1, 1000), frames_given = true;
       else if (f == "--points") o.points = taptr_cli::parse_int(f, value(), 1, 4096), points_given = true;
       else if (f == "--motion-scale") o.motion_scale = parse_double(f, value());
-      else if (f == "--matching-loss") o.matching_loss = parse_double(f, value());
+      else if (f == "--matching-loss") o.matching_loss = parse_double(f, value()), matching_given = true;
       else if (f == "--paste-probability")
         o.augmentation.paste_probability = parse_double(f, value()), paste_given = true;
       else if (f == "--blur-probability")
@@ -142,6 +153,10 @@ int main(int argc, char** argv) {
       o.config = taptr::ModelConfig::from_json_text(read_file(config_spec), config_spec);
     else
       o.config = taptr::ModelConfig::named(config_spec);
+    if (input_h > 0) {
+      o.config.input_height = input_h;
+      o.config.input_width = input_w;
+    }
     if (drops_given) {
       std::stringstream ss(drops);
       std::string item;
@@ -154,7 +169,10 @@ int main(int argc, char** argv) {
 
     taptr::Trainer trainer(o, out_dir, device);
     // A resumed run keeps its options, except the length and, when given,
-    // the schedule and the clip size.
+    // the schedule, the clip size, the input size, the matching-loss weight
+    // and the augmentation.
+    if (trainer.resumed() && input_h > 0) trainer.set_input_size(input_h, input_w);
+    if (trainer.resumed() && matching_given) trainer.set_matching_loss(o.matching_loss);
     if (trainer.resumed() && drops_given) trainer.set_lr_drop_steps(o.lr_drop_steps);
     if (trainer.resumed() && (frames_given || points_given))
       trainer.set_clip_size(frames_given ? o.frames : trainer.options().frames,
@@ -171,11 +189,11 @@ int main(int argc, char** argv) {
     }
     const auto& opt = trainer.options();
     std::fprintf(stderr, "taptr-train: %s %s at step %lld of %lld, %s (hidden %d, %d/%d enc/dec layers), input %dx%d, "
-                 "%lld frames x %lld points x %lld clips per step, paste %g, blur %g, %d threads, %s\n",
+                 "%lld frames x %lld points x %lld clips per step, matching loss %g, paste %g, blur %g, %d threads, %s\n",
                  trainer.resumed() ? "resuming" : "new run in", out_dir.c_str(), (long long)trainer.step(),
                  (long long)opt.steps, opt.config.backbone.c_str(), opt.config.hidden_dim, opt.config.enc_layers,
                  opt.config.dec_layers, opt.config.input_height, opt.config.input_width, (long long)opt.frames,
-                 (long long)opt.points, (long long)opt.accumulate, opt.augmentation.paste_probability,
+                 (long long)opt.points, (long long)opt.accumulate, opt.matching_loss, opt.augmentation.paste_probability,
                  opt.augmentation.blur_probability, torch::get_num_threads(), device_name.c_str());
 
     const std::string log_path = out_dir + "/train-log.csv";

@@ -32,6 +32,14 @@ TaptrModelImpl::TaptrModelImpl(const ModelConfig& c) : config_(c) {
   query_between_window_updater = register_module("query_between_window_updater", two_layer_sequential(3 * C, C, C));
 }
 
+void TaptrModelImpl::set_input_size(int height, int width) {
+  ModelConfig c = config_;
+  c.input_height = height;
+  c.input_width = width;
+  c.validate("model input size");
+  config_ = c;
+}
+
 FeatureLevels TaptrModelImpl::feature_levels(int64_t height, int64_t width) const {
   // Stem: conv stride 2 (k7 p3) and max-pool stride 2 (k3 p1); then each
   // stage after layer1 halves with k3 p1 stride 2: ceil division each time.

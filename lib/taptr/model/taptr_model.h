@@ -30,6 +30,9 @@ class TaptrModelImpl : public torch::nn::Module {
  public:
   explicit TaptrModelImpl(const ModelConfig& config);
   const ModelConfig& config() const { return config_; }
+  // The resolution frames are resized to (config input_size). No weight
+  // depends on it, so a trained model may be fine-tuned or run at another.
+  void set_input_size(int height, int width);
 
   // Feature levels for a model input of height x width.
   FeatureLevels feature_levels(int64_t height, int64_t width) const;

@@ -159,7 +159,7 @@ Trainer::Trainer(const TrainOptions& options, const std::string& directory, torc
       throw Error("training clips need at least " + std::to_string(options_.config.sliding_window_size) + " frames");
     if (options_.points < 1 || options_.accumulate < 1 || options_.steps < 0)
       throw Error("points and accumulate must be >= 1, steps >= 0");
-    if (!(options_.matching_loss >= 0)) throw Error("the matching-loss weight must be >= 0");
+    set_matching_loss(options_.matching_loss);
     set_augmentation_probabilities(options_.augmentation.paste_probability, options_.augmentation.blur_probability);
     make_directory(dir_);  // the log is written from the first step on
     model_ = TaptrModel(options_.config);
@@ -194,6 +194,18 @@ void Trainer::set_clip_size(int64_t frames, int64_t points) {
   if (points < 1) throw Error("training clips need at least 1 point");
   options_.frames = frames;
   options_.points = points;
+}
+
+void Trainer::set_input_size(int height, int width) {
+  model_->set_input_size(height, width);
+  ema_->set_input_size(height, width);
+  options_.config.input_height = height;
+  options_.config.input_width = width;
+}
+
+void Trainer::set_matching_loss(double weight) {
+  if (!(weight >= 0)) throw Error("the matching-loss weight must be >= 0");
+  options_.matching_loss = weight;
 }
 
 void Trainer::set_augmentation_probabilities(double paste, double blur) {

@@ -73,6 +73,12 @@ class Trainer {
   // Longer clips or more points from here on (a later training stage);
   // the validation set does not change.
   void set_clip_size(int64_t frames, int64_t points);
+  // Another model input size from here on (a later stage at a higher
+  // resolution): training clips are generated at it, validation and the
+  // exported model use it.
+  void set_input_size(int height, int width);
+  // The weight of the matching loss from here on (0 = the official criterion).
+  void set_matching_loss(double weight);
   // The optional official augmentations (paste, blur) from here on.
   void set_augmentation_probabilities(double paste, double blur);
 
