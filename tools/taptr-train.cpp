@@ -96,16 +96,16 @@ int main(int argc, char** argv) {
     int64_t threads = 0;
     double max_minutes = 0;
     int input_h = 0, input_w = 0;
-    bool matching_given = false;
-    bool drops_given = false, frames_given = false, points_given = false, paste_given = false, blur_given = false;
+    bool drops_given = false, frames_given = false, points_given = false, paste_given = false, blur_given = false,
+         matching_given = false;
     std::vector<std::string> kept_on_resume;  // options a checkpoint's own values override
     for (int i = 1; i < argc; ++i) {
       const std::string f = argv[i];
       auto value = [&] { return taptr_cli::flag_value(argc, argv, i); };
-      static const char* kResumable[] = {"--out",     "--steps",   "--lr-drops",    "--frames",
-                                         "--points",  "--input-size", "--textures", "--threads",    "--device",
-                                         "--max-minutes", "--export", "--paste-probability",
-                                         "--blur-probability", "--matching-loss", "--help", "-h"};
+      static const char* kResumable[] = {"--out",      "--steps",       "--lr-drops",          "--frames",
+                                         "--points",   "--input-size",  "--matching-loss",     "--textures",
+                                         "--threads",  "--device",      "--max-minutes",       "--export",
+                                         "--paste-probability",         "--blur-probability",  "--help", "-h"};
       if (f.rfind("--", 0) == 0 && std::find(std::begin(kResumable), std::end(kResumable), f) == std::end(kResumable))
         kept_on_resume.push_back(f);
       if (f == "--help" || f == "-h") {
