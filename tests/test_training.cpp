@@ -106,8 +106,8 @@ START_TEST(test_training_forward_equals_inference) {
 END_TEST
 
 // The shipped default model loads and tracks synthetic clips: it scored
-// AJ 49.5 on these three clips when it was shipped (the 6,800-step model
-// before it: 43.9, the 3,000-step one: 32.0); 44 leaves a margin for other
+// AJ 56.0 on these three clips when it was shipped (the 11,000-step model
+// before it: 49.5, the 6,800-step one: 43.9); 50 leaves a margin for other
 // CPUs and LibTorch versions. Keeping every point at its query position
 // scores far less (the static row of docs/benchmarks.md: 5.5 on the first
 // set).
@@ -120,14 +120,15 @@ START_TEST(test_default_model_tracks_synthetic_clips) {
                                                      tracks.tracks, taptr::EvalMode::First));
   }
   auto mean = taptr::mean_tapvid_metrics(per_clip);
-  ck_assert_msg(100 * mean.average_jaccard > 44.0, "default model: AJ %.2f", 100 * mean.average_jaccard);
+  ck_assert_msg(100 * mean.average_jaccard > 50.0, "default model: AJ %.2f", 100 * mean.average_jaccard);
   ck_assert_msg(100 * mean.occlusion_accuracy > 50.0, "default model: OA %.2f", 100 * mean.occlusion_accuracy);
 }
 END_TEST
 
 // The shipped model's cost volume locates points far better than at the
 // training initialisation (the matching loss, docs/training.md): level 0
-// measured 0.747 here when it was shipped, 0.107 at initialisation.
+// measured 0.792 here when it was shipped, 0.071 at initialisation (at
+// its 160x160 input).
 START_TEST(test_default_model_cost_volume_matches) {
   auto m = taptr::load_model_spec("default");
   ck_assert_int_eq(m->config().input_height, m->config().input_width);
@@ -136,7 +137,7 @@ START_TEST(test_default_model_cost_volume_matches) {
   taptr::initialize_for_training(init, 0);
   const double trained = taptr::check_cost_volume(m, clips).levels.at(0).peak_within_cell;
   const double start = taptr::check_cost_volume(init, clips).levels.at(0).peak_within_cell;
-  ck_assert_msg(trained > 0.6 && trained > start + 0.2, "level-0 peak within one cell: %.3f (initialisation %.3f)",
+  ck_assert_msg(trained > 0.7 && trained > start + 0.2, "level-0 peak within one cell: %.3f (initialisation %.3f)",
                 trained, start);
 }
 END_TEST
