@@ -3,6 +3,7 @@
 
 #include <cmath>
 #include <fstream>
+#include <functional>
 #include <set>
 #include <string>
 
@@ -276,28 +277,20 @@ START_TEST(test_resume_takes_the_same_steps) {
     ck_assert_int_eq(t.ema_model()->config().input_width, 80);
     ck_assert_int_eq(t.model()->config().input_height, 96);
     ck_assert(t.options().matching_loss == 0.5);
-    bool refused_size = false;
-    try {
-      t.set_input_size(16, 16);
-    } catch (const taptr::Error&) {
-      refused_size = true;
-    }
-    ck_assert_msg(refused_size, "an input size of 16x16 was accepted");
+    auto refused = [](const std::function<void()>& change) {
+      try {
+        change();
+      } catch (const taptr::Error&) {
+        return true;
+      }
+      return false;
+    };
+    ck_assert_msg(refused([&] { t.set_input_size(16, 16); }), "an input size of 16x16 was accepted");
     ck_assert_int_eq(t.ema_model()->config().input_height, 96);
-    bool refused_probability = false;
-    try {
-      t.set_augmentation_probabilities(1.5, 0);
-    } catch (const taptr::Error&) {
-      refused_probability = true;
-    }
-    ck_assert_msg(refused_probability, "a paste probability of 1.5 was accepted");
-    bool refused = false;
-    try {
-      t.set_clip_size(o.config.sliding_window_size - 1, 7);
-    } catch (const taptr::Error&) {
-      refused = true;
-    }
-    ck_assert_msg(refused, "clips shorter than a window were accepted");
+    ck_assert_msg(refused([&] { t.set_augmentation_probabilities(1.5, 0); }), "a paste probability of 1.5 was accepted");
+    ck_assert_msg(refused([&] { t.set_clip_size(o.config.sliding_window_size - 1, 7); }),
+                  "clips shorter than a window were accepted");
+    ck_assert_msg(refused([&] { t.set_matching_loss(-1); }), "a negative matching-loss weight was accepted");
   }
 }
 END_TEST
