@@ -48,6 +48,23 @@ inline int64_t parse_int(const std::string& flag, const std::string& v, int64_t 
   return x;
 }
 
+struct FrameSize {
+  int64_t height = 0, width = 0;
+};
+
+// "HxW", or with square_ok also "S" (S x S), each side in [lo, hi];
+// `expects` describes the accepted forms in the error message.
+inline FrameSize parse_size(const std::string& flag, const std::string& v, int64_t lo, int64_t hi, bool square_ok,
+                            const std::string& expects = "HxW") {
+  const size_t x = v.find('x');
+  if (x == std::string::npos) {
+    if (!square_ok) throw taptr::Error(flag + " expects " + expects + ", got \"" + v + "\"");
+    const int64_t s = parse_int(flag, v, lo, hi);
+    return {s, s};
+  }
+  return {parse_int(flag, v.substr(0, x), lo, hi), parse_int(flag, v.substr(x + 1), lo, hi)};
+}
+
 // Threads for LibTorch: explicit, since it may start with only one.
 // Also lets malloc reuse large freed blocks (see taptr/allocator.h).
 inline void set_threads(int64_t n) {

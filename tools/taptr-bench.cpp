@@ -127,14 +127,8 @@ int main(int argc, char** argv) {
       else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
     }
     if (model_spec.empty()) throw taptr::Error("--model is required (see --help)");
-    int64_t H = 0, W = 0;
-    auto x = size.find('x');
-    if (x == std::string::npos) {
-      H = W = taptr_cli::parse_int("--size", size, 32, 4096);
-    } else {
-      H = taptr_cli::parse_int("--size", size.substr(0, x), 32, 4096);
-      W = taptr_cli::parse_int("--size", size.substr(x + 1), 32, 4096);
-    }
+    const auto frame = taptr_cli::parse_size("--size", size, 32, 4096, true);
+    const int64_t H = frame.height, W = frame.width;
     taptr_cli::set_threads(threads);
     auto dev = taptr::parse_device(device);
 
@@ -150,10 +144,9 @@ int main(int argc, char** argv) {
       IH = cfg.input_height;
       IW = cfg.input_width;
     } else if (input_size != "native") {
-      auto ix = input_size.find('x');
-      if (ix == std::string::npos) throw taptr::Error("--input-size expects HxW, native or model, got \"" + input_size + "\"");
-      IH = taptr_cli::parse_int("--input-size", input_size.substr(0, ix), 32, 4096);
-      IW = taptr_cli::parse_int("--input-size", input_size.substr(ix + 1), 32, 4096);
+      const auto in = taptr_cli::parse_size("--input-size", input_size, 32, 4096, false, "HxW, native or model");
+      IH = in.height;
+      IW = in.width;
     }
 
     torch::manual_seed(seed);

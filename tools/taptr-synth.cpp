@@ -109,13 +109,9 @@ Args parse_args(int argc, char** argv) {
       if (a.options.max_objects < a.options.min_objects) throw taptr::Error("--objects expects MIN-MAX with MIN <= MAX, got \"" + v + "\"");
     } else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
   }
-  const auto x = size.find('x');
-  if (x == std::string::npos) {
-    a.options.height = a.options.width = taptr_cli::parse_int("--size", size, 16, 4096);
-  } else {
-    a.options.height = taptr_cli::parse_int("--size", size.substr(0, x), 16, 4096);
-    a.options.width = taptr_cli::parse_int("--size", size.substr(x + 1), 16, 4096);
-  }
+  const auto frame = taptr_cli::parse_size("--size", size, 16, 4096, true);
+  a.options.height = frame.height;
+  a.options.width = frame.width;
   if (a.out.empty() && !a.bench) throw taptr::Error("--out is required (see --help)");
   return a;
 }

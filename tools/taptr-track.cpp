@@ -99,10 +99,9 @@ void parse_input_size(const std::string& s, taptr::ClipOptions& o) {
     o.input_height = o.input_width = -1;
     return;
   }
-  auto x = s.find('x');
-  if (x == std::string::npos) throw taptr::Error("--input-size expects HxW or native, got \"" + s + "\"");
-  o.input_height = taptr_cli::parse_int("--input-size", s.substr(0, x), 32, 4096);
-  o.input_width = taptr_cli::parse_int("--input-size", s.substr(x + 1), 32, 4096);
+  const auto in = taptr_cli::parse_size("--input-size", s, 32, 4096, false, "HxW or native");
+  o.input_height = in.height;
+  o.input_width = in.width;
 }
 
 }  // namespace

@@ -114,11 +114,9 @@ int main(int argc, char** argv) {
       } else if (f == "--out") out_dir = value();
       else if (f == "--config") config_spec = value();
       else if (f == "--input-size") {
-        const std::string v = value();
-        const size_t x = v.find('x');
-        if (x == std::string::npos) throw taptr::Error("--input-size expects HxW, got \"" + v + "\"");
-        input_h = static_cast<int>(taptr_cli::parse_int(f, v.substr(0, x), 32, 4096));
-        input_w = static_cast<int>(taptr_cli::parse_int(f, v.substr(x + 1), 32, 4096));
+        const auto in = taptr_cli::parse_size(f, value(), 32, 4096, false);
+        input_h = static_cast<int>(in.height);
+        input_w = static_cast<int>(in.width);
       } else if (f == "--steps") o.steps = taptr_cli::parse_int(f, value(), 0, 100000000);
       else if (f == "--accumulate") o.accumulate = taptr_cli::parse_int(f, value(), 1, 1024);
       else if (f == "--frames") o.frames = taptr_cli::parse_int(f, value(), 1, 1000), frames_given = true;
