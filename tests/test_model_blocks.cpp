@@ -60,7 +60,7 @@ START_TEST(test_cost_volume_both_ways) {
   levels.add(8, 6);
   levels.add(4, 3);
   levels.add(2, 2);
-  const int64_t S = 3, N = 7;
+  const int64_t S = 3, N = 40;  // centres well inside the maps (no clamping) and at their borders
   std::vector<std::vector<torch::Tensor>> maps;
   for (int64_t s = 0; s < S; ++s) maps.push_back(cv->map_memory(torch::randn({levels.tokens, c.hidden_dim}), levels));
   auto queries = torch::randn({S, N, c.hidden_dim});
@@ -117,11 +117,14 @@ START_TEST(test_inverse_sigmoid_clamp) {
 END_TEST
 
 START_TEST(test_sine_encodings) {
-  auto e = sine_encode(torch::tensor({1.3f}), 8, 10.0);
-  for (int k = 0; k < 8; ++k) {
-    const double f = std::pow(10.0, 2.0 * (k / 2) / 8.0);
-    const double want = (k % 2 == 0) ? std::sin(1.3 / f) : std::cos(1.3 / f);
-    ck_assert_msg(std::fabs(e[0][k].item<double>() - want) < 1e-6, "channel %d", k);
+  for (int n : {8, 7}) {  // an odd count ends with a sin channel
+    auto e = sine_encode(torch::tensor({1.3f}), n, 10.0);
+    ck_assert_int_eq(e.size(-1), n);
+    for (int k = 0; k < n; ++k) {
+      const double f = std::pow(10.0, 2.0 * (k / 2) / n);
+      const double want = (k % 2 == 0) ? std::sin(1.3 / f) : std::cos(1.3 / f);
+      ck_assert_msg(std::fabs(e[0][k].item<double>() - want) < 1e-6, "%d channels: channel %d", n, k);
+    }
   }
   // Feature map: channels [y, x], positions (i+1)/(size+eps)*2pi.
   auto m = sine_position_map(8, 3, 5, 10.0, 10.0, torch::TensorOptions());

@@ -92,6 +92,20 @@ torch::Tensor sample_volumes_cpu(const std::vector<torch::Tensor>& volumes, cons
         const float* v = vol[l] + sn * H * W;
         const float div = static_cast<float>(int64_t(1) << l);
         float* dst = o + sn * L * K * K + l * K * K;
+        const float cxl = xs[sn] / div, cyl = ys[sn] / div;
+        const int64_t ix = static_cast<int64_t>(std::floor(cxl)), iy = static_cast<int64_t>(std::floor(cyl));
+        if (ix - radius >= 0 && ix + radius + 1 <= W - 1 && iy - radius >= 0 && iy + radius + 1 <= H - 1) {
+          // The grid and its neighbours lie inside the map: no clamping, and
+          // every sample has the fractional part of the centre.
+          const float fx = cxl - static_cast<float>(ix), fy = cyl - static_cast<float>(iy);
+          for (int64_t b = 0; b < K; ++b) {
+            const float* r0 = v + (iy - radius + b) * W + (ix - radius);
+            const float* r1 = r0 + W;
+            for (int64_t a = 0; a < K; ++a)
+              dst[a * K + b] = (1 - fy) * ((1 - fx) * r0[a] + fx * r0[a + 1]) + fy * ((1 - fx) * r1[a] + fx * r1[a + 1]);
+          }
+          continue;
+        }
         for (int64_t a = 0; a < K; ++a) {
           float px = xs[sn] / div + static_cast<float>(a - radius);
           px = std::min(std::max(px, 0.f), static_cast<float>(W - 1));

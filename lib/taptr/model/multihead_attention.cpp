@@ -5,6 +5,10 @@
 
 namespace taptr {
 
+namespace {
+constexpr int64_t kShortSequence = 16;
+}  // namespace
+
 MultiheadAttentionImpl::MultiheadAttentionImpl(int64_t embed_dim, int64_t num_heads)
     : embed_dim_(embed_dim), num_heads_(num_heads) {
   in_proj_weight = register_parameter("in_proj_weight", torch::empty({3 * embed_dim, embed_dim}));
@@ -24,11 +28,16 @@ torch::Tensor MultiheadAttentionImpl::forward(const torch::Tensor& query, const 
   auto q = heads(torch::nn::functional::linear(query, w[0], b[0])) / std::sqrt(static_cast<double>(D));
   auto k = heads(torch::nn::functional::linear(key, w[1], b[1]));
   auto v = heads(torch::nn::functional::linear(value, w[2], b[2]));
-  auto scores = torch::matmul(q, k.transpose(-2, -1));  // [B, H, L, L]
+  // Short sequences (temporal attention: L = 8 frames, B = points) as
+  // broadcast products: CPU batched matmul would run B x H tiny products.
+  const bool short_sequence = L <= kShortSequence;
+  auto scores = short_sequence ? (q.unsqueeze(-2) * k.unsqueeze(-3)).sum(-1)  // [B, H, L, L]
+                               : torch::matmul(q, k.transpose(-2, -1));
   if (forbidden.defined() && forbidden.any().item<bool>())
     scores = scores.masked_fill(forbidden.unsqueeze(1), -std::numeric_limits<float>::infinity());
   auto attn = torch::softmax(scores, -1);
-  auto out = torch::matmul(attn, v).permute({2, 0, 1, 3}).reshape({L, B, E});
+  auto mixed = short_sequence ? (attn.unsqueeze(-1) * v.unsqueeze(-3)).sum(-2) : torch::matmul(attn, v);
+  auto out = mixed.permute({2, 0, 1, 3}).reshape({L, B, E});
   return out_proj(out);
 }
 

@@ -5,12 +5,14 @@
 namespace taptr {
 
 torch::Tensor sine_encode(const torch::Tensor& values, int64_t num_freqs, double temperature) {
+  // Channel k has the frequency temperature^(2 floor(k/2) / num_freqs), sin on
+  // even k, cos on odd k; cos(x) is taken as sin(x + pi/2), so one sin over
+  // all channels, with no interleaving copy (it agrees to float rounding).
   auto opts = values.options();
   auto k = torch::arange(num_freqs, opts);
   auto dim_t = torch::pow(temperature, 2 * torch::floor(k / 2) / static_cast<double>(num_freqs));
-  auto scaled = values.unsqueeze(-1) / dim_t;
-  auto even = (torch::remainder(torch::arange(num_freqs, opts.dtype(torch::kLong)), 2) == 0);
-  return torch::where(even, scaled.sin(), scaled.cos());
+  auto phase = torch::remainder(k, 2) * (M_PI / 2);
+  return torch::sin(values.unsqueeze(-1) / dim_t + phase);
 }
 
 torch::Tensor sine_position_map(int64_t channels, int64_t height, int64_t width, double temperature_h,
@@ -28,12 +30,10 @@ torch::Tensor sine_position_map(int64_t channels, int64_t height, int64_t width,
 }
 
 torch::Tensor sine_box_embedding(const torch::Tensor& boxes, double temperature) {
-  const double two_pi = 2 * M_PI;
-  auto scaled = boxes * two_pi;
-  auto parts = scaled.unbind(-1);  // x, y, w, h
-  return torch::cat({sine_encode(parts[1], 128, temperature), sine_encode(parts[0], 128, temperature),
-                     sine_encode(parts[2], 128, temperature), sine_encode(parts[3], 128, temperature)},
-                    -1);
+  // Parts in the order y, x, w, h, each 128 channels.
+  auto order = torch::tensor({1, 0, 2, 3}, torch::TensorOptions().dtype(torch::kLong).device(boxes.device()));
+  auto parts = boxes.index_select(-1, order) * (2 * M_PI);
+  return sine_encode(parts, 128, temperature).flatten(-2);
 }
 
 }  // namespace taptr
