@@ -410,6 +410,86 @@ START_TEST(test_matching_loss_trains_the_features) {
 }
 END_TEST
 
+// The long validation set: fixed clips of the given length, kept by the
+// checkpoint, changed when a later stage asks for it; the log of an older
+// run gets its columns.
+START_TEST(test_long_validation_set) {
+  const std::string root = taptr_test::scratch_dir("training-long-validation");
+  std::system(("rm -rf '" + root + "/run'").c_str());
+  taptr::TrainOptions o;
+  o.config = test_config();
+  o.frames = 8;
+  o.points = 6;
+  o.accumulate = 1;
+  o.val_clips = 0;
+  o.validate_every = 0;
+  o.steps = 1;
+  o.val_long_clips = 1;
+  o.val_long_frames = 20;
+  const std::string dir = root + "/run";
+  auto same = [](const taptr::Trainer::Validation& a, const taptr::Trainer::Validation& b) {
+    return a.aj == b.aj && a.davg == b.davg && a.oa == b.oa;
+  };
+  taptr::Trainer::Validation first;
+  {
+    taptr::Trainer t(o, dir);
+    ck_assert(t.has_long_validation());
+    first = t.validate_long();
+    ck_assert_msg(first.aj >= 0 && first.aj <= 100 && first.oa >= 0 && first.oa <= 100, "AJ %g OA %g", first.aj,
+                  first.oa);
+    ck_assert(same(first, t.validate_long()));
+    t.save_checkpoint();
+  }
+  {
+    o.val_long_clips = 0;  // a resumed run keeps the checkpoint's set
+    taptr::Trainer t(o, dir);
+    ck_assert(t.resumed());
+    ck_assert_int_eq(t.options().val_long_clips, 1);
+    ck_assert_int_eq(t.options().val_long_frames, 20);
+    ck_assert(same(first, t.validate_long()));
+    t.set_long_validation(1, 40);
+    ck_assert_msg(!same(first, t.validate_long()), "40-frame clips scored like 20-frame ones");
+    bool refused = false;
+    try {
+      t.set_long_validation(1, o.config.sliding_window_size - 1);
+    } catch (const taptr::Error&) {
+      refused = true;
+    }
+    ck_assert_msg(refused, "long validation clips shorter than a window were accepted");
+    ck_assert_int_eq(t.options().val_long_frames, 40);
+    t.set_long_validation(0, 40);
+    ck_assert(!t.has_long_validation());
+    t.save_checkpoint();
+  }
+  {
+    taptr::Trainer t(o, dir);
+    ck_assert(!t.has_long_validation());
+  }
+
+  const std::string log = root + "/old-log.csv";
+  std::ofstream(log) << "step,loss,location,visibility,lr,step_seconds,val_aj,val_davg,val_oa,matching\n1,0.5,,,,,,,,0.1\n";
+  ck_assert(taptr::extend_training_log_header(log));
+  const std::string extended = taptr_test::slurp(log);
+  const std::string expected = std::string(taptr::kTrainingLogHeader) + "\n1,0.5,,,,,,,,0.1\n";
+  ck_assert_str_eq(extended.c_str(), expected.c_str());
+  ck_assert(!taptr::extend_training_log_header(log));
+  ck_assert(!taptr::extend_training_log_header(root + "/absent.csv"));
+  std::ofstream(log) << "step,loss,location,visibility,lr,step_seconds,val_aj,val_davg,val_oa,matching\r\n1,2\r\n";
+  ck_assert(taptr::extend_training_log_header(log));  // CRLF line ends
+  const std::string crlf = taptr_test::slurp(log);
+  const std::string crlf_expected = std::string(taptr::kTrainingLogHeader) + "\n1,2\r\n";
+  ck_assert_str_eq(crlf.c_str(), crlf_expected.c_str());
+  std::ofstream(log) << "frame,x,y\n1,2,3\n";
+  bool refused = false;
+  try {
+    taptr::extend_training_log_header(log);
+  } catch (const taptr::Error&) {
+    refused = true;
+  }
+  ck_assert_msg(refused, "a log with other columns was rewritten");
+}
+END_TEST
+
 int main() {
   taptr::set_cpu_threads(2);
   Suite* s = suite_create("training");
@@ -422,6 +502,7 @@ int main() {
   tcase_add_test(tc, test_every_trained_tensor_gets_a_gradient);
   tcase_add_test(tc, test_resume_takes_the_same_steps);
   tcase_add_test(tc, test_incomplete_checkpoint_and_log_trim);
+  tcase_add_test(tc, test_long_validation_set);
   tcase_add_test(tc, test_matching_loss_values);
   tcase_add_test(tc, test_matching_loss_trains_the_features);
   suite_add_tcase(s, tc);

@@ -51,14 +51,19 @@ const char* kUsage =
     "  --clip-norm X        max gradient norm (default 0.1)\n"
     "  --seed S             (default 0)\n"
     "  --validate-every N   steps between validations (default 500, 0 = never)\n"
-    "  --val-clips N        fixed validation clips (default 6)\n"
+    "  --val-clips N        fixed validation clips (default 6: 256x256, 24 frames, 64 points)\n"
+    "  --val-long-clips N   fixed long validation clips as well (default 0 = none), of\n"
+    "  --val-long-frames T  frames each (default 240); both given when resuming apply\n"
+    "                       from then on\n"
     "  --checkpoint-every N (default 100)\n"
     "  --textures BANK      real-photo texture bank (tools/make-texture-bank); when resuming,\n"
     "                       where the run's bank is now\n"
     "  --threads N          CPU threads (default all cores)\n"
     "  --device D           cpu | cuda | cuda:N (default cpu)\n"
     "  --max-minutes M      stop (with a checkpoint) after M minutes of training\n"
-    "  --export MODEL       write the EMA weights as a model file when done\n";
+    "  --export MODEL       write the EMA weights as a model file when done\n"
+    "  --validate-only      score the checkpoint's EMA weights on the validation sets\n"
+    "                       (with --val-long-clips/--val-long-frames if given) and exit\n";
 
 std::string read_file(const std::string& path) {
   std::ifstream f(path);
@@ -95,9 +100,10 @@ int main(int argc, char** argv) {
     taptr::TrainOptions o;
     int64_t threads = 0;
     double max_minutes = 0;
+    bool validate_only = false;
     int input_h = 0, input_w = 0;
     bool drops_given = false, frames_given = false, points_given = false, paste_given = false, blur_given = false,
-         matching_given = false;
+         matching_given = false, long_clips_given = false, long_frames_given = false;
     std::vector<std::string> kept_on_resume;  // options a checkpoint's own values override
     for (int i = 1; i < argc; ++i) {
       const std::string f = argv[i];
@@ -105,6 +111,7 @@ int main(int argc, char** argv) {
       static const char* kResumable[] = {"--out",      "--steps",       "--lr-drops",          "--frames",
                                          "--points",   "--input-size",  "--matching-loss",     "--textures",
                                          "--threads",  "--device",      "--max-minutes",       "--export",
+                                         "--val-long-clips",            "--val-long-frames",           "--validate-only",
                                          "--paste-probability",         "--blur-probability",  "--help", "-h"};
       if (f.rfind("--", 0) == 0 && std::find(std::begin(kResumable), std::end(kResumable), f) == std::end(kResumable))
         kept_on_resume.push_back(f);
@@ -135,12 +142,17 @@ int main(int argc, char** argv) {
       else if (f == "--seed") o.seed = taptr_cli::parse_int(f, value(), 0, 1LL << 40);
       else if (f == "--validate-every") o.validate_every = taptr_cli::parse_int(f, value(), 0, 100000000);
       else if (f == "--val-clips") o.val_clips = taptr_cli::parse_int(f, value(), 0, 1000);
+      else if (f == "--val-long-clips")
+        o.val_long_clips = taptr_cli::parse_int(f, value(), 0, 1000), long_clips_given = true;
+      else if (f == "--val-long-frames")
+        o.val_long_frames = taptr_cli::parse_int(f, value(), 8, 10000), long_frames_given = true;
       else if (f == "--checkpoint-every") o.checkpoint_every = taptr_cli::parse_int(f, value(), 1, 100000000);
       else if (f == "--textures") o.texture_bank = value();
       else if (f == "--threads") threads = taptr_cli::parse_int(f, value(), 1, 1024);
       else if (f == "--device") device_name = value();
       else if (f == "--max-minutes") max_minutes = parse_double(f, value());
       else if (f == "--export") export_path = value();
+      else if (f == "--validate-only") validate_only = true;
       else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
     }
     if (out_dir.empty()) throw taptr::Error("--out DIR is required (see --help)");
@@ -165,6 +177,8 @@ int main(int argc, char** argv) {
     taptr_cli::set_threads(threads);
     auto device = taptr::parse_device(device_name);
 
+    if (validate_only && !std::ifstream(out_dir + "/trainer.json").good())
+      throw taptr::Error("--validate-only needs a checkpoint in " + out_dir);
     taptr::Trainer trainer(o, out_dir, device);
     // A resumed run keeps its options, except the length and, when given,
     // the schedule, the clip size, the input size, the matching-loss weight
@@ -180,12 +194,29 @@ int main(int argc, char** argv) {
       trainer.set_augmentation_probabilities(paste_given ? o.augmentation.paste_probability : kept.paste_probability,
                                              blur_given ? o.augmentation.blur_probability : kept.blur_probability);
     }
+    if (trainer.resumed() && (long_clips_given || long_frames_given)) {
+      const auto& kept = trainer.options();
+      trainer.set_long_validation(long_clips_given ? o.val_long_clips : kept.val_long_clips,
+                                  long_frames_given ? o.val_long_frames : kept.val_long_frames);
+    }
     if (trainer.resumed() && !kept_on_resume.empty()) {
       std::string list;
       for (const auto& f : kept_on_resume) list += (list.empty() ? "" : ", ") + f;
       std::fprintf(stderr, "taptr-train: note: resuming keeps the checkpoint's values of %s\n", list.c_str());
     }
     const auto& opt = trainer.options();
+    if (validate_only) {
+      auto v = trainer.validate();
+      std::printf("step %lld: validation (%lld x 24 frames) AJ %.2f  delta_avg %.2f  OA %.2f\n", (long long)trainer.step(),
+                  (long long)opt.val_clips, v.aj, v.davg, v.oa);
+      if (trainer.has_long_validation()) {
+        auto l = trainer.validate_long();
+        std::printf("step %lld: long validation (%lld x %lld frames) AJ %.2f  delta_avg %.2f  OA %.2f\n",
+                    (long long)trainer.step(), (long long)opt.val_long_clips, (long long)opt.val_long_frames, l.aj,
+                    l.davg, l.oa);
+      }
+      return 0;
+    }
     std::fprintf(stderr, "taptr-train: %s %s at step %lld of %lld, %s (hidden %d, %d/%d enc/dec layers), input %dx%d, "
                  "%lld frames x %lld points x %lld clips per step, matching loss %g, paste %g, blur %g, %d threads, %s\n",
                  trainer.resumed() ? "resuming" : "new run in", out_dir.c_str(), (long long)trainer.step(),
@@ -197,6 +228,8 @@ int main(int argc, char** argv) {
     const std::string log_path = out_dir + "/train-log.csv";
     if (trainer.resumed()) {
       const int64_t dropped = taptr::trim_training_log(log_path, trainer.step());
+      if (taptr::extend_training_log_header(log_path))
+        std::fprintf(stderr, "taptr-train: added the long-validation columns to %s\n", log_path.c_str());
       if (dropped > 0)
         std::fprintf(stderr, "taptr-train: dropped %lld log lines after the checkpoint's step %lld\n",
                      (long long)dropped, (long long)trainer.step());
@@ -210,7 +243,7 @@ int main(int argc, char** argv) {
       if (log.is_open()) return;
       log.open(log_path, std::ios::app);
       if (!log) throw taptr::Error("cannot write the training log " + log_path);
-      if (new_log) log << "step,loss,location,visibility,lr,step_seconds,val_aj,val_davg,val_oa,matching\n";
+      if (new_log) log << taptr::kTrainingLogHeader << '\n';
     };
     while (trainer.step() < opt.steps) {
       auto s = trainer.train_step();
@@ -229,8 +262,17 @@ int main(int argc, char** argv) {
       } else {
         std::snprintf(vbuf, sizeof vbuf, ",,");
       }
+      char lbuf[96] = ",,";
+      if (trainer.has_long_validation() && opt.validate_every > 0 &&
+          (s.step % opt.validate_every == 0 || s.step == opt.steps)) {
+        auto v = trainer.validate_long();
+        std::snprintf(lbuf, sizeof lbuf, "%.2f,%.2f,%.2f", v.aj, v.davg, v.oa);
+        std::fprintf(stderr, "step %lld: long validation (%lld x %lld frames) AJ %.2f  delta_avg %.2f  OA %.2f\n",
+                     (long long)s.step, (long long)opt.val_long_clips, (long long)opt.val_long_frames, v.aj, v.davg,
+                     v.oa);
+      }
       log << s.step << ',' << s.loss << ',' << s.location << ',' << s.visibility << ',' << s.lr << ',' << s.seconds
-          << ',' << vbuf << ',' << s.matching << '\n';
+          << ',' << vbuf << ',' << s.matching << ',' << lbuf << '\n';
       const int width = 30;
       const int filled = static_cast<int>(width * static_cast<double>(s.step) / std::max<int64_t>(1, opt.steps));
       std::fprintf(stderr, "\r[%.*s%*s] %lld/%lld loss %.4f (avg %.4f) %.2f s/step ETA %s   ", filled,

@@ -46,6 +46,28 @@ uint64_t stream_seed(uint64_t seed, int64_t step, int64_t clip, uint64_t stream)
 }
 
 constexpr uint64_t kValidationSeed = 900000;
+constexpr uint64_t kLongValidationSeed = 910000;
+
+// Fixed clips of 256x256 with 64 points, the same for every run and step.
+std::vector<SyntheticVideo> make_validation_set(int64_t clips, int64_t frames, uint64_t seed, const TextureBank* textures) {
+  std::vector<SyntheticVideo> set;
+  for (int64_t i = 0; i < clips; ++i) {
+    SyntheticVideoOptions vo;
+    vo.frames = frames;
+    vo.height = vo.width = 256;
+    vo.points = 64;
+    vo.textures = textures;
+    set.push_back(generate_synthetic_video(vo, seed + static_cast<uint64_t>(i)));
+  }
+  return set;
+}
+
+void check_long_validation(const ModelConfig& config, int64_t clips, int64_t frames) {
+  if (clips < 0 || clips > 1000) throw Error("long validation clips: 0 to 1000, not " + std::to_string(clips));
+  if (frames < config.sliding_window_size || frames > 10000)
+    throw Error("long validation clips need " + std::to_string(config.sliding_window_size) + " to 10000 frames, not " +
+                std::to_string(frames));
+}
 
 // Parameters and buffers, in module order, each tensor once (the aliased
 // heads appear under two names).
@@ -100,6 +122,8 @@ Json TrainOptions::to_json() const {
   j["seed"] = static_cast<int64_t>(seed);
   j["validate_every"] = validate_every;
   j["val_clips"] = val_clips;
+  j["val_long_clips"] = val_long_clips;
+  j["val_long_frames"] = val_long_frames;
   j["checkpoint_every"] = checkpoint_every;
   j["texture_bank"] = texture_bank;
   j["augmentation"] = augmentation.to_json();
@@ -124,6 +148,8 @@ TrainOptions TrainOptions::from_json(const Json& j) {
   o.seed = static_cast<uint64_t>(j.at("seed").as_int());
   o.validate_every = j.at("validate_every").as_int();
   o.val_clips = j.at("val_clips").as_int();
+  if (j.contains("val_long_clips")) o.val_long_clips = j.at("val_long_clips").as_int();
+  if (j.contains("val_long_frames")) o.val_long_frames = j.at("val_long_frames").as_int();
   o.checkpoint_every = j.at("checkpoint_every").as_int();
   o.texture_bank = j.at("texture_bank").as_string();
   if (j.contains("augmentation")) o.augmentation = AugmentationOptions::from_json(j.at("augmentation"));
@@ -176,17 +202,21 @@ Trainer::Trainer(const TrainOptions& options, const std::string& directory, torc
   build_optimizer();
   if (resumed_) torch::load(*optimizer_, dir_ + "/optimizer.pt");
   if (!options_.texture_bank.empty()) textures_ = std::make_unique<TextureBank>(load_texture_bank(options_.texture_bank));
-  for (int64_t i = 0; i < options_.val_clips; ++i) {
-    SyntheticVideoOptions vo;
-    vo.frames = 24;
-    vo.height = vo.width = 256;
-    vo.points = 64;
-    vo.textures = textures_.get();
-    validation_.push_back(generate_synthetic_video(vo, kValidationSeed + static_cast<uint64_t>(i)));
-  }
+  if (!resumed_) check_long_validation(options_.config, options_.val_long_clips, options_.val_long_frames);
+  validation_ = make_validation_set(options_.val_clips, 24, kValidationSeed, textures_.get());
+  validation_long_ = make_validation_set(options_.val_long_clips, options_.val_long_frames, kLongValidationSeed,
+                                         textures_.get());
 }
 
 Trainer::~Trainer() = default;
+
+void Trainer::set_long_validation(int64_t clips, int64_t frames) {
+  check_long_validation(options_.config, clips, frames);
+  if (clips == options_.val_long_clips && frames == options_.val_long_frames) return;
+  options_.val_long_clips = clips;
+  options_.val_long_frames = frames;
+  validation_long_ = make_validation_set(clips, frames, kLongValidationSeed, textures_.get());
+}
 
 void Trainer::set_clip_size(int64_t frames, int64_t points) {
   if (frames < options_.config.sliding_window_size)
@@ -299,9 +329,13 @@ StepStats Trainer::train_step() {
   return stats;
 }
 
-Trainer::Validation Trainer::validate() {
+Trainer::Validation Trainer::validate() { return validate_on(validation_); }
+
+Trainer::Validation Trainer::validate_long() { return validate_on(validation_long_); }
+
+Trainer::Validation Trainer::validate_on(const std::vector<SyntheticVideo>& clips) {
   std::vector<TapVidMetrics> per_clip;
-  for (const auto& v : validation_) {
+  for (const auto& v : clips) {
     ClipOptions co;
     co.device = device_;
     auto tracks = track_clip_online(ema_, v.video, v.queries, co);
@@ -328,6 +362,26 @@ void Trainer::save_checkpoint() {
 
 void Trainer::export_model(const std::string& path) {
   save_model_file(path, ema_, {{"taptr.training_step", std::to_string(step_)}});
+}
+
+const char* const kTrainingLogHeader =
+    "step,loss,location,visibility,lr,step_seconds,val_aj,val_davg,val_oa,matching,val_long_aj,val_long_davg,val_long_oa";
+
+bool extend_training_log_header(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) return false;
+  std::string header;
+  std::getline(in, header);
+  if (!header.empty() && header.back() == '\r') header.pop_back();  // a log saved with CRLF line ends
+  const std::string full = kTrainingLogHeader;
+  if (header == full) return false;
+  if (header.empty() || full.compare(0, header.size() + 1, header + ",") != 0)
+    throw Error(path + " has other columns than a taptr-train log (" + header + ")");
+  std::stringstream rest;
+  rest << in.rdbuf();
+  in.close();
+  write_text_atomic(path, full + "\n" + rest.str());
+  return true;
 }
 
 int64_t trim_training_log(const std::string& path, int64_t step) {

@@ -41,6 +41,8 @@ struct TrainOptions {
   uint64_t seed = 0;
   int64_t validate_every = 500;       // steps; 0 = never
   int64_t val_clips = 6;              // fixed validation clips (256x256, 24 frames, 64 points)
+  int64_t val_long_clips = 0;         // fixed long validation clips (256x256, val_long_frames, 64 points); 0 = none
+  int64_t val_long_frames = 240;
   int64_t checkpoint_every = 100;     // steps
   std::string texture_bank;           // optional real-photo textures
   AugmentationOptions augmentation;
@@ -81,6 +83,8 @@ class Trainer {
   void set_matching_loss(double weight);
   // The optional official augmentations (paste, blur) from here on.
   void set_augmentation_probabilities(double paste, double blur);
+  // Another long validation set from here on (0 clips = none).
+  void set_long_validation(int64_t clips, int64_t frames);
 
   StepStats train_step();
   // Mean 'first'-mode AJ / delta_avg / OA (x100) of the EMA model on the
@@ -89,6 +93,10 @@ class Trainer {
     double aj = 0, davg = 0, oa = 0;
   };
   Validation validate();
+  // The same on the long validation clips: drift and visibility over many
+  // windows, which 24-frame clips (five windows) do not show.
+  bool has_long_validation() const { return !validation_long_.empty(); }
+  Validation validate_long();
   void save_checkpoint();
   // Writes the EMA weights as a model file.
   void export_model(const std::string& path);
@@ -111,12 +119,21 @@ class Trainer {
   std::vector<bool> trainable_backbone_;
   std::unique_ptr<torch::optim::AdamW> optimizer_;
   std::unique_ptr<TextureBank> textures_;
-  std::vector<SyntheticVideo> validation_;
+  Validation validate_on(const std::vector<SyntheticVideo>& clips);
+
+  std::vector<SyntheticVideo> validation_, validation_long_;
 };
 
 // Drops the lines of train-log.csv after `step` (steps logged after the
 // last checkpoint of a run that was stopped, taken again on resumption) and
 // torn lines; returns how many were dropped. A missing log is no error.
 int64_t trim_training_log(const std::string& path, int64_t step);
+
+// The columns of train-log.csv. A log whose header is a shorter version of
+// it (a run started before columns were added) gets this header; its old
+// lines keep their fields (the new columns read as empty). Returns whether
+// the header was rewritten; a missing log is no error.
+extern const char* const kTrainingLogHeader;
+bool extend_training_log_header(const std::string& path);
 
 }  // namespace taptr
