@@ -107,9 +107,9 @@ START_TEST(test_training_forward_equals_inference) {
 END_TEST
 
 // The shipped default model loads and tracks synthetic clips: it scored
-// AJ 56.0 on these three clips when it was shipped (the 11,000-step model
-// before it: 49.5, the 6,800-step one: 43.9); 50 leaves a margin for other
-// CPUs and LibTorch versions. Keeping every point at its query position
+// AJ 59.4 on these three clips when it was shipped (the 14,000-step model
+// before it: 56.0, the 11,000-step one: 49.5, the 6,800-step one: 43.9);
+// 53 leaves a margin for other CPUs and LibTorch versions. Keeping every point at its query position
 // scores far less (the static row of docs/benchmarks.md: 5.5 on the first
 // set).
 START_TEST(test_default_model_tracks_synthetic_clips) {
@@ -121,15 +121,15 @@ START_TEST(test_default_model_tracks_synthetic_clips) {
                                                      tracks.tracks, taptr::EvalMode::First));
   }
   auto mean = taptr::mean_tapvid_metrics(per_clip);
-  ck_assert_msg(100 * mean.average_jaccard > 50.0, "default model: AJ %.2f", 100 * mean.average_jaccard);
+  ck_assert_msg(100 * mean.average_jaccard > 53.0, "default model: AJ %.2f", 100 * mean.average_jaccard);
   ck_assert_msg(100 * mean.occlusion_accuracy > 50.0, "default model: OA %.2f", 100 * mean.occlusion_accuracy);
 }
 END_TEST
 
 // The shipped model's cost volume locates points far better than at the
 // training initialisation (the matching loss, docs/training.md): level 0
-// measured 0.792 here when it was shipped, 0.071 at initialisation (at
-// its 160x160 input).
+// measured 0.804 here when it was shipped (the 14,000-step model: 0.792),
+// 0.071 at initialisation (at its 160x160 input).
 START_TEST(test_default_model_cost_volume_matches) {
   auto m = taptr::load_model_spec("default");
   ck_assert_int_eq(m->config().input_height, m->config().input_width);
