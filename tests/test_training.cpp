@@ -37,6 +37,18 @@ taptr::ModelConfig test_config() {
   return c;
 }
 
+// A run of the test config on tiny clips, without validation.
+taptr::TrainOptions tiny_run_options() {
+  taptr::TrainOptions o;
+  o.config = test_config();
+  o.frames = 8;
+  o.points = 6;
+  o.accumulate = 1;
+  o.val_clips = 0;
+  o.validate_every = 0;
+  return o;
+}
+
 struct Batch {
   torch::Tensor frames, queries, gt, occluded, qframes;
 };
@@ -300,13 +312,7 @@ END_TEST
 // the lines after the checkpoint's step.
 START_TEST(test_incomplete_checkpoint_and_log_trim) {
   const std::string root = taptr_test::scratch_dir("training-incomplete");
-  taptr::TrainOptions o;
-  o.config = test_config();
-  o.frames = 8;
-  o.points = 6;
-  o.accumulate = 1;
-  o.val_clips = 0;
-  o.validate_every = 0;
+  taptr::TrainOptions o = tiny_run_options();
   o.steps = 2;
   const std::string dir = root + "/run";
   {
@@ -416,13 +422,7 @@ END_TEST
 START_TEST(test_long_validation_set) {
   const std::string root = taptr_test::scratch_dir("training-long-validation");
   std::system(("rm -rf '" + root + "/run'").c_str());
-  taptr::TrainOptions o;
-  o.config = test_config();
-  o.frames = 8;
-  o.points = 6;
-  o.accumulate = 1;
-  o.val_clips = 0;
-  o.validate_every = 0;
+  taptr::TrainOptions o = tiny_run_options();
   o.steps = 1;
   o.val_long_clips = 1;
   o.val_long_frames = 20;
