@@ -46,7 +46,9 @@ test('taptr-eval', test_taptr_eval, env : eval_env, timeout : 300, depends : tap
 
 test_training = executable('test_training', 'test_training.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
-test('training', test_training, env : test_env, timeout : 600, is_parallel : false)
+training_env = test_env
+training_env.set('TAPTR_TRAIN', taptr_train.full_path())
+test('training', test_training, env : training_env, timeout : 600, is_parallel : false, depends : taptr_train)
 
 test_training_augmentation = executable('test_training_augmentation', 'test_training_augmentation.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])

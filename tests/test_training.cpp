@@ -465,6 +465,24 @@ START_TEST(test_long_validation_set) {
     taptr::Trainer t(o, dir);
     ck_assert(!t.has_long_validation());
   }
+  // taptr-train --validate-only scores the checkpoint on the sets asked for
+  // and leaves the checkpoint as it was.
+  if (const char* tool = std::getenv("TAPTR_TRAIN")) {
+    const std::string state = taptr_test::slurp(dir + "/trainer.json");
+    auto r = taptr_test::run_tool(tool, "--out '" + dir + "' --validate-only --val-long-clips 1 --val-long-frames 20 --threads 2",
+                                  root);
+    char want[128];
+    std::snprintf(want, sizeof want, "step 0: long validation (1 x 20 frames) AJ %.2f  delta_avg %.2f  OA %.2f", first.aj,
+                  first.davg, first.oa);
+    ck_assert_msg(r.status == 0 && r.out.find(want) != std::string::npos, "status %d, output: %s %s", r.status,
+                  r.out.c_str(), r.err.c_str());
+    ck_assert(taptr_test::slurp(dir + "/trainer.json") == state);
+    auto missing = taptr_test::run_tool(tool, "--out '" + root + "/absent' --validate-only", root);
+    ck_assert_msg(missing.status != 0 && taptr_test::count_lines(missing.err) == 1 &&
+                      missing.err.find("needs a checkpoint") != std::string::npos,
+                  "status %d, stderr: %s", missing.status, missing.err.c_str());
+    ck_assert(!taptr_test::exists(root + "/absent"));
+  }
 
   const std::string log = root + "/old-log.csv";
   std::ofstream(log) << "step,loss,location,visibility,lr,step_seconds,val_aj,val_davg,val_oa,matching\n1,0.5,,,,,,,,0.1\n";
