@@ -218,13 +218,9 @@ END_TEST
 START_TEST(test_resume_takes_the_same_steps) {
   const std::string root = taptr_test::scratch_dir("training-resume");
   std::system(("rm -rf '" + root + "/a' '" + root + "/b'").c_str());
-  taptr::TrainOptions o;
-  o.config = test_config();
-  o.frames = 8;
+  taptr::TrainOptions o = tiny_run_options();
   o.points = 12;
   o.accumulate = 2;
-  o.val_clips = 0;
-  o.validate_every = 0;
   o.checkpoint_every = 1000;
   o.seed = 3;
   o.ema_decay = 0.5;  // so that three steps move the EMA weights measurably
