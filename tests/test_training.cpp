@@ -119,8 +119,8 @@ START_TEST(test_training_forward_equals_inference) {
 END_TEST
 
 // The shipped default model loads and tracks synthetic clips: it scored
-// AJ 59.4 on these three clips when it was shipped (the 14,000-step model
-// before it: 56.0, the 11,000-step one: 49.5, the 6,800-step one: 43.9);
+// AJ 60.1 on these three clips when it was shipped (the 17,900-step model
+// before it: 59.4, the 14,000-step one: 56.0, the 11,000-step one: 49.5);
 // 53 leaves a margin for other CPUs and LibTorch versions. Keeping every point at its query position
 // scores far less (the static row of docs/benchmarks.md: 5.5 on the first
 // set).
@@ -140,7 +140,8 @@ END_TEST
 
 // The shipped model's cost volume locates points far better than at the
 // training initialisation (the matching loss, docs/training.md): level 0
-// measured 0.804 here when it was shipped (the 14,000-step model: 0.792),
+// measured 0.796 here when it was shipped (the 17,900-step model: 0.804,
+// the 14,000-step one: 0.792),
 // 0.071 at initialisation (at its 160x160 input).
 START_TEST(test_default_model_cost_volume_matches) {
   auto m = taptr::load_model_spec("default");
