@@ -10,40 +10,43 @@ namespace {
 
 // Weighted bilinear accumulation of one head of one query over all levels
 // and points. D is a compile-time constant for the common head widths so
-// that the channel loop vectorises.
+// that the channel loop vectorises. The sampling position ref * size + offset
+// - 0.5 (pixel coordinates, align_corners=False) equals the official
+// (ref + offset / size) * size - 0.5 up to float rounding; out-of-map
+// corners get weight zero on a clamped address, so the inner loop has no
+// branches.
 template <int64_t kD>
 inline void accumulate_head(float* __restrict out, const float* __restrict ref, const float* __restrict off,
-                            const float* __restrict w,
-                            const float* const* bases, const int64_t* heights, const int64_t* widths, int64_t L,
-                            int64_t P, int64_t col_stride, int64_t dyn_d) {
+                            const float* __restrict w, const float* const* bases, const int64_t* heights,
+                            const int64_t* widths, int64_t L, int64_t P, int64_t col_stride, int64_t dyn_d) {
   const int64_t D = kD > 0 ? kD : dyn_d;
   float acc[kD > 0 ? kD : 1];
   float* a = kD > 0 ? acc : out;
   for (int64_t d = 0; d < D; ++d) a[d] = 0.f;
   for (int64_t l = 0; l < L; ++l) {
-    const int64_t H = heights[l], W = widths[l];
+    const int H = static_cast<int>(heights[l]), W = static_cast<int>(widths[l]);
+    const float fH = static_cast<float>(H), fW = static_cast<float>(W);
     const float* __restrict base = bases[l];
-    const int64_t row_stride = W * col_stride;
+    const int64_t row_stride = static_cast<int64_t>(W) * col_stride;
+    const float rx = ref[0] * fW - 0.5f, ry = ref[1] * fH - 0.5f;
     for (int64_t p = 0; p < P; ++p) {
-      // Sampling location ref + offset / (W, H), then pixel coordinates.
-      const float lx = ref[0] + off[(l * P + p) * 2] / static_cast<float>(W);
-      const float ly = ref[1] + off[(l * P + p) * 2 + 1] / static_cast<float>(H);
-      const float x = lx * static_cast<float>(W) - 0.5f;
-      const float y = ly * static_cast<float>(H) - 0.5f;
+      const float x = rx + off[(l * P + p) * 2];
+      const float y = ry + off[(l * P + p) * 2 + 1];
+      if (!(x > -1.f && y > -1.f && x < fW && y < fH)) continue;
+      // floor() without a libm call: x + 1 > 0 here, so truncation floors.
+      const int x0 = static_cast<int>(x + 1.f) - 1, y0 = static_cast<int>(y + 1.f) - 1;
+      const float ax = x - static_cast<float>(x0), ay = y - static_cast<float>(y0);
       const float aw = w[l * P + p];
-      if (!(x > -1.f && y > -1.f && x < static_cast<float>(W) && y < static_cast<float>(H))) continue;
-      const float fx0 = std::floor(x), fy0 = std::floor(y);
-      const int64_t x0 = static_cast<int64_t>(fx0), y0 = static_cast<int64_t>(fy0);
-      const float ax = x - fx0, ay = y - fy0;
-      const float cw[4] = {(1 - ay) * (1 - ax), (1 - ay) * ax, ay * (1 - ax), ay * ax};
-      const int64_t cx[4] = {x0, x0 + 1, x0, x0 + 1};
-      const int64_t cy[4] = {y0, y0, y0 + 1, y0 + 1};
-      for (int c = 0; c < 4; ++c) {
-        if (cx[c] < 0 || cy[c] < 0 || cx[c] >= W || cy[c] >= H) continue;
-        const float k = aw * cw[c];
-        const float* __restrict v = base + cy[c] * row_stride + cx[c] * col_stride;
-        for (int64_t d = 0; d < D; ++d) a[d] += k * v[d];
-      }
+      const float wx0 = x0 >= 0 ? 1.f - ax : 0.f, wx1 = x0 + 1 < W ? ax : 0.f;
+      const float wy0 = y0 >= 0 ? (1.f - ay) * aw : 0.f, wy1 = y0 + 1 < H ? ay * aw : 0.f;
+      const int64_t cx0 = x0 >= 0 ? x0 : 0, cx1 = x0 + 1 < W ? x0 + 1 : W - 1;
+      const int64_t cy0 = y0 >= 0 ? y0 : 0, cy1 = y0 + 1 < H ? y0 + 1 : H - 1;
+      const float* __restrict v00 = base + cy0 * row_stride + cx0 * col_stride;
+      const float* __restrict v01 = base + cy0 * row_stride + cx1 * col_stride;
+      const float* __restrict v10 = base + cy1 * row_stride + cx0 * col_stride;
+      const float* __restrict v11 = base + cy1 * row_stride + cx1 * col_stride;
+      const float k00 = wy0 * wx0, k01 = wy0 * wx1, k10 = wy1 * wx0, k11 = wy1 * wx1;
+      for (int64_t d = 0; d < D; ++d) a[d] += k00 * v00[d] + k01 * v01[d] + k10 * v10[d] + k11 * v11[d];
     }
   }
   if (kD > 0)
