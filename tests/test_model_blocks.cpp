@@ -1,7 +1,8 @@
 // Unit tests of model blocks that the fixtures do not pin down on their
 // own: the deformable-attention CPU kernel against the grid_sample
-// formulation, the window schedule, the logit clamp, the sine encodings,
-// and non-default architectures.
+// formulation, the short-sequence attention kernel against tensor ops, the
+// window schedule, the logit clamp, the sine encodings, and non-default
+// architectures.
 #include <cmath>
 
 #include "taptr/config.h"
@@ -10,6 +11,7 @@
 #include "taptr/model/deformable_encoder.h"
 #include "taptr/model/logit.h"
 #include "taptr/model/ms_deform_attn.h"
+#include "taptr/model/multihead_attention.h"
 #include "taptr/model/position_encoding.h"
 #include "taptr/model/window_schedule.h"
 #include "taptr/model_file.h"
@@ -48,9 +50,38 @@ START_TEST(test_msda_kernel_matches_grid_sample) {
 }
 END_TEST
 
-START_TEST(test_cost_volume_both_ways) {
-  // The volume path (dot products, then sampling) and the feature path
-  // (sampling, then dot products) give the same correlation samples.
+START_TEST(test_short_attention_kernel_matches_tensor_ops) {
+  // The temporal attention's inference kernel against the same attention
+  // computed with autograd on (the tensor-op path), with and without a mask.
+  torch::manual_seed(5);
+  const int64_t L = 8, B = 37, E = 48, H = 4;
+  MultiheadAttention attn(E, H);
+  auto x = torch::randn({L, B, E});
+  auto q = torch::randn({L, B, E});
+  auto forbidden = torch::rand({B, L, L}) < 0.3;
+  forbidden.logical_and_(torch::eye(L, torch::kBool).logical_not());  // every row keeps itself
+  for (bool with_mask : {false, true}) {
+    torch::Tensor mask = with_mask ? forbidden : torch::Tensor();
+    auto reference = attn(q, q, x, mask).detach();
+    torch::Tensor fast;
+    {
+      torch::NoGradGuard no_grad;
+      fast = attn(q, q, x, mask);
+    }
+    const double err = (fast - reference).abs().max().item<double>();
+    ck_assert_msg(err <= 1e-5, "short attention kernel differs by %g (mask %d)", err, with_mask);
+  }
+  // The mask matters: attending everywhere gives another result.
+  torch::NoGradGuard no_grad;
+  const double change = (attn(q, q, x, forbidden) - attn(q, q, x)).abs().max().item<double>();
+  ck_assert_msg(change > 1e-3, "the mask changed nothing (%g)", change);
+}
+END_TEST
+
+START_TEST(test_cost_volume_methods_agree) {
+  // The volume path (dot products, then sampling), the feature path
+  // (sampling, then dot products) and the local kernel (dot products only
+  // where the samples need them) give the same correlation samples.
   torch::manual_seed(5);
   torch::NoGradGuard no_grad;
   ModelConfig c = ModelConfig::named("tiny-r18");
@@ -65,12 +96,17 @@ START_TEST(test_cost_volume_both_ways) {
   for (int64_t s = 0; s < S; ++s) maps.push_back(cv->map_memory(torch::randn({levels.tokens, c.hidden_dim}), levels));
   auto queries = torch::randn({S, N, c.hidden_dim});
   auto reference = torch::rand({S, N, 2}) * 1.2 - 0.1;  // some centres outside: border padding
+  using Method = CostVolumeImpl::Method;
+  ck_assert(cv->prepare(maps, queries).method == Method::local);
   for (bool swap : {false, true}) {
-    auto a = cv->sample(cv->prepare(maps, queries), reference, swap);
-    auto b = cv->sample(cv->prepare(maps, queries, 0), reference, swap);
+    auto a = cv->sample(cv->prepare(maps, queries, Method::volumes), reference, swap);
     ck_assert_int_eq(a.size(2), 4 * 49);
-    const double err = (a - b).abs().max().item<double>();
-    ck_assert_msg(err <= 1e-5 * std::max(1.0, a.abs().max().item<double>()), "volume and feature paths differ by %g", err);
+    const double tolerance = 1e-5 * std::max(1.0, a.abs().max().item<double>());
+    for (Method m : {Method::features, Method::local}) {
+      auto b = cv->sample(cv->prepare(maps, queries, m), reference, swap);
+      const double err = (a - b).abs().max().item<double>();
+      ck_assert_msg(err <= tolerance, "volume and %s paths differ by %g", m == Method::local ? "local" : "feature", err);
+    }
   }
 }
 END_TEST
@@ -188,7 +224,8 @@ int main() {
   TCase* tc = tcase_create("blocks");
   tcase_set_timeout(tc, 300);
   tcase_add_test(tc, test_msda_kernel_matches_grid_sample);
-  tcase_add_test(tc, test_cost_volume_both_ways);
+  tcase_add_test(tc, test_short_attention_kernel_matches_tensor_ops);
+  tcase_add_test(tc, test_cost_volume_methods_agree);
   tcase_add_test(tc, test_window_schedule);
   tcase_add_test(tc, test_inverse_sigmoid_clamp);
   tcase_add_test(tc, test_sine_encodings);

@@ -5,7 +5,9 @@
 #include <algorithm>
 #include <cmath>
 
+#include "taptr/error.h"
 #include "taptr/model/fast_linear.h"
+#include "taptr/model/local_correlation_cpu.h"
 
 namespace taptr {
 
@@ -30,15 +32,41 @@ std::vector<torch::Tensor> CostVolumeImpl::map_memory(const torch::Tensor& memor
 }
 
 CostVolumeImpl::Prepared CostVolumeImpl::prepare(const std::vector<std::vector<torch::Tensor>>& maps,
-                                                 const torch::Tensor& queries, int64_t max_volume_values) const {
+                                                 const torch::Tensor& queries, Method method,
+                                                 int64_t max_volume_values) const {
   Prepared p;
   p.S = queries.size(0);
   p.N = queries.size(1);
   p.H0 = maps.at(0).at(0).size(1);
   p.W0 = maps.at(0).at(0).size(2);
-  int64_t total = 0;
-  for (const auto& m : maps.at(0)) total += p.S * p.N * m.size(1) * m.size(2);
-  if (total > max_volume_values) {
+  for (const auto& m : maps.at(0)) {
+    p.heights.push_back(m.size(1));
+    p.widths.push_back(m.size(2));
+  }
+  if (method == Method::automatic) {
+    const bool grad = torch::GradMode::is_enabled() &&
+                      (queries.requires_grad() || maps.at(0).at(0).requires_grad());
+    int64_t total = 0;
+    for (const auto& m : maps.at(0)) total += p.S * p.N * m.size(1) * m.size(2);
+    if (!grad && queries.device().is_cpu() && queries.scalar_type() == torch::kFloat32)
+      method = Method::local;
+    else
+      method = total > max_volume_values ? Method::features : Method::volumes;
+  }
+  p.method = method;
+  if (method == Method::local) {
+    if (!queries.device().is_cpu() || queries.scalar_type() != torch::kFloat32)
+      throw Error("cost volume: the local method runs on float32 CPU tensors only");
+    p.queries = queries.contiguous();
+    for (const auto& frame : maps) {
+      std::vector<torch::Tensor> frame_rows;
+      // map_memory's maps are views of [H*W, C] rows: no copy here.
+      for (const auto& m : frame) frame_rows.push_back(m.permute({1, 2, 0}).contiguous().view({-1, channels_}));
+      p.rows.push_back(std::move(frame_rows));
+    }
+    return p;
+  }
+  if (method == Method::features) {
     p.maps = maps;
     p.queries = queries;
     return p;
@@ -131,7 +159,13 @@ torch::Tensor sample_volumes_cpu(const std::vector<torch::Tensor>& volumes, cons
 }  // namespace
 
 torch::Tensor CostVolumeImpl::sample(const Prepared& p, const torch::Tensor& reference, bool swap_hw) const {
-  if (p.volumes.empty()) return sample(p.maps, p.queries, reference, swap_hw);
+  if (p.method == Method::features) return sample(p.maps, p.queries, reference, swap_hw);
+  if (p.method == Method::local) {
+    auto cx = reference.select(-1, 0) * static_cast<double>((swap_hw ? p.H0 : p.W0) - 1);
+    auto cy = reference.select(-1, 1) * static_cast<double>((swap_hw ? p.W0 : p.H0) - 1);
+    const float scale = static_cast<float>(1.0 / std::sqrt(static_cast<double>(channels_)));
+    return local_correlation_cpu(p.rows, p.heights, p.widths, p.queries, cx, cy, radius_, scale);
+  }
   const bool grad = torch::GradMode::is_enabled() && (reference.requires_grad() || p.volumes[0].requires_grad());
   if (!grad && reference.device().is_cpu() && reference.scalar_type() == torch::kFloat32) {
     auto cx = reference.select(-1, 0) * static_cast<double>((swap_hw ? p.H0 : p.W0) - 1);

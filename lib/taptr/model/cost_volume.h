@@ -21,21 +21,29 @@ class CostVolumeImpl : public torch::nn::Module {
   // (per frame, so cacheable across windows).
   std::vector<torch::Tensor> map_memory(const torch::Tensor& memory, const FeatureLevels& levels);
 
+  // How a window's correlation samples are computed; all give the same
+  // numbers up to float rounding.
+  enum class Method {
+    automatic,  // local on CPU without gradients, else volumes (features if too large)
+    volumes,    // one matrix product per frame and level, sampled per layer
+    features,   // features sampled per layer, then correlated (bilinear sampling is linear)
+    local,      // correlations only where the samples need them (CPU inference)
+  };
   // The cost volume of a window, ready to be sampled by every decoder layer.
   struct Prepared {
-    // Either the correlation volumes per level [S*N, 1, H_l, W_l] (computed
-    // once per window with one matrix product per frame and level) ...
-    std::vector<torch::Tensor> volumes;
-    // ... or, when those would be too large, the maps and queries, sampled
-    // and correlated per layer (the same numbers: bilinear sampling is linear).
-    std::vector<std::vector<torch::Tensor>> maps;
+    Method method = Method::volumes;
+    std::vector<torch::Tensor> volumes;  // volumes: per level [S*N, 1, H_l, W_l]
+    std::vector<std::vector<torch::Tensor>> maps;  // features: maps[s][level] [C, H_l, W_l]
+    std::vector<std::vector<torch::Tensor>> rows;  // local: rows[s][level] [H_l*W_l, C]
+    std::vector<int64_t> heights, widths;
     torch::Tensor queries;
     int64_t S = 0, N = 0, H0 = 0, W0 = 0;
   };
   // maps[s][level] for the S frames; queries [S, N, C] (corr_query_proj of
-  // the window's content). Volumes up to max_volume_values floats in all.
+  // the window's content). Automatic volumes stay under max_volume_values
+  // floats in all.
   Prepared prepare(const std::vector<std::vector<torch::Tensor>>& maps, const torch::Tensor& queries,
-                   int64_t max_volume_values = int64_t(1) << 27) const;
+                   Method method = Method::automatic, int64_t max_volume_values = int64_t(1) << 27) const;
   // Samples at references [S, N, 2]: [S, N, L*(2r+1)^2] (order as below).
   torch::Tensor sample(const Prepared& prepared, const torch::Tensor& reference, bool swap_hw) const;
 

@@ -3,11 +3,9 @@
 #include <cmath>
 #include <limits>
 
-namespace taptr {
+#include "taptr/model/short_attention_cpu.h"
 
-namespace {
-constexpr int64_t kShortSequence = 16;
-}  // namespace
+namespace taptr {
 
 MultiheadAttentionImpl::MultiheadAttentionImpl(int64_t embed_dim, int64_t num_heads)
     : embed_dim_(embed_dim), num_heads_(num_heads) {
@@ -25,16 +23,22 @@ torch::Tensor MultiheadAttentionImpl::forward(const torch::Tensor& query, const 
   auto heads = [&](const torch::Tensor& t) {  // [L, B, E] -> [B, H, L, D]
     return t.reshape({L, B, H, D}).permute({1, 2, 0, 3});
   };
-  auto q = heads(torch::nn::functional::linear(query, w[0], b[0])) / std::sqrt(static_cast<double>(D));
-  auto k = heads(torch::nn::functional::linear(key, w[1], b[1]));
-  auto v = heads(torch::nn::functional::linear(value, w[2], b[2]));
-  // Short sequences (temporal attention: L = 8 frames, B = points) as
-  // broadcast products: CPU batched matmul would run B x H tiny products.
-  const bool short_sequence = L <= kShortSequence;
+  auto q_rows = torch::nn::functional::linear(query, w[0], b[0]) / std::sqrt(static_cast<double>(D));
+  auto k_rows = torch::nn::functional::linear(key, w[1], b[1]);
+  auto v_rows = torch::nn::functional::linear(value, w[2], b[2]);
+  const bool short_sequence = L <= kShortAttentionMaxLength;
+  const bool masked = forbidden.defined() && forbidden.any().item<bool>();
+  const bool grad = torch::GradMode::is_enabled() &&
+                    (q_rows.requires_grad() || k_rows.requires_grad() || v_rows.requires_grad());
+  if (short_sequence && !grad && query.device().is_cpu() && query.scalar_type() == torch::kFloat32)
+    return out_proj(short_attention_cpu(q_rows, k_rows, v_rows, H, masked ? forbidden : torch::Tensor()));
+
+  auto q = heads(q_rows), k = heads(k_rows), v = heads(v_rows);
+  // Short sequences (temporal attention in training) as broadcast
+  // products: CPU batched matmul would run B x H tiny products.
   auto scores = short_sequence ? (q.unsqueeze(-2) * k.unsqueeze(-3)).sum(-1)  // [B, H, L, L]
                                : torch::matmul(q, k.transpose(-2, -1));
-  if (forbidden.defined() && forbidden.any().item<bool>())
-    scores = scores.masked_fill(forbidden.unsqueeze(1), -std::numeric_limits<float>::infinity());
+  if (masked) scores = scores.masked_fill(forbidden.unsqueeze(1), -std::numeric_limits<float>::infinity());
   auto attn = torch::softmax(scores, -1);
   auto mixed = short_sequence ? (attn.unsqueeze(-1) * v.unsqueeze(-3)).sum(-2) : torch::matmul(attn, v);
   auto out = mixed.permute({2, 0, 1, 3}).reshape({L, B, E});

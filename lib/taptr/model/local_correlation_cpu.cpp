@@ -1,0 +1,101 @@
+#include "taptr/model/local_correlation_cpu.h"
+
+#include <ATen/Parallel.h>
+
+#include <algorithm>
+#include <cmath>
+
+namespace taptr {
+
+namespace {
+
+// Eight independent partial sums, so that the compiler vectorises the loop
+// without reassociating a single float sum.
+inline float dot(const float* __restrict a, const float* __restrict b, int64_t n) {
+  float acc[8] = {0.f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f};
+  int64_t c = 0;
+  for (; c + 8 <= n; c += 8)
+    for (int k = 0; k < 8; ++k) acc[k] += a[c + k] * b[c + k];
+  float tail = 0.f;
+  for (; c < n; ++c) tail += a[c] * b[c];
+  return ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail;
+}
+
+}  // namespace
+
+torch::Tensor local_correlation_cpu(const std::vector<std::vector<torch::Tensor>>& rows,
+                                    const std::vector<int64_t>& heights, const std::vector<int64_t>& widths,
+                                    const torch::Tensor& queries, const torch::Tensor& cx_in, const torch::Tensor& cy_in,
+                                    int64_t radius, float scale) {
+  const int64_t S = queries.size(0), N = queries.size(1), C = queries.size(2);
+  const int64_t K = 2 * radius + 1, G = K + 1, L = static_cast<int64_t>(heights.size());
+  auto cx = cx_in.contiguous(), cy = cy_in.contiguous();
+  auto out = torch::empty({S, N, L * K * K}, queries.options());
+  const float* qp = queries.data_ptr<float>();
+  const float* xs = cx.data_ptr<float>();
+  const float* ys = cy.data_ptr<float>();
+  float* o = out.data_ptr<float>();
+  std::vector<const float*> base(static_cast<size_t>(S * L));
+  for (int64_t s = 0; s < S; ++s)
+    for (int64_t l = 0; l < L; ++l) base[s * L + l] = rows[s][l].data_ptr<float>();
+
+  at::parallel_for(0, S * N, 16, [&](int64_t begin, int64_t end) {
+    std::vector<float> grid(static_cast<size_t>(G * G));
+    for (int64_t sn = begin; sn < end; ++sn) {
+      const int64_t s = sn / N;
+      const float* q = qp + sn * C;
+      for (int64_t l = 0; l < L; ++l) {
+        const int64_t H = heights[l], W = widths[l];
+        const float* f = base[s * L + l];
+        const float div = static_cast<float>(int64_t(1) << l);
+        float* dst = o + sn * L * K * K + l * K * K;
+        const float cxl = xs[sn] / div, cyl = ys[sn] / div;
+        const int64_t ix = static_cast<int64_t>(std::floor(cxl)), iy = static_cast<int64_t>(std::floor(cyl));
+        // The integer positions every (clamped) sample reads lie in
+        // [x_lo, x_hi] x [y_lo, y_hi]: correlate those once.
+        auto clamp = [](int64_t v, int64_t hi) { return std::min(std::max(v, int64_t(0)), hi); };
+        const int64_t x_lo = clamp(ix - radius, W - 1), y_lo = clamp(iy - radius, H - 1);
+        const int64_t x_hi = std::max(clamp(ix + radius + 1, W - 1), std::min(x_lo + 1, W - 1));
+        const int64_t y_hi = std::max(clamp(iy + radius + 1, H - 1), std::min(y_lo + 1, H - 1));
+        for (int64_t y = y_lo; y <= y_hi; ++y)
+          for (int64_t x = x_lo; x <= x_hi; ++x) grid[(y - y_lo) * G + (x - x_lo)] = dot(q, f + (y * W + x) * C, C) * scale;
+        if (ix - radius >= 0 && ix + radius + 1 <= W - 1 && iy - radius >= 0 && iy + radius + 1 <= H - 1) {
+          // Inside the map: every sample has the centre's fractional part.
+          const float fx = cxl - static_cast<float>(ix), fy = cyl - static_cast<float>(iy);
+          for (int64_t b = 0; b < K; ++b) {
+            const float* r0 = grid.data() + b * G;
+            const float* r1 = r0 + G;
+            for (int64_t a = 0; a < K; ++a)
+              dst[a * K + b] = (1 - fy) * ((1 - fx) * r0[a] + fx * r0[a + 1]) + fy * ((1 - fx) * r1[a] + fx * r1[a + 1]);
+          }
+          continue;
+        }
+        // Near or beyond the border: clamped samples. A float sum that
+        // rounds onto an integer can put x1 (or y1) one past the range; its
+        // weight is then exactly zero, so the clamp changes nothing.
+        auto corr = [&](int64_t x, int64_t y) {
+          return grid[(std::min(y, y_hi) - y_lo) * G + (std::min(x, x_hi) - x_lo)];
+        };
+        for (int64_t a = 0; a < K; ++a) {
+          float px = xs[sn] / div + static_cast<float>(a - radius);
+          px = std::min(std::max(px, 0.f), static_cast<float>(W - 1));
+          const int64_t x0 = static_cast<int64_t>(std::floor(px));
+          const int64_t x1 = std::min(x0 + 1, W - 1);
+          const float fx = px - static_cast<float>(x0);
+          for (int64_t b = 0; b < K; ++b) {
+            float py = ys[sn] / div + static_cast<float>(b - radius);
+            py = std::min(std::max(py, 0.f), static_cast<float>(H - 1));
+            const int64_t y0 = static_cast<int64_t>(std::floor(py));
+            const int64_t y1 = std::min(y0 + 1, H - 1);
+            const float fy = py - static_cast<float>(y0);
+            dst[a * K + b] = (1 - fy) * ((1 - fx) * corr(x0, y0) + fx * corr(x1, y0)) +
+                             fy * ((1 - fx) * corr(x0, y1) + fx * corr(x1, y1));
+          }
+        }
+      }
+    }
+  });
+  return out;
+}
+
+}  // namespace taptr
