@@ -1,8 +1,8 @@
 // Unit tests of model blocks that the fixtures do not pin down on their
 // own: the deformable-attention CPU kernel against the grid_sample
-// formulation, the short-sequence attention kernel against tensor ops, the
-// window schedule, the logit clamp, the sine encodings, and non-default
-// architectures.
+// formulation, the inference paths of multi-head attention against tensor
+// ops, the window schedule, the logit clamp, the sine encodings, and
+// non-default architectures.
 #include <cmath>
 
 #include "taptr/config.h"
@@ -50,31 +50,36 @@ START_TEST(test_msda_kernel_matches_grid_sample) {
 }
 END_TEST
 
-START_TEST(test_short_attention_kernel_matches_tensor_ops) {
-  // The temporal attention's inference kernel against the same attention
-  // computed with autograd on (the tensor-op path), with and without a mask.
+START_TEST(test_attention_inference_paths_match_tensor_ops) {
+  // The inference paths of multi-head attention (the short-sequence kernel
+  // of the temporal attention, the frame-by-frame products of the spatial
+  // one) against the same attention computed with autograd on (tensor ops),
+  // with and without a mask.
   torch::manual_seed(5);
-  const int64_t L = 8, B = 37, E = 48, H = 4;
+  const int64_t B = 7, E = 48, H = 4;
   MultiheadAttention attn(E, H);
-  auto x = torch::randn({L, B, E});
-  auto q = torch::randn({L, B, E});
-  auto forbidden = torch::rand({B, L, L}) < 0.3;
-  forbidden.logical_and_(torch::eye(L, torch::kBool).logical_not());  // every row keeps itself
-  for (bool with_mask : {false, true}) {
-    torch::Tensor mask = with_mask ? forbidden : torch::Tensor();
-    auto reference = attn(q, q, x, mask).detach();
-    torch::Tensor fast;
-    {
-      torch::NoGradGuard no_grad;
-      fast = attn(q, q, x, mask);
+  for (int64_t L : {8, 40}) {
+    auto x = torch::randn({L, B, E});
+    auto q = torch::randn({L, B, E});
+    auto forbidden = torch::rand({B, L, L}) < 0.3;
+    forbidden.logical_and_(torch::eye(L, torch::kBool).logical_not());  // every row keeps itself
+    for (bool with_mask : {false, true}) {
+      torch::Tensor mask = with_mask ? forbidden : torch::Tensor();
+      auto reference = attn(q, q, x, mask).detach();
+      torch::Tensor fast;
+      {
+        torch::NoGradGuard no_grad;
+        fast = attn(q, q, x, mask);
+      }
+      const double err = (fast - reference).abs().max().item<double>();
+      ck_assert_msg(err <= 1e-5, "inference attention differs by %g (length %d, mask %d)", err, static_cast<int>(L),
+                    with_mask);
     }
-    const double err = (fast - reference).abs().max().item<double>();
-    ck_assert_msg(err <= 1e-5, "short attention kernel differs by %g (mask %d)", err, with_mask);
+    // The mask matters: attending everywhere gives another result.
+    torch::NoGradGuard no_grad;
+    const double change = (attn(q, q, x, forbidden) - attn(q, q, x)).abs().max().item<double>();
+    ck_assert_msg(change > 1e-3, "the mask changed nothing (%g, length %d)", change, static_cast<int>(L));
   }
-  // The mask matters: attending everywhere gives another result.
-  torch::NoGradGuard no_grad;
-  const double change = (attn(q, q, x, forbidden) - attn(q, q, x)).abs().max().item<double>();
-  ck_assert_msg(change > 1e-3, "the mask changed nothing (%g)", change);
 }
 END_TEST
 
@@ -224,7 +229,7 @@ int main() {
   TCase* tc = tcase_create("blocks");
   tcase_set_timeout(tc, 300);
   tcase_add_test(tc, test_msda_kernel_matches_grid_sample);
-  tcase_add_test(tc, test_short_attention_kernel_matches_tensor_ops);
+  tcase_add_test(tc, test_attention_inference_paths_match_tensor_ops);
   tcase_add_test(tc, test_cost_volume_methods_agree);
   tcase_add_test(tc, test_window_schedule);
   tcase_add_test(tc, test_inverse_sigmoid_clamp);

@@ -34,6 +34,22 @@ torch::Tensor MultiheadAttentionImpl::forward(const torch::Tensor& query, const 
     return out_proj(short_attention_cpu(q_rows, k_rows, v_rows, H, masked ? forbidden : torch::Tensor()));
 
   auto q = heads(q_rows), k = heads(k_rows), v = heads(v_rows);
+  if (!short_sequence && !grad && query.device().is_cpu()) {
+    // Inference: one batch element (frame) at a time, so that its [H, L, L]
+    // scores stay in cache between the products and the softmax.
+    auto mixed = torch::empty({L, B, H, D}, q.options());
+    auto scores = torch::empty({H, L, L}, q.options());
+    auto attn = torch::empty({H, L, L}, q.options());
+    auto keys_t = k.transpose(-2, -1);
+    for (int64_t i = 0; i < B; ++i) {
+      at::bmm_out(scores, q[i], keys_t[i]);
+      if (masked) scores.masked_fill_(forbidden[i].unsqueeze(0), -std::numeric_limits<float>::infinity());
+      at::_softmax_out(attn, scores, -1, false);
+      auto mixed_i = mixed.select(1, i).transpose(0, 1);  // [H, L, D] view of [L, H, D]
+      at::bmm_out(mixed_i, attn, v[i]);
+    }
+    return out_proj(mixed.view({L, B, E}));
+  }
   // Short sequences (temporal attention in training) as broadcast
   // products: CPU batched matmul would run B x H tiny products.
   auto scores = short_sequence ? (q.unsqueeze(-2) * k.unsqueeze(-3)).sum(-1)  // [B, H, L, L]
