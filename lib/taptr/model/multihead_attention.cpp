@@ -44,7 +44,7 @@ torch::Tensor MultiheadAttentionImpl::forward(const torch::Tensor& query, const 
     for (int64_t i = 0; i < B; ++i) {
       at::bmm_out(scores, q[i], keys_t[i]);
       if (masked) scores.masked_fill_(forbidden[i].unsqueeze(0), -std::numeric_limits<float>::infinity());
-      at::_softmax_out(attn, scores, -1, false);
+      at::softmax_out(attn, scores, -1);
       auto mixed_i = mixed.select(1, i).transpose(0, 1);  // [H, L, D] view of [L, H, D]
       at::bmm_out(mixed_i, attn, v[i]);
     }

@@ -12,8 +12,8 @@ namespace taptr {
 // Sequences up to this length take the kernel.
 constexpr int64_t kShortAttentionMaxLength = 16;
 
-// q (already scaled), k, v: [L, B, H*D] float32 CPU, any strides with a
-// unit last stride; forbidden: bool [B, L, L] (true = not allowed) or
+// q (already scaled), k, v: [L, B, H*D] float32 CPU (any strides);
+// forbidden: bool [B, L, L] (true = not allowed) or
 // undefined. Returns softmax(q k^T) v as [L, B, H*D] (contiguous).
 torch::Tensor short_attention_cpu(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
                                   int64_t heads, const torch::Tensor& forbidden);
