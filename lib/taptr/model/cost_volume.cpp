@@ -6,6 +6,7 @@
 #include <cmath>
 
 #include "taptr/error.h"
+#include "taptr/model/bilinear_grid.h"
 #include "taptr/model/fast_linear.h"
 #include "taptr/model/local_correlation_cpu.h"
 
@@ -122,33 +123,11 @@ torch::Tensor sample_volumes_cpu(const std::vector<torch::Tensor>& volumes, cons
         float* dst = o + sn * L * K * K + l * K * K;
         const float cxl = xs[sn] / div, cyl = ys[sn] / div;
         const int64_t ix = static_cast<int64_t>(std::floor(cxl)), iy = static_cast<int64_t>(std::floor(cyl));
-        if (ix - radius >= 0 && ix + radius + 1 <= W - 1 && iy - radius >= 0 && iy + radius + 1 <= H - 1) {
-          // The grid and its neighbours lie inside the map: no clamping, and
-          // every sample has the fractional part of the centre.
+        if (grid_inside(ix, iy, W, H, radius)) {
           const float fx = cxl - static_cast<float>(ix), fy = cyl - static_cast<float>(iy);
-          for (int64_t b = 0; b < K; ++b) {
-            const float* r0 = v + (iy - radius + b) * W + (ix - radius);
-            const float* r1 = r0 + W;
-            for (int64_t a = 0; a < K; ++a)
-              dst[a * K + b] = (1 - fy) * ((1 - fx) * r0[a] + fx * r0[a + 1]) + fy * ((1 - fx) * r1[a] + fx * r1[a + 1]);
-          }
-          continue;
-        }
-        for (int64_t a = 0; a < K; ++a) {
-          float px = xs[sn] / div + static_cast<float>(a - radius);
-          px = std::min(std::max(px, 0.f), static_cast<float>(W - 1));
-          const int64_t x0 = static_cast<int64_t>(std::floor(px));
-          const int64_t x1 = std::min(x0 + 1, W - 1);
-          const float fx = px - static_cast<float>(x0);
-          for (int64_t b = 0; b < K; ++b) {
-            float py = ys[sn] / div + static_cast<float>(b - radius);
-            py = std::min(std::max(py, 0.f), static_cast<float>(H - 1));
-            const int64_t y0 = static_cast<int64_t>(std::floor(py));
-            const int64_t y1 = std::min(y0 + 1, H - 1);
-            const float fy = py - static_cast<float>(y0);
-            dst[a * K + b] = (1 - fy) * ((1 - fx) * v[y0 * W + x0] + fx * v[y0 * W + x1]) +
-                             fy * ((1 - fx) * v[y1 * W + x0] + fx * v[y1 * W + x1]);
-          }
+          sample_grid_inside([&](int64_t b) { return v + (iy - radius + b) * W + (ix - radius); }, fx, fy, radius, dst);
+        } else {
+          sample_grid_clamped([&](int64_t x, int64_t y) { return v[y * W + x]; }, cxl, cyl, W, H, radius, dst);
         }
       }
     }

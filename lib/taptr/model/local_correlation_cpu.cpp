@@ -5,6 +5,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include "taptr/model/bilinear_grid.h"
+
 namespace taptr {
 
 namespace {
@@ -59,38 +61,17 @@ torch::Tensor local_correlation_cpu(const std::vector<std::vector<torch::Tensor>
         const int64_t y_hi = std::max(clamp(iy + radius + 1, H - 1), std::min(y_lo + 1, H - 1));
         for (int64_t y = y_lo; y <= y_hi; ++y)
           for (int64_t x = x_lo; x <= x_hi; ++x) grid[(y - y_lo) * G + (x - x_lo)] = dot(q, f + (y * W + x) * C, C) * scale;
-        if (ix - radius >= 0 && ix + radius + 1 <= W - 1 && iy - radius >= 0 && iy + radius + 1 <= H - 1) {
-          // Inside the map: every sample has the centre's fractional part.
+        if (grid_inside(ix, iy, W, H, radius)) {
           const float fx = cxl - static_cast<float>(ix), fy = cyl - static_cast<float>(iy);
-          for (int64_t b = 0; b < K; ++b) {
-            const float* r0 = grid.data() + b * G;
-            const float* r1 = r0 + G;
-            for (int64_t a = 0; a < K; ++a)
-              dst[a * K + b] = (1 - fy) * ((1 - fx) * r0[a] + fx * r0[a + 1]) + fy * ((1 - fx) * r1[a] + fx * r1[a + 1]);
-          }
-          continue;
-        }
-        // Near or beyond the border: clamped samples. A float sum that
-        // rounds onto an integer can put x1 (or y1) one past the range; its
-        // weight is then exactly zero, so the clamp changes nothing.
-        auto corr = [&](int64_t x, int64_t y) {
-          return grid[(std::min(y, y_hi) - y_lo) * G + (std::min(x, x_hi) - x_lo)];
-        };
-        for (int64_t a = 0; a < K; ++a) {
-          float px = xs[sn] / div + static_cast<float>(a - radius);
-          px = std::min(std::max(px, 0.f), static_cast<float>(W - 1));
-          const int64_t x0 = static_cast<int64_t>(std::floor(px));
-          const int64_t x1 = std::min(x0 + 1, W - 1);
-          const float fx = px - static_cast<float>(x0);
-          for (int64_t b = 0; b < K; ++b) {
-            float py = ys[sn] / div + static_cast<float>(b - radius);
-            py = std::min(std::max(py, 0.f), static_cast<float>(H - 1));
-            const int64_t y0 = static_cast<int64_t>(std::floor(py));
-            const int64_t y1 = std::min(y0 + 1, H - 1);
-            const float fy = py - static_cast<float>(y0);
-            dst[a * K + b] = (1 - fy) * ((1 - fx) * corr(x0, y0) + fx * corr(x1, y0)) +
-                             fy * ((1 - fx) * corr(x0, y1) + fx * corr(x1, y1));
-          }
+          sample_grid_inside([&](int64_t b) { return grid.data() + b * G; }, fx, fy, radius, dst);
+        } else {
+          // A float sum that rounds onto an integer can put x1 (or y1) one
+          // past the range; its weight is then exactly zero, so the clamp
+          // changes nothing.
+          auto value_at = [&](int64_t x, int64_t y) {
+            return grid[(std::min(y, y_hi) - y_lo) * G + (std::min(x, x_hi) - x_lo)];
+          };
+          sample_grid_clamped(value_at, cxl, cyl, W, H, radius, dst);
         }
       }
     }
