@@ -8,19 +8,21 @@
 #include <cmath>
 #include <cstdint>
 
+#include "taptr/model/cpu_clones.h"
+
 namespace taptr {
 
 // True when the grid and its right/bottom neighbours lie inside a W x H map
 // for a centre in cell (ix, iy): no clamping, and every sample has the
 // fractional part of the centre.
-inline bool grid_inside(int64_t ix, int64_t iy, int64_t W, int64_t H, int64_t radius) {
+TAPTR_ALWAYS_INLINE inline bool grid_inside(int64_t ix, int64_t iy, int64_t W, int64_t H, int64_t radius) {
   return ix - radius >= 0 && ix + radius + 1 <= W - 1 && iy - radius >= 0 && iy + radius + 1 <= H - 1;
 }
 
 // Inside the map: row_at(b) points at the 2r+2 values of grid row b (y
 // offset b-r) from x offset -r on; (fx, fy) is the centre's fractional part.
 template <class RowAt>
-inline void sample_grid_inside(RowAt row_at, float fx, float fy, int64_t radius, float* dst) {
+TAPTR_ALWAYS_INLINE inline void sample_grid_inside(RowAt row_at, float fx, float fy, int64_t radius, float* dst) {
   const int64_t K = 2 * radius + 1;
   for (int64_t b = 0; b < K; ++b) {
     const float* r0 = row_at(b);
@@ -33,7 +35,7 @@ inline void sample_grid_inside(RowAt row_at, float fx, float fy, int64_t radius,
 // Near or beyond the border: every sample clamped into [0, W-1] x [0, H-1];
 // value_at(x, y) is the value at an integer position; (cx, cy) the centre.
 template <class ValueAt>
-inline void sample_grid_clamped(ValueAt value_at, float cx, float cy, int64_t W, int64_t H, int64_t radius,
+TAPTR_ALWAYS_INLINE inline void sample_grid_clamped(ValueAt value_at, float cx, float cy, int64_t W, int64_t H, int64_t radius,
                                 float* dst) {
   const int64_t K = 2 * radius + 1;
   for (int64_t a = 0; a < K; ++a) {
