@@ -70,6 +70,7 @@
 
 #include "gsttaptrmeta.h"
 #include "point_selection.h"
+#include "taptr/cpu_kernels.h"
 #include "taptr/model_file.h"
 #include "taptr/offline_tracker.h"
 #include "taptr/online_tracker.h"
@@ -865,6 +866,8 @@ static bool start(GstTaptr* self) {
     GST_ELEMENT_ERROR(self, RESOURCE, SETTINGS, ("Cannot use device \"%s\": %s", c.device.c_str(), e.what()), (nullptr));
     return false;
   }
+  // Before the first tensor work in the process (see taptr/cpu_kernels.h).
+  taptr::prefer_avx512_kernels();
   taptr::set_cpu_threads(c.threads);
   try {
     auto t0 = Clock::now();

@@ -16,6 +16,7 @@
 #include "taptr/model/window_schedule.h"
 #include "taptr/model_file.h"
 #include "taptr/offline_tracker.h"
+#include "taptr/cpu_kernels.h"
 #include "taptr/threads.h"
 #include "test_common.h"
 
@@ -224,6 +225,7 @@ START_TEST(test_other_architectures_run) {
 END_TEST
 
 int main() {
+  taptr::prefer_avx512_kernels();  // as the tools and the element do
   taptr::set_cpu_threads(2);
   Suite* s = suite_create("model-blocks");
   TCase* tc = tcase_create("blocks");

@@ -24,6 +24,7 @@
 #include "taptr/model_file.h"
 #include "taptr/safetensors.h"
 #include "taptr/tap_clip.h"
+#include "taptr/cpu_kernels.h"
 #include "taptr/threads.h"
 #include "test_common.h"
 
@@ -1136,6 +1137,7 @@ START_TEST(test_model_config_out_of_range_numbers) {
 END_TEST
 
 int main() {
+  taptr::prefer_avx512_kernels();  // as the tools and the element do
   taptr::set_cpu_threads(2);
   Suite* s = suite_create("model-file");
   TCase* json = tcase_create("json");

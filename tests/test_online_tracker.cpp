@@ -13,6 +13,7 @@
 #include "taptr/online_tracker.h"
 #include "taptr/frame_preprocessing.h"
 #include "taptr/safetensors.h"
+#include "taptr/cpu_kernels.h"
 #include "taptr/threads.h"
 #include "test_common.h"
 
@@ -373,6 +374,7 @@ START_TEST(test_memory_stays_flat) {
 END_TEST
 
 int main() {
+  taptr::prefer_avx512_kernels();  // as the tools and the element do
   taptr::set_cpu_threads(2);
   Suite* s = suite_create("online-tracker");
   TCase* tc = tcase_create("online");

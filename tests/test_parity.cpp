@@ -10,6 +10,7 @@
 #include "taptr/model_file.h"
 #include "taptr/offline_tracker.h"
 #include "taptr/safetensors.h"
+#include "taptr/cpu_kernels.h"
 #include "taptr/threads.h"
 #include "test_common.h"
 
@@ -153,6 +154,7 @@ START_TEST(test_clip_d_skipped_window) { check_clip("clip-d.safetensors", false)
 END_TEST
 
 int main() {
+  taptr::prefer_avx512_kernels();  // as the tools and the element do
   taptr::set_cpu_threads(2);
   Suite* s = suite_create("parity");
   TCase* tc = tcase_create("official-v1");

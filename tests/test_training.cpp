@@ -14,6 +14,7 @@
 #include "taptr/online_tracker.h"
 #include "taptr/tapvid_metrics.h"
 #include "taptr/synthetic_video.h"
+#include "taptr/cpu_kernels.h"
 #include "taptr/threads.h"
 #include "taptr/training/cost_volume_check.h"
 #include "taptr/training/model_init.h"
@@ -506,6 +507,7 @@ START_TEST(test_long_validation_set) {
 END_TEST
 
 int main() {
+  taptr::prefer_avx512_kernels();  // as the tools and the element do
   taptr::set_cpu_threads(2);
   Suite* s = suite_create("training");
   TCase* tc = tcase_create("training");

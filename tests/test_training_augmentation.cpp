@@ -7,6 +7,7 @@
 #include <string>
 
 #include "taptr/synthetic_video.h"
+#include "taptr/cpu_kernels.h"
 #include "taptr/threads.h"
 #include "taptr/training/training_augmentation.h"
 #include "test_common.h"
@@ -207,6 +208,7 @@ END_TEST
 }  // namespace
 
 int main() {
+  taptr::prefer_avx512_kernels();  // as the tools and the element do
   taptr::set_cpu_threads(1);
   Suite* s = suite_create("training-augmentation");
   TCase* tc = tcase_create("augmentation");

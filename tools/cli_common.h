@@ -9,6 +9,7 @@
 
 #include "taptr/error.h"
 #include "taptr/allocator.h"
+#include "taptr/cpu_kernels.h"
 #include "taptr/threads.h"
 
 namespace taptr_cli {
@@ -66,8 +67,11 @@ inline FrameSize parse_size(const std::string& flag, const std::string& v, int64
 }
 
 // Threads for LibTorch: explicit, since it may start with only one.
-// Also lets malloc reuse large freed blocks (see taptr/allocator.h).
+// Also asks for LibTorch's AVX-512 kernels where the CPU has them (see
+// taptr/cpu_kernels.h; before any tensor work) and lets malloc reuse large
+// freed blocks (see taptr/allocator.h).
 inline void set_threads(int64_t n) {
+  taptr::prefer_avx512_kernels();
   taptr::set_cpu_threads(static_cast<int>(n));
   taptr::reuse_large_allocations();
 }
