@@ -1,8 +1,35 @@
 #include "taptr/model/backbone.h"
 
+#include <ATen/Context.h>
+
 namespace taptr {
 
 namespace {
+
+bool cpu_inference(const torch::Tensor& x, const torch::Tensor& weight) {
+  const bool grad = torch::GradMode::is_enabled() && (x.requires_grad() || weight.requires_grad());
+  return !grad && x.device().is_cpu() && x.scalar_type() == torch::kFloat32 && at::hasMKLDNN();
+}
+
+// A block's 3x3 convolution (padding 1). At one thread LibTorch sends
+// batch-one inputs of at most 20480 values (the default model's stages 3 and
+// 4) to its slow_conv2d path, where oneDNN is faster: 0.37 -> 0.22 ms for 128
+// channels at 10x10. With more threads LibTorch picks oneDNN itself.
+torch::Tensor conv3x3(torch::nn::Conv2d& c, const torch::Tensor& x) {
+  if (cpu_inference(x, c->weight))
+    return at::mkldnn_convolution(x, c->weight, c->bias, {1, 1}, c->options.stride(), {1, 1}, 1);
+  return c->forward(x);
+}
+
+// The stem's 3x3/2 max pooling. LibTorch's CPU kernel for a contiguous
+// (NCHW) batch of one is slow: 1.5 ms for the default model's [1, 32, 80, 80]
+// at one thread, against 0.1 ms through oneDNN (conversions included). The
+// maximum is exact, so both give the same values. Training keeps max_pool2d.
+torch::Tensor stem_max_pool(const torch::Tensor& x) {
+  if (cpu_inference(x, x))
+    return at::mkldnn_max_pool2d(x.to_mkldnn(), {3, 3}, {2, 2}, {1, 1}).to_dense();
+  return torch::max_pool2d(x, 3, 2, 1);
+}
 
 torch::nn::Conv2d conv(int64_t in, int64_t out, int64_t k, int64_t stride, int64_t pad) {
   return torch::nn::Conv2d(torch::nn::Conv2dOptions(in, out, k).stride(stride).padding(pad).bias(false));
@@ -27,8 +54,8 @@ BasicBlockImpl::BasicBlockImpl(int64_t in_channels, int64_t planes, int64_t stri
 }
 
 torch::Tensor BasicBlockImpl::forward(const torch::Tensor& x) {
-  auto out = torch::relu(bn1(conv1(x)));
-  out = bn2(conv2(out));
+  auto out = torch::relu(bn1(conv3x3(conv1, x)));
+  out = bn2(conv3x3(conv2, out));
   auto identity = downsample ? downsample->forward(x) : x;
   return torch::relu(out + identity);
 }
@@ -47,7 +74,7 @@ BottleneckImpl::BottleneckImpl(int64_t in_channels, int64_t planes, int64_t stri
 
 torch::Tensor BottleneckImpl::forward(const torch::Tensor& x) {
   auto out = torch::relu(bn1(conv1(x)));
-  out = torch::relu(bn2(conv2(out)));
+  out = torch::relu(bn2(conv3x3(conv2, out)));
   out = bn3(conv3(out));
   auto identity = downsample ? downsample->forward(x) : x;
   return torch::relu(out + identity);
@@ -83,7 +110,7 @@ ResNetBodyImpl::ResNetBodyImpl(const ModelConfig& config) : return_stages_(confi
 
 std::vector<torch::Tensor> ResNetBodyImpl::forward(const torch::Tensor& x) {
   auto y = torch::relu(bn1(conv1(x)));
-  y = torch::max_pool2d(y, 3, 2, 1);
+  y = stem_max_pool(y);
   std::vector<torch::Tensor> outs;
   const int last = return_stages_.back();
   for (int stage = 0; stage <= last; ++stage) {
