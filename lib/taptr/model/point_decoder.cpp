@@ -41,10 +41,17 @@ DecoderOutput PointDecoderImpl::forward(const torch::Tensor& content, const torc
   auto emit = [&](const std::string& name, const torch::Tensor& t) {
     if (sink) sink(name, t);
   };
-  // Masks (true = forbidden): attention between a tracked and an untracked query.
-  auto track_ns = tracking_mask.transpose(0, 1);                               // [N, S]
-  auto temporal = track_ns.unsqueeze(2).logical_xor(track_ns.unsqueeze(1));    // [N, S, S]
-  auto spatial = tracking_mask.unsqueeze(2).logical_xor(tracking_mask.unsqueeze(1));  // [S, N, N]
+  // Masks (true = forbidden): attention between a tracked and an untracked
+  // query. A mask that would forbid nothing stays undefined, so that the
+  // attention calls of every layer need not test it.
+  auto mixed = [](const torch::Tensor& m) {  // some row holds both values
+    return (m.any(1) & ~m.all(1)).any().item<bool>();
+  };
+  auto track_ns = tracking_mask.transpose(0, 1);  // [N, S]
+  torch::Tensor temporal, spatial;
+  if (mixed(track_ns)) temporal = track_ns.unsqueeze(2).logical_xor(track_ns.unsqueeze(1));  // [N, S, S]
+  if (mixed(tracking_mask))
+    spatial = tracking_mask.unsqueeze(2).logical_xor(tracking_mask.unsqueeze(1));  // [S, N, N]
   auto u = update_mask.unsqueeze(-1).to(content.scalar_type());
 
   emit("in_content", content);
