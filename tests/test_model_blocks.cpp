@@ -94,7 +94,7 @@ START_TEST(test_cost_volume_methods_agree) {
   CostVolume cv(c);
   FeatureLevels levels;
   levels.add(16, 12);
-  levels.add(8, 6);
+  levels.add(10, 8);  // an 8-wide level: the local kernel's 8x8 block spans it
   levels.add(4, 3);
   levels.add(2, 2);
   const int64_t S = 3, N = 40;  // centres well inside the maps (no clamping) and at their borders

@@ -64,6 +64,7 @@ CostVolumeImpl::Prepared CostVolumeImpl::prepare(const std::vector<std::vector<t
       // map_memory's maps are views of [H*W, C] rows: no copy here.
       for (const auto& m : frame) frame_rows.push_back(m.permute({1, 2, 0}).contiguous().view({-1, channels_}));
       p.rows.push_back(std::move(frame_rows));
+      p.planes.push_back(local_correlation_planes(frame, radius_));
     }
     return p;
   }
@@ -143,7 +144,7 @@ torch::Tensor CostVolumeImpl::sample(const Prepared& p, const torch::Tensor& ref
     auto cx = reference.select(-1, 0) * static_cast<double>((swap_hw ? p.H0 : p.W0) - 1);
     auto cy = reference.select(-1, 1) * static_cast<double>((swap_hw ? p.W0 : p.H0) - 1);
     const float scale = static_cast<float>(1.0 / std::sqrt(static_cast<double>(channels_)));
-    return local_correlation_cpu(p.rows, p.heights, p.widths, p.queries, cx, cy, radius_, scale);
+    return local_correlation_cpu(p.rows, p.planes, p.heights, p.widths, p.queries, cx, cy, radius_, scale);
   }
   const bool grad = torch::GradMode::is_enabled() && (reference.requires_grad() || p.volumes[0].requires_grad());
   if (!grad && reference.device().is_cpu() && reference.scalar_type() == torch::kFloat32) {

@@ -34,7 +34,8 @@ class CostVolumeImpl : public torch::nn::Module {
     Method method = Method::volumes;
     std::vector<torch::Tensor> volumes;  // volumes: per level [S*N, 1, H_l, W_l]
     std::vector<std::vector<torch::Tensor>> maps;  // features: maps[s][level] [C, H_l, W_l]
-    std::vector<std::vector<torch::Tensor>> rows;  // local: rows[s][level] [H_l*W_l, C]
+    std::vector<std::vector<torch::Tensor>> rows;    // local: rows[s][level] [H_l*W_l, C]
+    std::vector<std::vector<torch::Tensor>> planes;  // local: the same as [H_l, C, W_l] where used
     std::vector<int64_t> heights, widths;
     torch::Tensor queries;
     int64_t S = 0, N = 0, H0 = 0, W0 = 0;
