@@ -22,6 +22,7 @@ libtaptr_sources = files(
   'taptr/model/mlp.cpp',
   'taptr/model/multihead_attention.cpp',
   'taptr/model/short_attention_cpu.cpp',
+  'taptr/model/long_attention_cpu.cpp',
   'taptr/model/fast_linear.cpp',
   'taptr/model/ms_deform_attn.cpp',
   'taptr/model/ms_deform_attn_cpu.cpp',

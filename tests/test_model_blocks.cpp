@@ -53,13 +53,16 @@ END_TEST
 
 START_TEST(test_attention_inference_paths_match_tensor_ops) {
   // The inference paths of multi-head attention (the short-sequence kernel
-  // of the temporal attention, the frame-by-frame products of the spatial
-  // one) against the same attention computed with autograd on (tensor ops),
-  // with and without a mask.
+  // of the temporal attention; for the spatial one the long-sequence kernel
+  // at head widths 16 and 24, and the frame-by-frame products at width 12)
+  // against the same attention computed with autograd on (tensor ops), with
+  // and without a mask. Lengths 40 and 70 are not multiples of the kernel's
+  // 64-key blocks.
   torch::manual_seed(5);
-  const int64_t B = 7, E = 48, H = 4;
-  MultiheadAttention attn(E, H);
-  for (int64_t L : {8, 40}) {
+  const int64_t B = 7, H = 4;
+  for (int64_t E : {48, 64, 96})
+  for (int64_t L : {8, 40, 70}) {
+    MultiheadAttention attn(E, H);
     auto x = torch::randn({L, B, E});
     auto q = torch::randn({L, B, E});
     auto forbidden = torch::rand({B, L, L}) < 0.3;
@@ -73,8 +76,8 @@ START_TEST(test_attention_inference_paths_match_tensor_ops) {
         fast = attn(q, q, x, mask);
       }
       const double err = (fast - reference).abs().max().item<double>();
-      ck_assert_msg(err <= 1e-5, "inference attention differs by %g (length %d, mask %d)", err, static_cast<int>(L),
-                    with_mask);
+      ck_assert_msg(err <= 1e-5, "inference attention differs by %g (width %d, length %d, mask %d)", err,
+                    static_cast<int>(E), static_cast<int>(L), with_mask);
     }
     // The mask matters: attending everywhere gives another result.
     torch::NoGradGuard no_grad;

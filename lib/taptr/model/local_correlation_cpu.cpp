@@ -4,27 +4,14 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstring>
 
 #include "taptr/model/bilinear_grid.h"
 #include "taptr/model/cpu_clones.h"
+#include "taptr/model/float8.h"
 
 namespace taptr {
 
 namespace {
-
-// Eight floats in a GCC/Clang vector: one AVX register in the x86-64-v3
-// clone, two SSE registers in the baseline one. Only used in this file's
-// inlined code, so its ABI does not matter.
-typedef float Float8 __attribute__((vector_size(32)));
-
-TAPTR_ALWAYS_INLINE inline Float8 load8(const float* p) {
-  Float8 v;
-  std::memcpy(&v, p, sizeof v);
-  return v;
-}
-
-TAPTR_ALWAYS_INLINE inline void store8(float* p, Float8 v) { std::memcpy(p, &v, sizeof v); }
 
 // Eight independent partial sums, so that the compiler vectorises the loop
 // without reassociating a single float sum.
@@ -48,7 +35,7 @@ TAPTR_ALWAYS_INLINE inline void correlate_block8(const float* __restrict q, cons
   Float8 acc[8] = {};
   const float* base = plane + y0 * C * W + x0;
   for (int64_t c = 0; c < C; ++c) {
-    const Float8 qc = Float8{} + q[c];
+    const Float8 qc = broadcast8(q[c]);
 #pragma GCC unroll 8
     for (int64_t r = 0; r < 8; ++r) acc[r] += qc * load8(base + (r * C + c) * W);
   }

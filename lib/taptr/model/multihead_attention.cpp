@@ -3,6 +3,7 @@
 #include <cmath>
 #include <limits>
 
+#include "taptr/model/long_attention_cpu.h"
 #include "taptr/model/short_attention_cpu.h"
 
 namespace taptr {
@@ -32,6 +33,10 @@ torch::Tensor MultiheadAttentionImpl::forward(const torch::Tensor& query, const 
                     (q_rows.requires_grad() || k_rows.requires_grad() || v_rows.requires_grad());
   if (short_sequence && !grad && query.device().is_cpu() && query.scalar_type() == torch::kFloat32)
     return out_proj(short_attention_cpu(q_rows, k_rows, v_rows, H, masked ? forbidden : torch::Tensor()));
+
+  const bool cpu_float = query.device().is_cpu() && query.scalar_type() == torch::kFloat32;
+  if (!short_sequence && !grad && cpu_float && long_attention_supported(D))
+    return out_proj(long_attention_cpu(q_rows, k_rows, v_rows, H, masked ? forbidden : torch::Tensor()));
 
   auto q = heads(q_rows), k = heads(k_rows), v = heads(v_rows);
   if (!short_sequence && !grad && query.device().is_cpu()) {
