@@ -31,10 +31,9 @@ torch::Tensor MultiheadAttentionImpl::forward(const torch::Tensor& query, const 
   const bool masked = forbidden.defined() && forbidden.any().item<bool>();
   const bool grad = torch::GradMode::is_enabled() &&
                     (q_rows.requires_grad() || k_rows.requires_grad() || v_rows.requires_grad());
-  if (short_sequence && !grad && query.device().is_cpu() && query.scalar_type() == torch::kFloat32)
-    return out_proj(short_attention_cpu(q_rows, k_rows, v_rows, H, masked ? forbidden : torch::Tensor()));
-
   const bool cpu_float = query.device().is_cpu() && query.scalar_type() == torch::kFloat32;
+  if (short_sequence && !grad && cpu_float)
+    return out_proj(short_attention_cpu(q_rows, k_rows, v_rows, H, masked ? forbidden : torch::Tensor()));
   if (!short_sequence && !grad && cpu_float && long_attention_supported(D))
     return out_proj(long_attention_cpu(q_rows, k_rows, v_rows, H, masked ? forbidden : torch::Tensor()));
 
