@@ -12,7 +12,7 @@
 
 namespace taptr {
 
-// The largest radius the samplers take (the model config limits corr_radius to it).
+// The largest radius the samplers take (the model config and the cost volume check it).
 constexpr int64_t kMaxGridRadius = 16;
 
 // True when the grid and its right/bottom neighbours lie inside a W x H map

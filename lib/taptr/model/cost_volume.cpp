@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <string>
 
 #include "taptr/error.h"
 #include "taptr/model/bilinear_grid.h"
@@ -13,6 +14,9 @@
 namespace taptr {
 
 CostVolumeImpl::CostVolumeImpl(const ModelConfig& c) : radius_(c.corr_radius), channels_(c.hidden_dim) {
+  if (radius_ < 0 || radius_ > kMaxGridRadius)
+    throw Error("cost volume: corr_radius " + std::to_string(radius_) + " is outside [0, " +
+                std::to_string(kMaxGridRadius) + "]");
   fmap_mappers = register_module("fmap_mappers", torch::nn::ModuleList());
   for (int l = 0; l < c.num_feature_levels; ++l) {
     mappers_.emplace_back(torch::nn::Conv2d(torch::nn::Conv2dOptions(c.hidden_dim, c.hidden_dim, 1)));
