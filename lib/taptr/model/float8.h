@@ -19,7 +19,7 @@
 namespace taptr {
 
 typedef float Float8 __attribute__((vector_size(32)));
-typedef int32_t Int8 __attribute__((vector_size(32)));
+typedef int32_t Int8 __attribute__((vector_size(32)));  // eight int32 lanes
 
 TAPTR_ALWAYS_INLINE inline Float8 load8(const float* p) {
   Float8 v;
