@@ -1,5 +1,7 @@
 #include "taptr/cpu_kernels.h"
 
+#include <dlfcn.h>
+
 #include <cstdlib>
 
 namespace taptr {
@@ -26,6 +28,13 @@ void prefer_avx512_kernels() {
 std::string cpu_kernels_requested() {
   const char* v = std::getenv("ATEN_CPU_CAPABILITY");
   return v ? std::string(v) : std::string("default (LibTorch's choice)");
+}
+
+std::string blas_kernels() {
+  using CoreName = char* (*)();
+  if (auto core = reinterpret_cast<CoreName>(dlsym(RTLD_DEFAULT, "openblas_get_corename")))
+    return std::string("OpenBLAS ") + core();
+  return "not OpenBLAS";
 }
 
 }  // namespace taptr

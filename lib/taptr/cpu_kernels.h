@@ -23,4 +23,13 @@ void prefer_avx512_kernels();
 // (LibTorch's choice)" when unset.
 std::string cpu_kernels_requested();
 
+// The kernel set of the BLAS that LibTorch's matrix products call: "OpenBLAS
+// <core>" (openblas_get_corename), or "not OpenBLAS". OpenBLAS picks its core
+// when it loads, from the CPU or from the environment variable
+// OPENBLAS_CORETYPE; Debian's OpenBLAS 0.3.21 does not know AMD Zen 4 and
+// picks its Haswell (AVX2) kernels there, where OPENBLAS_CORETYPE=SKYLAKEX
+// selects its AVX-512 ones (docs/performance.md). It must be set in the
+// environment the process starts with.
+std::string blas_kernels();
+
 }  // namespace taptr
