@@ -1,8 +1,8 @@
 // Unit tests of model blocks that the fixtures do not pin down on their
 // own: the deformable-attention CPU kernel against the grid_sample
 // formulation, the inference paths of multi-head attention against tensor
-// ops, the window schedule, the logit clamp, the sine encodings, and
-// non-default architectures.
+// ops, the window schedule, the logit clamp, the sine encodings, the reuse
+// of the encoder's position encodings, and non-default architectures.
 #include <cmath>
 
 #include "taptr/config.h"
@@ -227,6 +227,34 @@ START_TEST(test_other_architectures_run) {
 }
 END_TEST
 
+START_TEST(test_encoder_positions_reused_only_while_valid) {
+  // Inference reuses the encoder's position encodings; a new input size or
+  // changed level_embed weights must give what a fresh model gives.
+  ModelConfig c;
+  c.backbone_base_width = 8;
+  c.hidden_dim = 32;
+  c.dim_feedforward = 32;
+  c.enc_layers = 1;
+  c.dec_layers = 1;
+  c.nheads = 2;
+  torch::NoGradGuard no_grad;
+  TaptrModel reused = random_model(c, 3);
+  auto frames_a = torch::rand({1, 3, 64, 96});
+  auto frames_b = torch::rand({1, 3, 96, 64});
+  auto fresh_memory = [&](const torch::Tensor& frames, double embed_shift) {
+    TaptrModel fresh = random_model(c, 3);
+    fresh->transformer->level_embed.add_(embed_shift);
+    return fresh->encode_frames(frames);
+  };
+  auto same = [](const torch::Tensor& a, const torch::Tensor& b) { return (a - b).abs().max().item<double>() < 1e-6; };
+  ck_assert(same(reused->encode_frames(frames_a), fresh_memory(frames_a, 0)));
+  ck_assert_msg(same(reused->encode_frames(frames_b), fresh_memory(frames_b, 0)), "new input size");
+  reused->transformer->level_embed.add_(0.5);
+  ck_assert_msg(same(reused->encode_frames(frames_b), fresh_memory(frames_b, 0.5)), "new level_embed");
+  ck_assert(same(reused->encode_frames(frames_a), fresh_memory(frames_a, 0.5)));
+}
+END_TEST
+
 int main() {
   taptr::prefer_avx512_kernels();  // as the tools and the element do
   taptr::set_cpu_threads(2);
@@ -239,6 +267,7 @@ int main() {
   tcase_add_test(tc, test_window_schedule);
   tcase_add_test(tc, test_inverse_sigmoid_clamp);
   tcase_add_test(tc, test_sine_encodings);
+  tcase_add_test(tc, test_encoder_positions_reused_only_while_valid);
   tcase_add_test(tc, test_other_architectures_run);
   suite_add_tcase(s, tc);
   return taptr_test::run_suite(s);

@@ -1,6 +1,7 @@
 #include "taptr/model/taptr_model.h"
 
 #include <chrono>
+#include <mutex>
 
 #include <torch/cuda.h>
 
@@ -63,6 +64,40 @@ torch::Tensor TaptrModelImpl::level_map(const torch::Tensor& tokens, const Featu
   return tokens.narrow(1, levels.starts[l], levels.size(l)).transpose(1, 2).reshape({B, C, levels.heights[l], levels.widths[l]});
 }
 
+torch::Tensor TaptrModelImpl::level_position(const FeatureLevels& levels, int64_t l,
+                                             const torch::TensorOptions& options) const {
+  const int64_t C = config_.hidden_dim;
+  return sine_position_map(C, levels.heights[l], levels.widths[l], config_.pe_temperatureH, config_.pe_temperatureW,
+                           options) +
+         transformer->level_embed[l].view({C, 1, 1});
+}
+
+torch::Tensor TaptrModelImpl::encoder_positions(const FeatureLevels& levels, const torch::TensorOptions& options) {
+  // The encodings depend on the level sizes and level_embed only, so
+  // inference computes them once per input size instead of every frame
+  // (the sines were about 1 % of a streamed frame).
+  const auto& embed = transformer->level_embed;
+  const bool reusable = !torch::GradMode::is_enabled() || !embed.requires_grad();
+  std::lock_guard<std::mutex> lock(positions_mutex_);  // trackers may share one model across threads
+  if (reusable && positions_.defined() && positions_levels_ == levels && positions_.device() == options.device() &&
+      positions_.dtype() == options.dtype() && positions_embed_ptr_ == embed.data_ptr() &&
+      positions_embed_version_ == embed._version())
+    return positions_;
+  std::vector<torch::Tensor> per_level;
+  for (int64_t l = 0; l < levels.count(); ++l)
+    per_level.push_back(level_position(levels, l, options).flatten(1).transpose(0, 1));
+  auto pos = torch::cat(per_level, 0);  // [Len, C]
+  if (reusable) {
+    positions_ = pos;
+    positions_levels_ = levels;
+    positions_embed_ptr_ = embed.data_ptr();
+    positions_embed_version_ = embed._version();
+  } else {
+    positions_ = torch::Tensor();
+  }
+  return pos;
+}
+
 torch::Tensor TaptrModelImpl::encode_frames(const torch::Tensor& frames, const DebugSink& sink, int64_t debug_index,
                                             EncodeTiming* timing) {
   using Clock = std::chrono::steady_clock;
@@ -90,15 +125,12 @@ torch::Tensor TaptrModelImpl::encode_frames(const torch::Tensor& frames, const D
     emit("debug.input_proj.l" + std::to_string(l), src);
     const int64_t H = src.size(2), W = src.size(3);
     levels.add(H, W);
-    auto pos = sine_position_map(C, H, W, config_.pe_temperatureH, config_.pe_temperatureW, src.options()) +
-               transformer->level_embed[l].view({C, 1, 1});
-    if (debug) sink("debug.lvl_pos.l" + std::to_string(l), pos);
+    if (debug) sink("debug.lvl_pos.l" + std::to_string(l), level_position(levels, l, src.options()));
     srcs.push_back(src.flatten(2).transpose(1, 2));
-    poss.push_back(pos.flatten(1).transpose(0, 1));
   }
+  auto pos = encoder_positions(levels, srcs.front().options()).unsqueeze(0).expand({B, levels.tokens, C});
   lap(timing ? &timing->input_proj_s : nullptr);
   auto src = torch::cat(srcs, 1);
-  auto pos = torch::cat(poss, 0).unsqueeze(0).expand({B, levels.tokens, C});
   DebugSink layer_sink = nullptr;
   if (debug) {
     layer_sink = [&](const std::string& name, const torch::Tensor& tokens) {

@@ -11,6 +11,8 @@
 
 #include <torch/torch.h>
 
+#include <mutex>
+
 #include "taptr/config.h"
 #include "taptr/model/backbone.h"
 #include "taptr/model/debug_sink.h"
@@ -64,7 +66,17 @@ class TaptrModelImpl : public torch::nn::Module {
   torch::nn::Sequential query_between_window_updater{nullptr};
 
  private:
+  // Position encoding of the encoder tokens (sine map + level_embed), [Len, C].
+  torch::Tensor level_position(const FeatureLevels& levels, int64_t level, const torch::TensorOptions& options) const;
+  torch::Tensor encoder_positions(const FeatureLevels& levels, const torch::TensorOptions& options);
+
   ModelConfig config_;
+  // encoder_positions' last result, reused while its key holds.
+  torch::Tensor positions_;
+  FeatureLevels positions_levels_;
+  const void* positions_embed_ptr_ = nullptr;
+  int64_t positions_embed_version_ = -1;
+  std::mutex positions_mutex_;
   Backbone backbone_{nullptr};
   std::vector<torch::nn::Sequential> input_proj_;
 };
