@@ -11,14 +11,25 @@ bool cpu_inference(const torch::Tensor& x, const torch::Tensor& weight) {
   return !grad && x.device().is_cpu() && x.scalar_type() == torch::kFloat32 && at::hasMKLDNN();
 }
 
-// A block's 3x3 convolution (padding 1). At one thread LibTorch sends
+// A convolution (padding kernel/2, no bias) and the FrozenBatchNorm after
+// it. At CPU inference they run as one oneDNN convolution with the
+// normalisation folded into weight and bias: that saves two passes over the
+// activations per convolution, and at one thread LibTorch would send
 // batch-one inputs of at most 20480 values (the default model's stages 3 and
-// 4) to its slow_conv2d path, where oneDNN is faster: 0.37 -> 0.22 ms for 128
-// channels at 10x10. With more threads LibTorch picks oneDNN itself.
-torch::Tensor conv3x3(torch::nn::Conv2d& c, const torch::Tensor& x) {
-  if (cpu_inference(x, c->weight))
-    return at::mkldnn_convolution(x, c->weight, c->bias, {1, 1}, c->options.stride(), {1, 1}, 1);
-  return c->forward(x);
+// 4) to its slow_conv2d path, where oneDNN is faster (0.37 -> 0.22 ms for
+// 128 channels at 10x10). Folding changes the rounding only.
+torch::Tensor conv_bn(torch::nn::Conv2dImpl& c, FrozenBatchNorm2dImpl& bn, const torch::Tensor& x) {
+  if (cpu_inference(x, c.weight)) {
+    auto [weight, bias] = bn.folded_into(c.weight);
+    const auto k = *c.options.kernel_size();
+    return at::mkldnn_convolution(x, weight, bias, {k[0] / 2, k[1] / 2}, c.options.stride(), {1, 1}, 1);
+  }
+  return bn.forward(c.forward(x));
+}
+
+// The identity branch of a block that changes shape: 1x1 convolution + BN.
+torch::Tensor downsample_forward(torch::nn::Sequential& seq, const torch::Tensor& x) {
+  return conv_bn(*seq[0]->as<torch::nn::Conv2dImpl>(), *seq[1]->as<FrozenBatchNorm2dImpl>(), x);
 }
 
 // The stem's 3x3/2 max pooling. LibTorch's CPU kernel for a contiguous
@@ -54,9 +65,9 @@ BasicBlockImpl::BasicBlockImpl(int64_t in_channels, int64_t planes, int64_t stri
 }
 
 torch::Tensor BasicBlockImpl::forward(const torch::Tensor& x) {
-  auto out = torch::relu(bn1(conv3x3(conv1, x)));
-  out = bn2(conv3x3(conv2, out));
-  auto identity = downsample ? downsample->forward(x) : x;
+  auto out = torch::relu(conv_bn(*conv1, *bn1, x));
+  out = conv_bn(*conv2, *bn2, out);
+  auto identity = downsample ? downsample_forward(downsample, x) : x;
   return torch::relu(out + identity);
 }
 
@@ -73,10 +84,10 @@ BottleneckImpl::BottleneckImpl(int64_t in_channels, int64_t planes, int64_t stri
 }
 
 torch::Tensor BottleneckImpl::forward(const torch::Tensor& x) {
-  auto out = torch::relu(bn1(conv1(x)));
-  out = torch::relu(bn2(conv3x3(conv2, out)));
-  out = bn3(conv3(out));
-  auto identity = downsample ? downsample->forward(x) : x;
+  auto out = torch::relu(conv_bn(*conv1, *bn1, x));
+  out = torch::relu(conv_bn(*conv2, *bn2, out));
+  out = conv_bn(*conv3, *bn3, out);
+  auto identity = downsample ? downsample_forward(downsample, x) : x;
   return torch::relu(out + identity);
 }
 
@@ -109,7 +120,7 @@ ResNetBodyImpl::ResNetBodyImpl(const ModelConfig& config) : return_stages_(confi
 }
 
 std::vector<torch::Tensor> ResNetBodyImpl::forward(const torch::Tensor& x) {
-  auto y = torch::relu(bn1(conv1(x)));
+  auto y = torch::relu(conv_bn(*conv1, *bn1, x));
   y = stem_max_pool(y);
   std::vector<torch::Tensor> outs;
   const int last = return_stages_.back();
