@@ -1,14 +1,16 @@
 // Unit tests of model blocks that the fixtures do not pin down on their
 // own: the deformable-attention CPU kernel against the grid_sample
-// formulation, the inference paths of multi-head attention against tensor
-// ops, the window schedule, the logit clamp, the sine encodings, the reuse
-// of the encoder's position encodings, and non-default architectures.
+// formulation, the inference paths of multi-head attention and of linear
+// layers against tensor ops, the window schedule, the logit clamp, the sine
+// encodings, the reuse of the encoder's position encodings, and non-default
+// architectures.
 #include <cmath>
 
 #include "taptr/config.h"
 #include "taptr/error.h"
 #include "taptr/model/cost_volume.h"
 #include "taptr/model/deformable_encoder.h"
+#include "taptr/model/fast_linear.h"
 #include "taptr/model/logit.h"
 #include "taptr/model/ms_deform_attn.h"
 #include "taptr/model/multihead_attention.h"
@@ -255,6 +257,30 @@ START_TEST(test_encoder_positions_reused_only_while_valid) {
 }
 END_TEST
 
+START_TEST(test_linear_rows_matches_linear) {
+  // The inference product (oneDNN's sgemm where reachable) against
+  // torch::linear: few and many rows, 3-d and transposed inputs, no bias.
+  torch::NoGradGuard no_grad;
+  std::printf("linear_rows: %s\n", linear_rows_kernel().c_str());
+  for (int64_t rows : {1, 7, 300, 3060}) {
+    for (bool with_bias : {true, false}) {
+      auto w = torch::randn({48, 40});
+      auto b = with_bias ? torch::randn({48}) : torch::Tensor();
+      auto x = torch::randn({rows, 40});
+      auto want = torch::nn::functional::linear(x, w, b);
+      ck_assert_msg(torch::allclose(linear_rows(x, w, b), want, 1e-4, 1e-4), "%lld rows, bias %d", (long long)rows,
+                    with_bias);
+    }
+  }
+  auto w = torch::randn({24, 16}), b = torch::randn({24});
+  auto x = torch::randn({5, 16, 9}).transpose(1, 2);  // [5, 9, 16], not contiguous
+  auto y = linear_rows(x, w, b);
+  ck_assert_int_eq(y.dim(), 3);
+  ck_assert_int_eq(y.size(1), 9);
+  ck_assert(torch::allclose(y, torch::nn::functional::linear(x, w, b), 1e-4, 1e-4));
+}
+END_TEST
+
 int main() {
   taptr::prefer_avx512_kernels();  // as the tools and the element do
   taptr::set_cpu_threads(2);
@@ -263,6 +289,7 @@ int main() {
   tcase_set_timeout(tc, 300);
   tcase_add_test(tc, test_msda_kernel_matches_grid_sample);
   tcase_add_test(tc, test_attention_inference_paths_match_tensor_ops);
+  tcase_add_test(tc, test_linear_rows_matches_linear);
   tcase_add_test(tc, test_cost_volume_methods_agree);
   tcase_add_test(tc, test_window_schedule);
   tcase_add_test(tc, test_inverse_sigmoid_clamp);

@@ -1,9 +1,15 @@
-// Linear layers on many rows (tokens) at inference on CPU, through oneDNN's
-// 1x1 convolution on a channels-last view of the token matrix (no copy):
-// faster here than the BLAS path of torch::linear for the encoder's token x
-// channel products. Elsewhere (gradients, other devices, few rows)
-// it is torch::linear.
+// Linear layers on many rows (tokens, queries) at inference on CPU. Where
+// LibTorch's oneDNN is a shared library (Debian's LibTorch), its sgemm
+// computes them: oneDNN picks its kernels from the CPU's instruction sets, so
+// it runs AVX-512 code on CPUs that OpenBLAS 0.3.21 does not know (AMD Zen 4,
+// where OpenBLAS falls back to its Haswell kernels), 1.7-1.9x faster than
+// torch::linear there for the default model's shapes (docs/performance.md).
+// Otherwise oneDNN's 1x1 convolution on a channels-last view of the token
+// matrix (no copy), and with gradients, on other devices or for few rows,
+// torch::linear.
 #pragma once
+
+#include <string>
 
 #include <torch/torch.h>
 
@@ -15,5 +21,10 @@ torch::Tensor linear_rows(const torch::Tensor& x, const torch::Tensor& weight, c
 inline torch::Tensor linear_rows(const torch::Tensor& x, const torch::nn::Linear& layer) {
   return linear_rows(x, layer->weight, layer->bias);
 }
+
+// Which product linear_rows uses at CPU inference: "oneDNN sgemm", or
+// "LibTorch" when oneDNN's sgemm is not reachable or TAPTR_ONEDNN_GEMM=0
+// is set in the environment.
+std::string linear_rows_kernel();
 
 }  // namespace taptr

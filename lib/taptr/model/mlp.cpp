@@ -1,5 +1,7 @@
 #include "taptr/model/mlp.h"
 
+#include "taptr/model/fast_linear.h"
+
 namespace taptr {
 
 MLPImpl::MLPImpl(int64_t in_dim, int64_t hidden_dim, int64_t out_dim, int64_t num_layers) {
@@ -14,7 +16,7 @@ MLPImpl::MLPImpl(int64_t in_dim, int64_t hidden_dim, int64_t out_dim, int64_t nu
 
 torch::Tensor MLPImpl::forward(torch::Tensor x) {
   for (size_t i = 0; i < linears_.size(); ++i) {
-    x = linears_[i]->forward(x);
+    x = linear_rows(x, linears_[i]);
     if (i + 1 < linears_.size()) x = torch::relu(x);
   }
   return x;
@@ -23,6 +25,13 @@ torch::Tensor MLPImpl::forward(torch::Tensor x) {
 torch::nn::Sequential two_layer_sequential(int64_t in_dim, int64_t hidden_dim, int64_t out_dim) {
   return torch::nn::Sequential(torch::nn::Linear(in_dim, hidden_dim), torch::nn::ReLU(),
                                torch::nn::Linear(hidden_dim, out_dim));
+}
+
+torch::Tensor two_layer_forward(const torch::nn::Sequential& seq, const torch::Tensor& x) {
+  auto first = seq->ptr(0)->as<torch::nn::LinearImpl>();
+  auto second = seq->ptr(2)->as<torch::nn::LinearImpl>();
+  auto hidden = torch::relu(linear_rows(x, first->weight, first->bias));
+  return linear_rows(hidden, second->weight, second->bias);
 }
 
 }  // namespace taptr

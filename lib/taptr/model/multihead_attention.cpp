@@ -3,6 +3,7 @@
 #include <cmath>
 #include <limits>
 
+#include "taptr/model/fast_linear.h"
 #include "taptr/model/long_attention_cpu.h"
 #include "taptr/model/short_attention_cpu.h"
 
@@ -24,18 +25,18 @@ torch::Tensor MultiheadAttentionImpl::forward(const torch::Tensor& query, const 
   auto heads = [&](const torch::Tensor& t) {  // [L, B, E] -> [B, H, L, D]
     return t.reshape({L, B, H, D}).permute({1, 2, 0, 3});
   };
-  auto q_rows = torch::nn::functional::linear(query, w[0], b[0]) / std::sqrt(static_cast<double>(D));
-  auto k_rows = torch::nn::functional::linear(key, w[1], b[1]);
-  auto v_rows = torch::nn::functional::linear(value, w[2], b[2]);
+  auto q_rows = linear_rows(query, w[0], b[0]) / std::sqrt(static_cast<double>(D));
+  auto k_rows = linear_rows(key, w[1], b[1]);
+  auto v_rows = linear_rows(value, w[2], b[2]);
   const bool short_sequence = L <= kShortAttentionMaxLength;
   const bool masked = forbidden.defined() && forbidden.any().item<bool>();
   const bool grad = torch::GradMode::is_enabled() &&
                     (q_rows.requires_grad() || k_rows.requires_grad() || v_rows.requires_grad());
   const bool cpu_float = query.device().is_cpu() && query.scalar_type() == torch::kFloat32;
   if (short_sequence && !grad && cpu_float)
-    return out_proj(short_attention_cpu(q_rows, k_rows, v_rows, H, masked ? forbidden : torch::Tensor()));
+    return linear_rows(short_attention_cpu(q_rows, k_rows, v_rows, H, masked ? forbidden : torch::Tensor()), out_proj);
   if (!short_sequence && !grad && cpu_float && long_attention_supported(D))
-    return out_proj(long_attention_cpu(q_rows, k_rows, v_rows, H, masked ? forbidden : torch::Tensor()));
+    return linear_rows(long_attention_cpu(q_rows, k_rows, v_rows, H, masked ? forbidden : torch::Tensor()), out_proj);
 
   auto q = heads(q_rows), k = heads(k_rows), v = heads(v_rows);
   if (!short_sequence && !grad && query.device().is_cpu()) {
@@ -52,7 +53,7 @@ torch::Tensor MultiheadAttentionImpl::forward(const torch::Tensor& query, const 
       auto mixed_i = mixed.select(1, i).transpose(0, 1);  // [H, L, D] view of [L, H, D]
       at::bmm_out(mixed_i, attn, v[i]);
     }
-    return out_proj(mixed.view({L, B, E}));
+    return linear_rows(mixed.view({L, B, E}), out_proj);
   }
   // Short sequences (temporal attention in training) as broadcast
   // products: CPU batched matmul would run B x H tiny products.

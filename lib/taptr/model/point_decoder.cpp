@@ -1,5 +1,6 @@
 #include "taptr/model/point_decoder.h"
 
+#include "taptr/model/fast_linear.h"
 #include "taptr/model/logit.h"
 #include "taptr/model/position_encoding.h"
 
@@ -56,7 +57,7 @@ DecoderOutput PointDecoderImpl::forward(const torch::Tensor& content, const torc
 
   emit("in_content", content);
   emit("in_loc_logit", loc_logit);
-  auto corr_query = corr_query_proj->forward(content);
+  auto corr_query = two_layer_forward(corr_query_proj, content);
   emit("corr_query", corr_query);
 
   const size_t S = features.size();
@@ -73,7 +74,7 @@ DecoderOutput PointDecoderImpl::forward(const torch::Tensor& content, const torc
     const std::string sfx = ".layer" + std::to_string(l);
     auto query_pos = ref_point_head(sine_box_embedding(ref, config_.transformer_pe_temperature));
     emit("query_pos" + sfx, query_pos);
-    x = x + query_updater->forward(torch::cat({x, x_init}, -1));
+    x = x + two_layer_forward(query_updater, torch::cat({x, x_init}, -1));
     auto ref_xy = ref.narrow(-1, 0, 2);
     auto corr = corr_block->sample(cost_volume, ref_xy, swap_hw);
     emit("corr" + sfx, corr);
@@ -82,7 +83,7 @@ DecoderOutput PointDecoderImpl::forward(const torch::Tensor& content, const torc
     x = layers_[l]->forward(x, query_pos, corr, ref_xy, ca_values, levels, temporal, spatial);
     emit("hs" + sfx, x);
     auto new_logit = bbox_heads_[l]->forward(x) * u + inverse_sigmoid(ref);
-    auto cls = class_heads_[l]->forward(x);
+    auto cls = linear_rows(x, class_heads_[l]);
     emit("loc_logit" + sfx, new_logit);
     emit("cls" + sfx, cls);
     out.hidden.push_back(x);

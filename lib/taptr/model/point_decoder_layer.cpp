@@ -1,5 +1,6 @@
 #include "taptr/model/point_decoder_layer.h"
 
+#include "taptr/model/fast_linear.h"
 #include "taptr/model/mlp.h"
 
 namespace taptr {
@@ -25,7 +26,7 @@ torch::Tensor PointDecoderLayerImpl::forward(torch::Tensor x, const torch::Tenso
                                              const FeatureLevels& levels, const torch::Tensor& temporal_forbidden,
                                              const torch::Tensor& spatial_forbidden) {
   // Correlation fusion replaces the content (no residual).
-  x = corr_fuser->forward(torch::cat({x, corr}, -1));
+  x = two_layer_forward(corr_fuser, torch::cat({x, corr}, -1));
 
   // Temporal self-attention: sequence = frames, batch = points.
   auto q = x + query_pos;
@@ -39,7 +40,7 @@ torch::Tensor PointDecoderLayerImpl::forward(torch::Tensor x, const torch::Tenso
   // Deformable cross-attention into each frame's own memory.
   x = norm1(x + cross_attn(x + query_pos, reference, ca_values, levels));
 
-  return norm3(x + linear2(torch::relu(linear1(x))));
+  return norm3(x + linear_rows(torch::relu(linear_rows(x, linear1)), linear2));
 }
 
 }  // namespace taptr

@@ -178,7 +178,7 @@ torch::Tensor TaptrModelImpl::initial_content(const torch::Tensor& samples) {
 
 torch::Tensor TaptrModelImpl::between_window_delta(const torch::Tensor& initial, const torch::Tensor& current,
                                                    const torch::Tensor& decoder_output) {
-  return query_between_window_updater->forward(torch::cat({initial, current, decoder_output}, -1));
+  return two_layer_forward(query_between_window_updater, torch::cat({initial, current, decoder_output}, -1));
 }
 
 }  // namespace taptr
