@@ -120,9 +120,10 @@ START_TEST(test_training_forward_equals_inference) {
 END_TEST
 
 // The shipped default model loads and tracks synthetic clips: it scored
-// AJ 60.1 on these three clips when it was shipped (the 17,900-step model
-// before it: 59.4, the 14,000-step one: 56.0, the 11,000-step one: 49.5);
-// 53 leaves a margin for other CPUs and LibTorch versions. Keeping every point at its query position
+// AJ 65.4 on these three clips when it was shipped (the 18,800-step model
+// before it, at 160x160: 60.1; the 17,900-step one: 59.4, the 14,000-step
+// one: 56.0, the 11,000-step one: 49.5); 58 leaves a margin for other CPUs
+// and LibTorch versions. Keeping every point at its query position
 // scores far less (the static row of docs/benchmarks.md: 5.5 on the first
 // set).
 START_TEST(test_default_model_tracks_synthetic_clips) {
@@ -134,16 +135,17 @@ START_TEST(test_default_model_tracks_synthetic_clips) {
                                                      tracks.tracks, taptr::EvalMode::First));
   }
   auto mean = taptr::mean_tapvid_metrics(per_clip);
-  ck_assert_msg(100 * mean.average_jaccard > 53.0, "default model: AJ %.2f", 100 * mean.average_jaccard);
+  ck_assert_msg(100 * mean.average_jaccard > 58.0, "default model: AJ %.2f", 100 * mean.average_jaccard);
   ck_assert_msg(100 * mean.occlusion_accuracy > 50.0, "default model: OA %.2f", 100 * mean.occlusion_accuracy);
 }
 END_TEST
 
 // The shipped model's cost volume locates points far better than at the
 // training initialisation (the matching loss, docs/training.md): level 0
-// measured 0.796 here when it was shipped (the 17,900-step model: 0.804,
-// the 14,000-step one: 0.792),
-// 0.071 at initialisation (at its 160x160 input).
+// measured 0.728 here when it was shipped, 0.061 at initialisation, at its
+// 192x192 input, whose 48x48 cells are smaller than the 40x40 ones of the
+// 160x160 models before it (the 18,800-step model: 0.796, the 17,900-step
+// one: 0.804, the 14,000-step one: 0.792; 0.071 at initialisation).
 START_TEST(test_default_model_cost_volume_matches) {
   auto m = taptr::load_model_spec("default");
   ck_assert_int_eq(m->config().input_height, m->config().input_width);
@@ -152,7 +154,7 @@ START_TEST(test_default_model_cost_volume_matches) {
   taptr::initialize_for_training(init, 0);
   const double trained = taptr::check_cost_volume(m, clips).levels.at(0).peak_within_cell;
   const double start = taptr::check_cost_volume(init, clips).levels.at(0).peak_within_cell;
-  ck_assert_msg(trained > 0.7 && trained > start + 0.2, "level-0 peak within one cell: %.3f (initialisation %.3f)",
+  ck_assert_msg(trained > 0.65 && trained > start + 0.2, "level-0 peak within one cell: %.3f (initialisation %.3f)",
                 trained, start);
 }
 END_TEST
