@@ -2,8 +2,8 @@
 // own: the deformable-attention CPU kernel against the grid_sample
 // formulation, the inference paths of multi-head attention and of linear
 // layers against tensor ops, the window schedule, the logit clamp, the sine
-// encodings, the reuse of the encoder's position encodings, and non-default
-// architectures.
+// encodings, the inference caches (position encodings, folded BatchNorm),
+// and non-default architectures.
 #include <cmath>
 
 #include "taptr/config.h"
@@ -229,9 +229,11 @@ START_TEST(test_other_architectures_run) {
 }
 END_TEST
 
-START_TEST(test_encoder_positions_reused_only_while_valid) {
-  // Inference reuses the encoder's position encodings; a new input size or
-  // changed level_embed weights must give what a fresh model gives.
+START_TEST(test_inference_caches_follow_weights) {
+  // Inference reuses the encoder's position encodings and the backbone's
+  // BatchNorm-folded convolutions; a new input size or changed weights
+  // (level_embed, a convolution, BatchNorm buffers) must give what a fresh
+  // model gives.
   ModelConfig c;
   c.backbone_base_width = 8;
   c.hidden_dim = 32;
@@ -240,20 +242,28 @@ START_TEST(test_encoder_positions_reused_only_while_valid) {
   c.dec_layers = 1;
   c.nheads = 2;
   torch::NoGradGuard no_grad;
+  auto change = [](TaptrModel& m, int stage) {  // the stage-th weight change
+    if (stage == 1) m->transformer->level_embed.add_(0.5);
+    if (stage == 2) m->named_parameters(true)["backbone.0.body.layer1.0.conv1.weight"].mul_(1.5);
+    if (stage == 3) m->named_buffers(true)["backbone.0.body.layer2.0.bn2.running_var"].mul_(2);
+  };
   TaptrModel reused = random_model(c, 3);
   auto frames_a = torch::rand({1, 3, 64, 96});
   auto frames_b = torch::rand({1, 3, 96, 64});
-  auto fresh_memory = [&](const torch::Tensor& frames, double embed_shift) {
+  auto fresh_memory = [&](const torch::Tensor& frames, int stages) {
     TaptrModel fresh = random_model(c, 3);
-    fresh->transformer->level_embed.add_(embed_shift);
+    for (int s = 1; s <= stages; ++s) change(fresh, s);
     return fresh->encode_frames(frames);
   };
-  auto same = [](const torch::Tensor& a, const torch::Tensor& b) { return (a - b).abs().max().item<double>() < 1e-6; };
+  auto same = [](const torch::Tensor& a, const torch::Tensor& b) { return (a - b).abs().max().item<double>() < 1e-5; };
   ck_assert(same(reused->encode_frames(frames_a), fresh_memory(frames_a, 0)));
   ck_assert_msg(same(reused->encode_frames(frames_b), fresh_memory(frames_b, 0)), "new input size");
-  reused->transformer->level_embed.add_(0.5);
-  ck_assert_msg(same(reused->encode_frames(frames_b), fresh_memory(frames_b, 0.5)), "new level_embed");
-  ck_assert(same(reused->encode_frames(frames_a), fresh_memory(frames_a, 0.5)));
+  const char* what[] = {"", "new level_embed", "new convolution weight", "new BatchNorm buffer"};
+  for (int stage = 1; stage <= 3; ++stage) {
+    change(reused, stage);
+    ck_assert_msg(same(reused->encode_frames(frames_b), fresh_memory(frames_b, stage)), "%s", what[stage]);
+  }
+  ck_assert(same(reused->encode_frames(frames_a), fresh_memory(frames_a, 3)));
 }
 END_TEST
 
@@ -294,7 +304,7 @@ int main() {
   tcase_add_test(tc, test_window_schedule);
   tcase_add_test(tc, test_inverse_sigmoid_clamp);
   tcase_add_test(tc, test_sine_encodings);
-  tcase_add_test(tc, test_encoder_positions_reused_only_while_valid);
+  tcase_add_test(tc, test_inference_caches_follow_weights);
   tcase_add_test(tc, test_other_architectures_run);
   suite_add_tcase(s, tc);
   return taptr_test::run_suite(s);

@@ -45,6 +45,12 @@ torch::Tensor synthetic_video(int64_t T, int64_t H, int64_t W, int64_t first = 0
   return v.clamp(0, 255).to(torch::kUInt8).contiguous();
 }
 
+// The second line of the output: which CPU kernels compute the model.
+void print_cpu_kernels() {
+  std::printf("ATen CPU kernels: %s; BLAS: %s; linear layers: %s\n", taptr::cpu_kernels_requested().c_str(),
+              taptr::blas_kernels().c_str(), taptr::linear_rows_kernel().c_str());
+}
+
 int run_stream(taptr::TaptrModel model, const std::string& spec, int64_t H, int64_t W, int64_t IH, int64_t IW,
                int64_t T, int64_t N, taptr::EmitMode mode, const torch::Device& dev, const std::string& device_name) {
   using Clock = std::chrono::steady_clock;
@@ -63,8 +69,7 @@ int run_stream(taptr::TaptrModel model, const std::string& spec, int64_t H, int6
               (long long)IH, (long long)IW,
               (long long)T, (long long)N, mode == taptr::EmitMode::Final ? "final" : "low-latency", torch::get_num_threads(),
               device_name.c_str());
-  std::printf("ATen CPU kernels: %s; BLAS: %s; linear layers: %s\n", taptr::cpu_kernels_requested().c_str(),
-                taptr::blas_kernels().c_str(), taptr::linear_rows_kernel().c_str());
+  print_cpu_kernels();
   std::fflush(stdout);
   double rss_100 = -1;
   int64_t returned = 0, max_latency = 0;
@@ -173,8 +178,7 @@ int main(int argc, char** argv) {
                 model_spec.c_str(), cfg.backbone.c_str(), cfg.hidden_dim, cfg.enc_layers, cfg.dec_layers,
                 static_cast<long long>(H), static_cast<long long>(W), static_cast<long long>(T),
                 static_cast<long long>(N), torch::get_num_threads(), device.c_str());
-    std::printf("ATen CPU kernels: %s; BLAS: %s; linear layers: %s\n", taptr::cpu_kernels_requested().c_str(),
-                taptr::blas_kernels().c_str(), taptr::linear_rows_kernel().c_str());
+    print_cpu_kernels();
     std::printf("%-28s %10s %12s\n", "stage", "total s", "ms/frame");
     auto row = [&](const char* name, double s) { std::printf("%-28s %10.3f %12.1f\n", name, s, 1000 * s / Tp); };
     row("backbone", r.encode_timing.backbone_s);
