@@ -61,6 +61,12 @@ if opencv_found
   baseline_env.set('TAPTR_BASELINE', taptr_baseline.full_path())
   baseline_env.set('TAPTR_EVAL', taptr_eval.full_path())
   test('taptr-baseline', test_taptr_baseline, env : baseline_env, timeout : 120, depends : [taptr_baseline, taptr_eval])
+
+  test('evaluation-report', python3,
+    args : [files('test-evaluation-report.py'), meson.project_source_root(), meson.project_build_root(),
+            meson.current_build_dir() / 'scratch' / 'evaluation-report'],
+    timeout : 900, is_parallel : false,
+    depends : [taptr_synth, taptr_track, taptr_baseline, taptr_eval, taptr_bench])
 endif
 
 test('tapvid-to-clips', python3,

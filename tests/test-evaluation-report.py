@@ -1,0 +1,133 @@
+#!/usr/bin/python3
+"""Test tools/evaluation-report: its clip-by-clip comparison on hand-made numbers, then a --quick
+run that must write the page, whose tables must agree with the taptr-eval JSON files it scored
+from, and bad options that must be refused with one line.
+
+    test-evaluation-report.py SRCDIR BUILDDIR TMPDIR
+
+Exits non-zero and lists the failures.
+"""
+
+import importlib.machinery
+import importlib.util
+import json
+import math
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+FAILURES = []
+
+
+def check(cond, what):
+    if not cond:
+        FAILURES.append(what)
+        print("FAIL: " + what)
+    return cond
+
+
+def load_report(src):
+    path = str(Path(src) / "tools" / "evaluation-report")
+    loader = importlib.machinery.SourceFileLoader("evaluation_report", path)
+    spec = importlib.util.spec_from_loader("evaluation_report", loader)
+    mod = importlib.util.module_from_spec(spec)
+    loader.exec_module(mod)
+    return mod
+
+
+def test_paired_difference(er):
+    a = {"c0": 3.0, "c1": 1.0, "c2": 5.0, "c3": 9.0, "c4": float("nan")}
+    b = {"c0": 1.0, "c1": 2.0, "c2": 1.0, "c4": 4.0}
+    p = er.paired_difference(a, b)
+    # c3 has no partner and c4 no score: the differences are 2, -1, 4
+    check(p is not None and p["clips"] == 3 and p["wins"] == 2, f"paired clips/wins: {p}")
+    if p:
+        check(abs(p["mean"] - 5 / 3) < 1e-12, f"paired mean {p['mean']}")
+        sd = math.sqrt(((2 - 5 / 3) ** 2 + (-1 - 5 / 3) ** 2 + (4 - 5 / 3) ** 2) / 2)
+        check(abs(p["se"] - sd / math.sqrt(3)) < 1e-12, f"paired standard error {p['se']}")
+    one = er.paired_difference({"c0": 2.0}, {"c0": 3.0})
+    check(one is not None and one["mean"] == -1.0 and one["wins"] == 0 and math.isnan(one["se"]),
+          f"one clip: {one}")
+    check(er.paired_difference({"c0": 1.0}, {"c1": 1.0}) is None, "no common clip gives None")
+
+
+def run_report(src, args):
+    return subprocess.run([sys.executable, str(Path(src) / "tools" / "evaluation-report")] + args,
+                          capture_output=True, text=True, timeout=900)
+
+
+def test_quick_run(src, build, tmp):
+    doc, work = tmp / "benchmarks.md", tmp / "work"
+    r = run_report(src, ["--quick", "--long-clips", "2", "--bench-frames", "8", "--threads", "1",
+                         "--bench-threads", "1", "--build", str(build), "--out-doc", str(doc), "--work", str(work)])
+    if not check(r.returncode == 0, f"--quick run failed ({r.returncode}): {r.stderr[-2000:]}"):
+        return
+    text = doc.read_text()
+    for section in ("## Accuracy and speed", "### Against the baselines, clip by clip",
+                    "### Streaming speed (taptr-bench)", "## Reading the numbers"):
+        check(section in text, f"page lacks '{section}'")
+    for png in ("accuracy-vs-speed.png", "accuracy-vs-length.png", "tracks-strip.png"):
+        check((tmp / "benchmarks" / png).is_file(), f"plot {png} missing")
+
+    def scored(set_name, run_id):
+        with open(work / "runs" / set_name / f"{run_id}.json") as f:
+            return json.load(f)
+
+    # The accuracy table against the JSON means.
+    rows = re.findall(r"^\| (first|long) \| (\w+) \| (final|[\w, -]+?) \| ([\d.]+|nan) \| ", text, re.M)
+    check(len(rows) >= 8, f"accuracy table rows: {len(rows)}")
+    for set_name, method, mode, aj in rows:
+        run_id = method if method in ("static", "lk", "dis") else f"{method}-{mode}"
+        if run_id == f"{method}-{mode}" and mode != "final":
+            continue
+        m = scored(set_name, run_id)["mean"]["average_jaccard"]
+        check(f"{m:.1f}" == aj, f"{set_name} {run_id}: page AJ {aj}, taptr-eval {m:.1f}")
+
+    # The clip-by-clip table against the per-clip JSON entries.
+    prow = re.findall(r"^\| (first|long) \| (\w+) \| (lk|dis) \| ([+−±][\d.]+)(?: ± ([\d.]+))?[^|]* \| (\d+) of (\d+) \|",
+                      text, re.M)
+    check(len(prow) == 4, f"clip-by-clip rows: {prow}")
+    for set_name, model, base, mean, se, wins, clips in prow:
+        mc = scored(set_name, f"{model}-final")["clips"]
+        bc = scored(set_name, base)["clips"]
+        d = [mc[c]["average_jaccard"] - bc[c]["average_jaccard"] for c in mc]
+        mean_v = float(mean.replace("−", "-").replace("±", ""))
+        check(abs(mean_v - sum(d) / len(d)) < 0.051, f"{set_name} {base}: mean {mean} against {d}")
+        check(int(clips) == len(d) and int(wins) == sum(x > 0 for x in d), f"{set_name} {base}: {wins} of {clips}, {d}")
+        if len(d) > 1:
+            m = sum(d) / len(d)
+            want = math.sqrt(sum((x - m) ** 2 for x in d) / (len(d) - 1) / len(d))
+            check(se != "" and abs(float(se) - want) < 0.051, f"{set_name} {base}: s.e. {se}, want {want:.2f}")
+
+
+def test_bad_options(src, build, tmp):
+    for args, words in ((["--gaps", "0"], "--gaps"), (["--long-clips", "0"], "--long-clips"),
+                        (["--model", "x=" + str(tmp / "missing.safetensors")], "model file not found"),
+                        (["--build", str(tmp / "nowhere")], "tool not found")):
+        out = tmp / "refused.md"
+        r = run_report(src, args + ["--quick", "--out-doc", str(out), "--work", str(tmp / "refused")])
+        lines = r.stderr.strip().splitlines()
+        check(r.returncode == 1 and len(lines) == 1 and "evaluation-report: error:" in lines[0] and words in lines[0],
+              f"{args}: rc {r.returncode}, stderr {r.stderr!r}")
+        check(not out.exists(), f"{args}: a page was written")
+
+
+def main():
+    src, build, tmp = Path(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3])
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    er = load_report(src)
+    test_paired_difference(er)
+    test_bad_options(src, build, tmp)
+    test_quick_run(src, build, tmp)
+    if FAILURES:
+        print(f"{len(FAILURES)} failure(s)")
+        return 1
+    print("all checks passed")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
