@@ -1,6 +1,6 @@
 // Unit tests of model blocks that the fixtures do not pin down on their
-// own: the deformable-attention CPU kernel against the grid_sample
-// formulation, the inference paths of multi-head attention and of linear
+// own: the deformable-attention CPU kernel and its gradients against the
+// grid_sample formulation, the inference paths of multi-head attention and of linear
 // layers against tensor ops, the window schedule, the logit clamp, the sine
 // encodings, the inference caches (position encodings, folded BatchNorm),
 // and non-default architectures.
@@ -50,6 +50,56 @@ START_TEST(test_msda_kernel_matches_grid_sample) {
   const double err = (out - ref_out).abs().max().item<double>();
   const double scale = ref_out.abs().max().item<double>();
   ck_assert_msg(err <= 1e-5 * std::max(1.0, scale), "kernel differs from grid_sample by %g (scale %g)", err, scale);
+}
+END_TEST
+
+START_TEST(test_msda_kernel_gradients_match_grid_sample) {
+  // The training path on CPU (the kernel with its own backward) against
+  // autograd through grid_sample: gradients of the query, the reference, the
+  // value tokens and every parameter, at head width 16 (a specialised loop)
+  // and 12 (the generic one), with many samples off the maps and on borders.
+  for (int64_t C : {48, 36}) {
+    torch::manual_seed(11);
+    FeatureLevels levels;
+    levels.add(13, 11);
+    levels.add(7, 6);
+    levels.add(4, 3);
+    const int64_t M = 3, L = 3, P = 5, B = 2, Lq = 131;
+    MSDeformAttn attn(C, L, M, P);
+    {
+      torch::NoGradGuard no_grad;
+      attn->sampling_offsets->weight.normal_(0, 1.0);
+      attn->sampling_offsets->bias.normal_(0, 4.0);
+    }
+    auto query = torch::randn({B, Lq, C}, torch::requires_grad());
+    auto reference0 = torch::rand({B, Lq, 2}) * 1.4 - 0.2;
+    reference0[0][0] = torch::tensor({0.0f, 0.0f});
+    reference0[0][1] = torch::tensor({1.0f, 1.0f});
+    reference0[1][2] = torch::tensor({0.5f / 11, 0.5f / 13});
+    auto reference = reference0.clone().requires_grad_(true);
+    auto tokens = torch::randn({B, levels.tokens, C}, torch::requires_grad());
+    auto upstream = torch::randn({B, Lq, C});
+    auto params = attn->parameters();
+    auto grads = [&](bool grid_sample) {
+      attn->set_use_grid_sample(grid_sample);
+      attn->zero_grad();
+      for (auto* t : {&query, &reference, &tokens}) t->mutable_grad() = torch::Tensor();
+      auto out = attn->forward_batched(query, reference, attn->project_value(tokens), levels);
+      (out * upstream).sum().backward();
+      std::vector<torch::Tensor> g = {query.grad().clone(), reference.grad().clone(), tokens.grad().clone()};
+      for (auto& p : params) g.push_back(p.grad().clone());
+      return g;
+    };
+    auto want = grads(true), got = grads(false);
+    const char* names[] = {"query", "reference", "value tokens"};
+    for (size_t i = 0; i < want.size(); ++i) {
+      const double err = (got[i] - want[i]).abs().max().item<double>();
+      const double scale = want[i].abs().max().item<double>();
+      ck_assert_msg(scale > 0, "C=%lld: gradient %zu is zero (the test exercises nothing)", (long long)C, i);
+      ck_assert_msg(err <= 2e-5 * std::max(1.0, scale), "C=%lld: gradient of %s differs by %g (scale %g)",
+                    (long long)C, i < 3 ? names[i] : "a parameter", err, scale);
+    }
+  }
 }
 END_TEST
 
@@ -298,6 +348,7 @@ int main() {
   TCase* tc = tcase_create("blocks");
   tcase_set_timeout(tc, 300);
   tcase_add_test(tc, test_msda_kernel_matches_grid_sample);
+  tcase_add_test(tc, test_msda_kernel_gradients_match_grid_sample);
   tcase_add_test(tc, test_attention_inference_paths_match_tensor_ops);
   tcase_add_test(tc, test_linear_rows_matches_linear);
   tcase_add_test(tc, test_cost_volume_methods_agree);

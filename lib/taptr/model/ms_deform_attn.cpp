@@ -32,14 +32,16 @@ torch::Tensor MSDeformAttnImpl::forward(const torch::Tensor& query, const torch:
   auto offsets = linear_rows(query, sampling_offsets).view({B, Lq, M, L, P, 2});
   auto weights = torch::softmax(linear_rows(query, attention_weights).view({B, Lq, M, L * P}), -1);
 
-  // Inference on CPU: the direct kernel. Training (gradients) and other
-  // devices: the grid_sample formulation, which autograd differentiates.
+  // On CPU the direct kernels: for inference, and with their own backward
+  // for training. Other devices: the grid_sample formulation, which
+  // autograd differentiates.
   bool needs_grad = torch::GradMode::is_enabled() && (offsets.requires_grad() || weights.requires_grad() ||
                                                       reference.requires_grad());
   for (const auto& v : values) needs_grad = needs_grad || (torch::GradMode::is_enabled() && v.requires_grad());
-  if (!use_grid_sample_ && !needs_grad && query.device().is_cpu() && query.scalar_type() == torch::kFloat32) {
-    auto sampled = ms_deform_attn_sample_cpu(values, M, reference, offsets, weights.view({B, Lq, M, L, P}), levels);
-    return linear_rows(sampled, output_proj);
+  if (!use_grid_sample_ && query.device().is_cpu() && query.scalar_type() == torch::kFloat32) {
+    auto w5 = weights.view({B, Lq, M, L, P});
+    if (!needs_grad) return linear_rows(ms_deform_attn_sample_cpu(values, M, reference, offsets, w5, levels), output_proj);
+    return output_proj(ms_deform_attn_sample_cpu_differentiable(values, M, reference, offsets, w5, levels));
   }
 
   auto opts = query.options();

@@ -1,8 +1,9 @@
-// CPU kernel of the multi-scale deformable attention sampling (inference):
-// for every query and head, the attention-weighted sum of bilinear samples
-// (zero padding, pixel centres at +0.5) of that head's value channels.
-// Same result as the grid_sample formulation, without materialising the
-// [B*M, D, Lq, L*P] sample tensor.
+// CPU kernels of the multi-scale deformable attention sampling: for every
+// query and head, the attention-weighted sum of bilinear samples (zero
+// padding, pixel centres at +0.5) of that head's value channels, and its
+// gradients. Same result as the grid_sample formulation, without
+// materialising the [B*M, D, Lq, L*P] sample tensor or, in training, one
+// zero-filled value gradient per level and frame.
 #pragma once
 
 #include <torch/torch.h>
@@ -20,5 +21,11 @@ namespace taptr {
 torch::Tensor ms_deform_attn_sample_cpu(const std::vector<torch::Tensor>& values, int64_t heads,
                                         const torch::Tensor& reference, const torch::Tensor& offsets,
                                         const torch::Tensor& weights, const FeatureLevels& levels);
+
+// The same, differentiable (autograd) with respect to the values, the
+// reference, the offsets and the weights: the training path on CPU.
+torch::Tensor ms_deform_attn_sample_cpu_differentiable(const std::vector<torch::Tensor>& values, int64_t heads,
+                                                       const torch::Tensor& reference, const torch::Tensor& offsets,
+                                                       const torch::Tensor& weights, const FeatureLevels& levels);
 
 }  // namespace taptr

@@ -34,7 +34,10 @@ UnrolledOutput run_unrolled_windows(TaptrModel& model, const torch::Tensor& fram
   const auto fopts = frames.options();
   const FeatureLevels levels = model->feature_levels(frames.size(2), frames.size(3));
 
-  auto memory = model->encode_frames(frames);  // [T, Len, C]
+  // One view per frame, made once: indexing memory[t] per use would give each
+  // use a backward that zero-fills and adds a gradient the size of the whole
+  // clip's memory; unbind's backward stacks the per-frame gradients once.
+  const auto memory = model->encode_frames(frames).unbind(0);  // T x [Len, C]
 
   // Query content from each point's query frame.
   auto qframe = queries.select(1, 0).round().to(torch::kLong);
