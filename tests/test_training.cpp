@@ -120,8 +120,9 @@ START_TEST(test_training_forward_equals_inference) {
 END_TEST
 
 // The shipped default model loads and tracks synthetic clips: it scored
-// AJ 65.5 on these three clips when it was shipped (the 19,400-step model
-// before it: 65.4; the 18,800-step one, at 160x160: 60.1; the 17,900-step one: 59.4, the 14,000-step
+// AJ 67.9 on these three clips when it was shipped (the 20,395-step model
+// before it, at 192x192: 65.5; the 19,400-step one: 65.4; the 18,800-step one, at 160x160: 60.1;
+// the 17,900-step one: 59.4, the 14,000-step
 // one: 56.0, the 11,000-step one: 49.5); 58 leaves a margin for other CPUs
 // and LibTorch versions. Keeping every point at its query position
 // scores far less (the static row of docs/benchmarks.md: 5.5 on the first
@@ -142,10 +143,10 @@ END_TEST
 
 // The shipped model's cost volume locates points far better than at the
 // training initialisation (the matching loss, docs/training.md): level 0
-// measured 0.740 here when it was shipped (the 19,400-step model: 0.728),
-// 0.061 at initialisation, at its 192x192 input, whose 48x48 cells are
-// smaller than the 40x40 ones of the 160x160 models before it (the
-// 18,800-step model: 0.796, the 17,900-step
+// measured 0.827 here when it was shipped, at its 224x224 input (56x56
+// cells); the 192x192 models before it (48x48 cells): 0.740 for the
+// 20,395-step one, 0.728 for the 19,400-step one, 0.061 at initialisation;
+// the 160x160 ones (40x40 cells): the 18,800-step model 0.796, the 17,900-step
 // one: 0.804, the 14,000-step one: 0.792; 0.071 at initialisation).
 START_TEST(test_default_model_cost_volume_matches) {
   auto m = taptr::load_model_spec("default");
