@@ -1,6 +1,6 @@
 // The taptr-eval command-line contract: the summary line, the JSON file,
-// directories of clips, both modes, NaN, and a one-line error with no JSON
-// left behind for every kind of bad input.
+// directories of clips, both modes, NaN, a visibility threshold, and a
+// one-line error with no JSON left behind for every kind of bad input.
 #include <dirent.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
@@ -317,6 +317,46 @@ START_TEST(test_nan_is_reported) {
 }
 END_TEST
 
+START_TEST(test_visibility_threshold) {
+  // 1 point, 4 frames, query at 1, visible throughout and predicted exactly.
+  // Visibility 0.9 / 1 / 0.7 / 0.55; frame 0 is flagged occluded (before the
+  // query frame, as taptr-track does whatever the visibility there).
+  const std::string dir = taptr_test::scratch_dir("eval-visibility");
+  Case c;
+  c.gt_tracks = gt_positions(1, 4);
+  c.gt_occ = flags({{0, 0, 0, 0}});
+  c.queries = queries_at(c.gt_tracks, {1});
+  const std::string gt = dir + "/gt.safetensors", pred = dir + "/pred.safetensors";
+  write_gt(gt, c);
+  const auto vis = torch::tensor({{0.9f, 1.f, 0.7f, 0.55f}});
+  const auto occ = flags({{1, 0, 0, 0}});
+  write_safetensors(pred, {{"tracks", c.gt_tracks}, {"visibility", vis}, {"occluded", occ}});
+  const std::string pair = "--gt '" + gt + "' --pred '" + pred + "'";
+  expect_last_line(run(pair, dir).out, "AJ=100.0 DAVG=100.0 OA=100.0");
+  expect_last_line(run(pair + " --visibility-threshold 0.5", dir).out, "AJ=100.0 DAVG=100.0 OA=100.0");
+  // At 0.6 frame 3 becomes occluded: one hit, one miss.
+  Run r = run(pair + " --visibility-threshold 0.6 --json '" + dir + "/m.json'", dir);
+  ck_assert_msg(r.status == 0, "%s", r.err.c_str());
+  expect_last_line(r.out, "AJ=50.0 DAVG=100.0 OA=50.0");
+  expect_near(Json::parse(slurp(dir + "/m.json")).at("visibility_threshold").as_number(), 0.6, "JSON threshold");
+  // Strided: frame 0 keeps its flag (occluded, a miss) although 0.9 > 0.6.
+  expect_last_line(run(pair + " --visibility-threshold 0.6 --mode strided", dir).out, "AJ=33.3 DAVG=100.0 OA=33.3");
+  expect_last_line(run(pair + " --visibility-threshold 0.95 --mode strided", dir).out, "AJ=0.0 DAVG=100.0 OA=0.0");
+
+  expect_failure(pair + " --visibility-threshold 1.5", dir, "expects a number in [0, 1]");
+  expect_failure(pair + " --visibility-threshold x", dir, "--visibility-threshold");
+  const std::string novis = dir + "/novis.safetensors", nan = dir + "/nan.safetensors", shortv = dir + "/short.safetensors";
+  write_safetensors(novis, {{"tracks", c.gt_tracks}, {"occluded", occ}});
+  write_safetensors(nan, {{"tracks", c.gt_tracks}, {"visibility", torch::full({1, 4}, NAN)}, {"occluded", occ}});
+  write_safetensors(shortv, {{"tracks", c.gt_tracks}, {"visibility", vis.narrow(1, 0, 3).contiguous()}, {"occluded", occ}});
+  expect_failure("--gt '" + gt + "' --pred '" + novis + "' --visibility-threshold 0.6", dir, "\"visibility\" is missing");
+  expect_failure("--gt '" + gt + "' --pred '" + nan + "' --visibility-threshold 0.6", dir, "NaN");
+  expect_failure("--gt '" + gt + "' --pred '" + shortv + "' --visibility-threshold 0.6", dir, "shape");
+  // Without the option the visibility tensor is not needed.
+  expect_last_line(run("--gt '" + gt + "' --pred '" + novis + "'", dir).out, "AJ=100.0 DAVG=100.0 OA=100.0");
+}
+END_TEST
+
 START_TEST(test_bad_inputs) {
   const std::string dir = taptr_test::scratch_dir("eval-bad");
   const Case good = perfect_case();
@@ -431,6 +471,7 @@ int main() {
   tcase_add_test(tc, test_modes);
   tcase_add_test(tc, test_frames_from_query_ranges);
   tcase_add_test(tc, test_nan_is_reported);
+  tcase_add_test(tc, test_visibility_threshold);
   tcase_add_test(tc, test_bad_inputs);
   tcase_add_test(tc, test_bad_directories);
   suite_add_tcase(s, tc);

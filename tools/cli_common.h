@@ -1,6 +1,8 @@
 // Small helpers shared by the command-line tools.
 #pragma once
 
+#include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <string>
 #include <thread>
@@ -46,6 +48,23 @@ inline int64_t parse_int(const std::string& flag, const std::string& v, int64_t 
   }
   if (used != v.size() || v.empty() || x < lo || x > hi)
     throw taptr::Error(flag + " expects an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "], got \"" + v + "\"");
+  return x;
+}
+
+// A finite number in [lo, hi].
+inline double parse_number(const std::string& flag, const std::string& v, double lo, double hi) {
+  size_t used = 0;
+  double x = 0;
+  try {
+    x = std::stod(v, &used);
+  } catch (...) {
+    used = 0;
+  }
+  if (v.empty() || used != v.size() || !std::isfinite(x) || x < lo || x > hi) {
+    char range[64];
+    std::snprintf(range, sizeof range, "[%g, %g]", lo, hi);
+    throw taptr::Error(flag + " expects a number in " + range + ", got \"" + v + "\"");
+  }
   return x;
 }
 

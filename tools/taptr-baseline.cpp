@@ -70,22 +70,6 @@ struct Args {
   double min_similarity = 0.5;
 };
 
-double parse_number(const std::string& flag, const std::string& v, double lo, double hi) {
-  size_t used = 0;
-  double x = 0;
-  try {
-    x = std::stod(v, &used);
-  } catch (...) {
-    used = 0;
-  }
-  if (v.empty() || used != v.size() || !std::isfinite(x) || x < lo || x > hi) {
-    char range[64];
-    std::snprintf(range, sizeof range, "[%g, %g]", lo, hi);
-    throw taptr::Error(flag + " expects a number in " + range + ", got \"" + v + "\"");
-  }
-  return x;
-}
-
 Args parse_args(int argc, char** argv) {
   Args a;
   for (int i = 1; i < argc; ++i) {
@@ -98,8 +82,8 @@ Args parse_args(int argc, char** argv) {
     else if (f == "--clip") a.clip = value();
     else if (f == "--out") a.out = value();
     else if (f == "--threads") a.threads = taptr_cli::parse_int(f, value(), 1, 1024);
-    else if (f == "--fb-threshold") a.fb_threshold = parse_number(f, value(), 0, 1e6);
-    else if (f == "--min-similarity") a.min_similarity = parse_number(f, value(), -1, 1);
+    else if (f == "--fb-threshold") a.fb_threshold = taptr_cli::parse_number(f, value(), 0, 1e6);
+    else if (f == "--min-similarity") a.min_similarity = taptr_cli::parse_number(f, value(), -1, 1);
     else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
   }
   if (a.method_name.empty()) throw taptr::Error("--method is required: lk, dis or static (see --help)");

@@ -1,6 +1,7 @@
 // taptr-eval: TAP-Vid metrics of predicted tracks against ground truth.
 //
 //   taptr-eval --gt GT --pred PRED [--mode first|strided] [--json OUT.json] [--by-frames-from-query A,B,...]
+//              [--visibility-threshold P]
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -28,7 +29,7 @@ namespace {
 
 const char* kUsage =
     "Usage: taptr-eval --gt GT --pred PRED [--mode first|strided] [--json OUT.json]\n"
-    "                  [--by-frames-from-query A,B,...]\n"
+    "                  [--by-frames-from-query A,B,...] [--visibility-threshold P]\n"
     "\n"
     "TAP-Vid metrics (average Jaccard AJ, average points within threshold DAVG, occlusion\n"
     "accuracy OA) of predicted tracks against ground truth, as tapnet's compute_tapvid_metrics\n"
@@ -50,6 +51,12 @@ const char* kUsage =
     "                 edges >= 1): how accuracy decays as tracks age. Each range is the mean over\n"
     "                 the clips that reach it (not in tapnet); printed before the overall mean,\n"
     "                 and in the JSON under \"by_frames_from_query\"\n"
+    "  --visibility-threshold P\n"
+    "                 judge occlusion from PRED's visibility tensor (float32 [N,T], probability\n"
+    "                 visible) instead of its occluded flags: occluded = visibility <= P, from each\n"
+    "                 point's query frame on (before it the flags are kept). taptr-track writes its\n"
+    "                 flags at 0.5; this measures another threshold, e.g. for the taptr element's\n"
+    "                 visibility-threshold property, without tracking again\n"
     "  --help         this text\n"
     "\n"
     "Prints one line per clip, then the mean over clips; the last line is\n"
@@ -62,6 +69,7 @@ struct Args {
   std::string gt, pred, json;
   taptr::EvalMode mode = taptr::EvalMode::First;
   std::vector<taptr::FramesFromQuery> ranges;  // --by-frames-from-query
+  double visibility_threshold = std::nan("");  // NaN: the file's occluded flags
 };
 
 std::vector<taptr::FramesFromQuery> parse_ranges(const std::string& v) {
@@ -91,6 +99,7 @@ Args parse_args(int argc, char** argv) {
     else if (f == "--pred") a.pred = value();
     else if (f == "--json") a.json = value();
     else if (f == "--by-frames-from-query") a.ranges = parse_ranges(value());
+    else if (f == "--visibility-threshold") a.visibility_threshold = taptr_cli::parse_number(f, value(), 0, 1);
     else if (f == "--mode") {
       const std::string m = value();
       if (m != "first" && m != "strided") throw taptr::Error("--mode expects first or strided, got \"" + m + "\"");
@@ -200,7 +209,8 @@ bool same_shape(const torch::Tensor& t, std::initializer_list<int64_t> s) {
 
 // The metrics of every frame, then of each range.
 std::vector<taptr::TapVidMetrics> evaluate(const ClipPair& c, taptr::EvalMode mode,
-                                           const std::vector<taptr::FramesFromQuery>& ranges) {
+                                           const std::vector<taptr::FramesFromQuery>& ranges,
+                                           double visibility_threshold) {
   const taptr::SafetensorsFile g = taptr::read_safetensors(c.gt);
   const char* gt_what = "expected a TAP clip with ground truth";
   const auto& queries = need(g, c.gt, "queries", gt_what);
@@ -227,7 +237,7 @@ std::vector<taptr::TapVidMetrics> evaluate(const ClipPair& c, taptr::EvalMode mo
   const taptr::SafetensorsFile p = taptr::read_safetensors(c.pred);
   const char* pred_what = "expected a taptr-track output";
   const auto& pred_tracks = need(p, c.pred, "tracks", pred_what);
-  const auto& pred_occ = need(p, c.pred, "occluded", pred_what);
+  torch::Tensor pred_occ = need(p, c.pred, "occluded", pred_what);
   check_float(pred_tracks, c.pred, "tracks", "[N, T, 2]");
   check_flags(pred_occ, c.pred, "occluded", "[N, T]");
   if (!same_shape(pred_tracks, {N, T, 2}))
@@ -236,6 +246,21 @@ std::vector<taptr::TapVidMetrics> evaluate(const ClipPair& c, taptr::EvalMode mo
   if (!same_shape(pred_occ, {N, T}))
     throw taptr::Error(c.pred + ": tensor \"occluded\" has shape " + c10::str(pred_occ.sizes()) + " but the ground truth " +
                        c.gt + " has [" + std::to_string(N) + ", " + std::to_string(T) + "]");
+  if (!std::isnan(visibility_threshold)) {
+    const auto& vis = need(p, c.pred, "visibility", "needed by --visibility-threshold");
+    check_float(vis, c.pred, "visibility", "[N, T]");
+    if (!same_shape(vis, {N, T}))
+      throw taptr::Error(c.pred + ": tensor \"visibility\" has shape " + c10::str(vis.sizes()) + " but the ground truth " +
+                         c.gt + " has [" + std::to_string(N) + ", " + std::to_string(T) + "]");
+    if (vis.isnan().any().item<bool>()) throw taptr::Error(c.pred + ": tensor \"visibility\" holds NaN");
+    // Before its query frame a point has no prediction of its own in the
+    // online tracker (it is marked occluded whatever its visibility), so
+    // only the frames from the query frame on are re-judged.
+    const auto frame = torch::arange(T, torch::kFloat64).view({1, T});
+    const auto before_query = frame < queries.select(1, 0).to(torch::kFloat64).view({N, 1});
+    const auto flags = pred_occ.to(torch::kBool);
+    pred_occ = torch::where(before_query, flags, vis.to(torch::kFloat64) <= visibility_threshold).to(torch::kUInt8);
+  }
 
   try {
     std::vector<taptr::TapVidMetrics> m{
@@ -300,7 +325,7 @@ int main(int argc, char** argv) {
     std::vector<taptr::TapVidMetrics> per_clip;
     std::vector<std::vector<taptr::TapVidMetrics>> per_range(args.ranges.size());
     for (const auto& c : clips) {
-      auto m = evaluate(c, args.mode, args.ranges);
+      auto m = evaluate(c, args.mode, args.ranges, args.visibility_threshold);
       per_clip.push_back(m[0]);
       for (size_t r = 0; r < args.ranges.size(); ++r) per_range[r].push_back(m[r + 1]);
     }
@@ -323,6 +348,7 @@ int main(int argc, char** argv) {
       j["units"] = taptr::Json("percent");
       j["gt"] = taptr::Json(args.gt);
       j["pred"] = taptr::Json(args.pred);
+      if (!std::isnan(args.visibility_threshold)) j["visibility_threshold"] = taptr::Json(args.visibility_threshold);
       j["num_clips"] = taptr::Json(static_cast<int64_t>(clips.size()));
       taptr::Json per = taptr::Json::object();
       for (size_t i = 0; i < clips.size(); ++i) per[clips[i].name] = metrics_json(per_clip[i]);

@@ -51,22 +51,6 @@ const char* kUsage =
     "CPU time of this thread (the figure to quote on a busy machine, with --threads 1):\n"
     "  clips=<n> generate_ms_mean=<x> generate_ms_median=<x> generate_ms_max=<x> cpu_ms_mean=<x> cpu_ms_median=<x>\n";
 
-double parse_double(const std::string& flag, const std::string& v, double lo, double hi) {
-  size_t used = 0;
-  double x = 0;
-  try {
-    x = std::stod(v, &used);
-  } catch (...) {
-    used = 0;
-  }
-  if (used != v.size() || v.empty() || !std::isfinite(x) || x < lo || x > hi) {
-    char range[64];
-    std::snprintf(range, sizeof range, "[%g, %g]", lo, hi);
-    throw taptr::Error(flag + " expects a number in " + range + ", got \"" + v + "\"");
-  }
-  return x;
-}
-
 struct Args {
   std::string out, textures;
   int64_t clips = 1, start = 0, threads = 1;
@@ -92,8 +76,8 @@ Args parse_args(int argc, char** argv) {
     else if (f == "--size") size = value();
     else if (f == "--points") a.options.points = taptr_cli::parse_int(f, value(), 1, 1000000);
     else if (f == "--textures") a.textures = value();
-    else if (f == "--late-start") a.options.late_start_fraction = parse_double(f, value(), 0, 1);
-    else if (f == "--motion-scale") a.options.motion_scale = parse_double(f, value(), 0, 10);
+    else if (f == "--late-start") a.options.late_start_fraction = taptr_cli::parse_number(f, value(), 0, 1);
+    else if (f == "--motion-scale") a.options.motion_scale = taptr_cli::parse_number(f, value(), 0, 10);
     else if (f == "--no-photometric") a.options.photometric = false;
     else if (f == "--threads") a.threads = taptr_cli::parse_int(f, value(), 1, 1024);
     else if (f == "--bench") a.bench = true;
