@@ -484,6 +484,15 @@ START_TEST(test_long_validation_set) {
                       missing.err.find("needs a checkpoint") != std::string::npos,
                   "status %d, stderr: %s", missing.status, missing.err.c_str());
     ck_assert(!taptr_test::exists(root + "/absent"));
+    // Out-of-range or non-numeric option values: one line naming the option,
+    // nothing created.
+    for (const char* bad : {"--lr -1", "--ema-decay 2", "--paste-probability 1.5", "--max-minutes x", "--clip-norm nan"}) {
+      auto r = taptr_test::run_tool(tool, "--out '" + root + "/absent' " + bad, root);
+      const std::string flag = std::string(bad).substr(0, std::string(bad).find(' '));
+      ck_assert_msg(r.status != 0 && taptr_test::count_lines(r.err) == 1 && r.err.find(flag + " expects a number") != std::string::npos,
+                    "%s: status %d, stderr: %s", bad, r.status, r.err.c_str());
+      ck_assert(!taptr_test::exists(root + "/absent"));
+    }
   }
 
   const std::string log = root + "/old-log.csv";

@@ -73,18 +73,6 @@ std::string read_file(const std::string& path) {
   return ss.str();
 }
 
-double parse_double(const std::string& flag, const std::string& v) {
-  size_t used = 0;
-  double x = 0;
-  try {
-    x = std::stod(v, &used);
-  } catch (...) {
-    used = 0;
-  }
-  if (used != v.size() || v.empty() || !std::isfinite(x)) throw taptr::Error(flag + " expects a number, got \"" + v + "\"");
-  return x;
-}
-
 std::string format_duration(double s) {
   char buf[32];
   const long t = std::lround(std::max(0.0, s));
@@ -128,16 +116,16 @@ int main(int argc, char** argv) {
       else if (f == "--accumulate") o.accumulate = taptr_cli::parse_int(f, value(), 1, 1024);
       else if (f == "--frames") o.frames = taptr_cli::parse_int(f, value(), 1, 1000), frames_given = true;
       else if (f == "--points") o.points = taptr_cli::parse_int(f, value(), 1, 4096), points_given = true;
-      else if (f == "--motion-scale") o.motion_scale = parse_double(f, value());
-      else if (f == "--matching-loss") o.matching_loss = parse_double(f, value()), matching_given = true;
+      else if (f == "--motion-scale") o.motion_scale = taptr_cli::parse_number(f, value(), 0, 10);
+      else if (f == "--matching-loss") o.matching_loss = taptr_cli::parse_number(f, value(), 0, 1e6), matching_given = true;
       else if (f == "--paste-probability")
-        o.augmentation.paste_probability = parse_double(f, value()), paste_given = true;
+        o.augmentation.paste_probability = taptr_cli::parse_number(f, value(), 0, 1), paste_given = true;
       else if (f == "--blur-probability")
-        o.augmentation.blur_probability = parse_double(f, value()), blur_given = true;
-      else if (f == "--lr") o.lr = parse_double(f, value());
-      else if (f == "--backbone-lr") o.backbone_lr = parse_double(f, value());
-      else if (f == "--ema-decay") o.ema_decay = parse_double(f, value());
-      else if (f == "--clip-norm") o.clip_norm = parse_double(f, value());
+        o.augmentation.blur_probability = taptr_cli::parse_number(f, value(), 0, 1), blur_given = true;
+      else if (f == "--lr") o.lr = taptr_cli::parse_number(f, value(), 0, 10);
+      else if (f == "--backbone-lr") o.backbone_lr = taptr_cli::parse_number(f, value(), 0, 10);
+      else if (f == "--ema-decay") o.ema_decay = taptr_cli::parse_number(f, value(), 0, 1);
+      else if (f == "--clip-norm") o.clip_norm = taptr_cli::parse_number(f, value(), 0, 1e6);
       else if (f == "--lr-drops") drops = value(), drops_given = true;
       else if (f == "--seed") o.seed = taptr_cli::parse_int(f, value(), 0, 1LL << 40);
       else if (f == "--validate-every") o.validate_every = taptr_cli::parse_int(f, value(), 0, 100000000);
@@ -150,7 +138,7 @@ int main(int argc, char** argv) {
       else if (f == "--textures") o.texture_bank = value();
       else if (f == "--threads") threads = taptr_cli::parse_int(f, value(), 1, 1024);
       else if (f == "--device") device_name = value();
-      else if (f == "--max-minutes") max_minutes = parse_double(f, value());
+      else if (f == "--max-minutes") max_minutes = taptr_cli::parse_number(f, value(), 0, 1e6);
       else if (f == "--export") export_path = value();
       else if (f == "--validate-only") validate_only = true;
       else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
