@@ -17,6 +17,7 @@ libtaptr_sources = files(
   'taptr/synthetic_render.cpp',
   'taptr/synthetic_video.cpp',
   'taptr/model/frozen_batch_norm.cpp',
+  'taptr/model/max_pool_cpu.cpp',
   'taptr/model/backbone.cpp',
   'taptr/model/position_encoding.cpp',
   'taptr/model/mlp.cpp',

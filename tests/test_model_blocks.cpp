@@ -12,6 +12,7 @@
 #include "taptr/model/deformable_encoder.h"
 #include "taptr/model/fast_linear.h"
 #include "taptr/model/logit.h"
+#include "taptr/model/max_pool_cpu.h"
 #include "taptr/model/ms_deform_attn.h"
 #include "taptr/model/multihead_attention.h"
 #include "taptr/model/position_encoding.h"
@@ -341,6 +342,37 @@ START_TEST(test_linear_rows_matches_linear) {
 }
 END_TEST
 
+START_TEST(test_stem_max_pool_matches_max_pool2d) {
+  // Exact equality with torch::max_pool2d(x, 3, 2, 1): odd and even sizes
+  // (the last window half outside), planes of one row or column, a
+  // non-contiguous input, and NaN / -inf / +inf values, which max_pool2d
+  // propagates (NaN) or keeps.
+  torch::NoGradGuard no_grad;
+  const std::vector<std::vector<int64_t>> shapes = {{1, 1, 1, 1}, {1, 2, 1, 7}, {1, 3, 6, 1}, {2, 3, 5, 8},
+                                                    {1, 32, 80, 80}, {1, 32, 128, 128}, {1, 4, 33, 47}};
+  for (const auto& shape : shapes) {
+    auto x = torch::randn(shape);
+    auto want = torch::max_pool2d(x, 3, 2, 1);
+    auto got = max_pool_3x3_s2_cpu(x);
+    ck_assert_msg(got.sizes() == want.sizes(), "shape of %lldx%lld", (long long)shape[2], (long long)shape[3]);
+    ck_assert_msg(torch::equal(got, want), "values of %lldx%lld", (long long)shape[2], (long long)shape[3]);
+  }
+  auto x = torch::randn({2, 3, 9, 10});
+  auto flat = x.view({-1});
+  flat[5] = std::nanf("");
+  flat[77] = -INFINITY;
+  flat[200] = INFINITY;
+  flat.slice(0, 300, 390).fill_(-INFINITY);  // a whole window of -inf
+  auto want = torch::max_pool2d(x, 3, 2, 1);
+  auto got = max_pool_3x3_s2_cpu(x);
+  ck_assert(torch::equal(torch::isnan(got), torch::isnan(want)));
+  ck_assert(torch::isnan(got).any().item<bool>());
+  ck_assert(torch::equal(torch::nan_to_num(got, 0.0, 1e30, -1e30), torch::nan_to_num(want, 0.0, 1e30, -1e30)));
+  auto strided = torch::randn({1, 20, 3, 12}).permute({0, 3, 2, 1});  // [1, 12, 3, 20]
+  ck_assert(torch::equal(max_pool_3x3_s2_cpu(strided), torch::max_pool2d(strided, 3, 2, 1)));
+}
+END_TEST
+
 int main() {
   taptr::prefer_avx512_kernels();  // as the tools and the element do
   taptr::set_cpu_threads(2);
@@ -351,6 +383,7 @@ int main() {
   tcase_add_test(tc, test_msda_kernel_gradients_match_grid_sample);
   tcase_add_test(tc, test_attention_inference_paths_match_tensor_ops);
   tcase_add_test(tc, test_linear_rows_matches_linear);
+  tcase_add_test(tc, test_stem_max_pool_matches_max_pool2d);
   tcase_add_test(tc, test_cost_volume_methods_agree);
   tcase_add_test(tc, test_window_schedule);
   tcase_add_test(tc, test_inverse_sigmoid_clamp);

@@ -2,6 +2,8 @@
 
 #include <ATen/Context.h>
 
+#include "taptr/model/max_pool_cpu.h"
+
 namespace taptr {
 
 namespace {
@@ -32,13 +34,13 @@ torch::Tensor downsample_forward(torch::nn::Sequential& seq, const torch::Tensor
   return conv_bn(*seq[0]->as<torch::nn::Conv2dImpl>(), *seq[1]->as<FrozenBatchNorm2dImpl>(), x);
 }
 
-// The stem's 3x3/2 max pooling. LibTorch's CPU kernel for a contiguous
-// (NCHW) batch of one is slow: 1.5 ms for the default model's [1, 32, 80, 80]
-// at one thread, against 0.1 ms through oneDNN (conversions included). The
-// maximum is exact, so both give the same values. Training keeps max_pool2d.
+// The stem's 3x3/2 max pooling. At one thread LibTorch's CPU kernel for a
+// contiguous (NCHW) batch of one takes 1.3 ms for [1, 32, 80, 80] and 3.6 ms
+// for [1, 32, 128, 128] (a 256x256 input); oneDNN's takes 0.08 ms for the
+// first but 8 ms for the second; the direct kernel 0.03 and 0.07 ms. The
+// maximum is exact, so all give the same values. Training keeps max_pool2d.
 torch::Tensor stem_max_pool(const torch::Tensor& x) {
-  if (cpu_inference(x, x))
-    return at::mkldnn_max_pool2d(x.to_mkldnn(), {3, 3}, {2, 2}, {1, 1}).to_dense();
+  if (cpu_inference(x, x)) return max_pool_3x3_s2_cpu(x);
   return torch::max_pool2d(x, 3, 2, 1);
 }
 
