@@ -309,6 +309,55 @@ START_TEST(test_resume_takes_the_same_steps) {
 }
 END_TEST
 
+// A non-finite loss skips the update instead of reaching the backward pass
+// (where LibTorch's grid_sample backward writes out of bounds for NaN
+// locations): the step is counted, no weight or EMA weight changes, and
+// after five such steps in a row the run stops with a clear message. A
+// finite step in between resets the count.
+START_TEST(test_non_finite_loss_skips_the_update) {
+  const std::string root = taptr_test::scratch_dir("training-non-finite");
+  taptr::TrainOptions o = tiny_run_options();
+  o.steps = 20;
+  taptr::Trainer t(o, root + "/run");
+  auto first = t.train_step();
+  ck_assert(!first.skipped && std::isfinite(first.loss) && first.grad_norm > 0);
+  torch::Tensor bad;
+  for (auto& p : t.model()->named_parameters())
+    if (p.key() == "input_proj.0.0.bias") bad = p.value();
+  ck_assert(bad.defined());
+  auto snapshot = [&] {
+    std::vector<torch::Tensor> v;
+    for (auto& p : t.model()->parameters()) v.push_back(p.detach().clone());
+    for (auto& p : t.ema_model()->parameters()) v.push_back(p.detach().clone());
+    return v;
+  };
+  const float kept = bad.detach()[0].item<float>();
+  { torch::NoGradGuard ng; bad[0] = std::nanf(""); }
+  auto before = snapshot();
+  for (int i = 0; i < 4; ++i) {
+    auto s = t.train_step();
+    ck_assert_msg(s.skipped && !std::isfinite(s.loss), "step %lld was not skipped", (long long)s.step);
+    ck_assert_int_eq(s.step, 2 + i);
+  }
+  auto after = snapshot();
+  for (size_t i = 0; i < before.size(); ++i) ck_assert(torch::equal(torch::nan_to_num(before[i]), torch::nan_to_num(after[i])));
+  { torch::NoGradGuard ng; bad[0] = kept; }
+  ck_assert(!t.train_step().skipped);  // resets the count
+  { torch::NoGradGuard ng; bad[0] = std::nanf(""); }
+  std::string message;
+  for (int i = 0; i < 5 && message.empty(); ++i) {
+    try {
+      t.train_step();
+    } catch (const taptr::Error& e) {
+      message = e.what();
+      ck_assert_int_eq(i, 4);
+    }
+  }
+  ck_assert_msg(message.find("diverged") != std::string::npos && message.find("5 steps in a row") != std::string::npos,
+                "message: %s", message.c_str());
+}
+END_TEST
+
 // A checkpoint whose files come from different steps (the process stopped
 // while saving) is refused with a clear message, not resumed; the log loses
 // the lines after the checkpoint's step.
@@ -532,6 +581,7 @@ int main() {
   tcase_add_test(tc, test_every_trained_tensor_gets_a_gradient);
   tcase_add_test(tc, test_resume_takes_the_same_steps);
   tcase_add_test(tc, test_incomplete_checkpoint_and_log_trim);
+  tcase_add_test(tc, test_non_finite_loss_skips_the_update);
   tcase_add_test(tc, test_long_validation_set);
   tcase_add_test(tc, test_matching_loss_values);
   tcase_add_test(tc, test_matching_loss_trains_the_features);

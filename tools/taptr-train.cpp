@@ -236,7 +236,10 @@ int main(int argc, char** argv) {
     while (trainer.step() < opt.steps) {
       auto s = trainer.train_step();
       open_log();
-      smoothed = smoothed < 0 ? s.loss : 0.98 * smoothed + 0.02 * s.loss;
+      if (s.skipped)
+        std::fprintf(stderr, "\nstep %lld: non-finite loss or gradient, weights not updated\n", (long long)s.step);
+      else
+        smoothed = smoothed < 0 ? s.loss : 0.98 * smoothed + 0.02 * s.loss;
       const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
       const double per_step = elapsed / static_cast<double>(s.step - first);
       const double eta = per_step * static_cast<double>(opt.steps - s.step);

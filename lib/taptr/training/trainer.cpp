@@ -311,17 +311,37 @@ StepStats Trainer::train_step() {
     weights.matching = options_.matching_loss;
     auto out = run_unrolled_windows(model_, frames, queries, true, weights.matching > 0);
     auto loss = tracking_loss(out, gt, occluded, qframes, weights);
-    (loss.total / static_cast<double>(options_.accumulate)).backward();
     stats.loss += loss.total.item<double>() / options_.accumulate;
     stats.location += loss.location.item<double>() / options_.accumulate;
     stats.visibility += loss.visibility.item<double>() / options_.accumulate;
     stats.matching += loss.matching.item<double>() / options_.accumulate;
+    // Checked before the backward pass: with a NaN location LibTorch's CPU
+    // grid_sample backward (border padding) computes a wild offset and
+    // writes outside the gradient.
+    if (!std::isfinite(stats.loss)) {
+      stats.skipped = true;
+      break;
+    }
+    (loss.total / static_cast<double>(options_.accumulate)).backward();
   }
-  if (!std::isfinite(stats.loss)) throw Error("training diverged: loss is " + std::to_string(stats.loss) +
-                                              " at step " + std::to_string(step_));
-  torch::nn::utils::clip_grad_norm_(trainable_, options_.clip_norm);
-  optimizer_->step();
-  update_ema();
+  if (!stats.skipped) {
+    stats.grad_norm = torch::nn::utils::clip_grad_norm_(trainable_, options_.clip_norm);
+    stats.skipped = !std::isfinite(stats.grad_norm);
+  }
+  // A non-finite loss or gradient skips the update (one odd clip must not
+  // turn every weight into NaN), as mixed-precision training does; several
+  // in a row mean the weights themselves have gone bad.
+  if (stats.skipped) {
+    optimizer_->zero_grad();
+    if (++consecutive_skips_ >= kMaxSkippedSteps)
+      throw Error("training diverged: " + std::to_string(consecutive_skips_) +
+                  " steps in a row had a non-finite loss or gradient (the last at step " + std::to_string(step_ + 1) +
+                  "); the checkpoint on disk is from before them");
+  } else {
+    consecutive_skips_ = 0;
+    optimizer_->step();
+    update_ema();
+  }
   ++step_;
   stats.step = step_;
   stats.lr = options_.lr * scale;

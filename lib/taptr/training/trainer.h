@@ -56,6 +56,8 @@ struct StepStats {
   double loss = 0, location = 0, visibility = 0, matching = 0;  // means over the step's clips
   double lr = 0;
   double seconds = 0;  // wall time of the step
+  double grad_norm = 0;  // before clipping (0 when skipped before the backward pass)
+  bool skipped = false;  // non-finite loss or gradient: the weights were not updated
 };
 
 class Trainer {
@@ -86,6 +88,9 @@ class Trainer {
   // Another long validation set from here on (0 clips = none).
   void set_long_validation(int64_t clips, int64_t frames);
 
+  // One optimizer step. A non-finite loss or gradient skips the update
+  // (stats.skipped; the step still counts, so the data stay those of the
+  // step number); five such steps in a row throw.
   StepStats train_step();
   // Mean 'first'-mode AJ / delta_avg / OA (x100) of the EMA model on the
   // fixed validation clips.
@@ -114,6 +119,10 @@ class Trainer {
   torch::Device device_;
   bool resumed_ = false;
   int64_t step_ = 0;
+  // Steps skipped in a row for a non-finite loss or gradient; train_step
+  // throws at kMaxSkippedSteps.
+  int consecutive_skips_ = 0;
+  static constexpr int kMaxSkippedSteps = 5;
   TaptrModel model_{nullptr}, ema_{nullptr};
   std::vector<torch::Tensor> trainable_;
   std::vector<bool> trainable_backbone_;
