@@ -14,6 +14,7 @@
 #include "taptr/model/logit.h"
 #include "taptr/model/max_pool_cpu.h"
 #include "taptr/model/ms_deform_attn.h"
+#include "taptr/model/ms_deform_attn_cpu.h"
 #include "taptr/model/multihead_attention.h"
 #include "taptr/model/position_encoding.h"
 #include "taptr/model/window_schedule.h"
@@ -51,6 +52,47 @@ START_TEST(test_msda_kernel_matches_grid_sample) {
   const double err = (out - ref_out).abs().max().item<double>();
   const double scale = ref_out.abs().max().item<double>();
   ck_assert_msg(err <= 1e-5 * std::max(1.0, scale), "kernel differs from grid_sample by %g (scale %g)", err, scale);
+}
+END_TEST
+
+START_TEST(test_msda_kernel_power_of_two_edges) {
+  // Samples at the largest float below the width (height) of an 8x8 map,
+  // where the corner index once came out as 8: the forward read the next
+  // row or past the values, the backward wrote there. The values sit in a
+  // larger buffer whose rest holds 1000, so a read past them shows.
+  const int64_t W = 8, D = 4;
+  FeatureLevels levels;
+  levels.add(W, W);
+  auto buffer = torch::full({W * W + 16, D}, 1000.0f);
+  buffer.narrow(0, 0, W * W).copy_(torch::rand({W * W, D}));
+  const float edge = std::nextafter(static_cast<float>(W), 0.0f);  // 8 - 2^-21
+  // x = reference * W - 0.5 + offset = 3.5 + (edge - 3.5), exact in float
+  auto reference = torch::full({1, 2, 2}, 0.5f);
+  auto offsets = torch::zeros({1, 2, 1, 1, 1, 2});
+  offsets[0][0][0][0][0][0] = edge - 3.5f;  // x at the right edge, y = 3.75
+  offsets[0][0][0][0][0][1] = 0.25f;
+  offsets[0][1][0][0][0][0] = 0.25f;  // x = 3.75, y at the bottom edge
+  offsets[0][1][0][0][0][1] = edge - 3.5f;
+  auto weights = torch::ones({1, 2, 1, 1, 1});
+  // Zero-padded bilinear: only column (row) 7, with weight 1 - frac = 2^-21.
+  auto v = buffer.narrow(0, 0, W * W).view({W, W, D});
+  const double a = static_cast<double>(edge) - 7.0;
+  auto want0 = ((1 - a) * (0.25 * v[3][7] + 0.75 * v[4][7])).to(torch::kFloat32);
+  auto want1 = ((1 - a) * (0.25 * v[7][3] + 0.75 * v[7][4])).to(torch::kFloat32);
+  {
+    torch::NoGradGuard no_grad;
+    auto out = ms_deform_attn_sample_cpu({buffer.narrow(0, 0, W * W)}, 1, reference, offsets, weights, levels);
+    ck_assert_msg(torch::allclose(out[0][0], want0, 0, 1e-6), "right edge: %g", out[0][0].abs().max().item<double>());
+    ck_assert_msg(torch::allclose(out[0][1], want1, 0, 1e-6), "bottom edge: %g", out[0][1].abs().max().item<double>());
+  }
+  auto values = buffer.narrow(0, 0, W * W).clone().requires_grad_(true);
+  auto out = ms_deform_attn_sample_cpu_differentiable({values}, 1, reference, offsets, weights, levels);
+  out.sum().backward();
+  auto g = values.grad().view({W, W, D});
+  // Gradient only on column 7 (rows 3, 4) and row 7 (columns 3, 4).
+  auto touched = torch::zeros({W, W}, torch::kBool);
+  touched[3][7] = touched[4][7] = touched[7][3] = touched[7][4] = true;
+  ck_assert_msg(torch::equal(g.abs().sum(-1) > 0, touched), "value gradient outside the four cells");
 }
 END_TEST
 
@@ -381,6 +423,7 @@ int main() {
   tcase_set_timeout(tc, 300);
   tcase_add_test(tc, test_msda_kernel_matches_grid_sample);
   tcase_add_test(tc, test_msda_kernel_gradients_match_grid_sample);
+  tcase_add_test(tc, test_msda_kernel_power_of_two_edges);
   tcase_add_test(tc, test_attention_inference_paths_match_tensor_ops);
   tcase_add_test(tc, test_linear_rows_matches_linear);
   tcase_add_test(tc, test_stem_max_pool_matches_max_pool2d);

@@ -309,9 +309,10 @@ START_TEST(test_resume_takes_the_same_steps) {
 }
 END_TEST
 
-// A non-finite loss skips the update instead of reaching the backward pass
-// (where LibTorch's grid_sample backward writes out of bounds for NaN
-// locations): the step is counted, no weight or EMA weight changes, and
+// A non-finite value (here a NaN weight, so NaN sampling locations and loss)
+// skips the update instead of reaching the backward pass (where LibTorch's
+// grid_sample backward writes out of bounds for NaN locations): the step is
+// counted, no weight or EMA weight changes, and
 // after five such steps in a row the run stops with a clear message. A
 // finite step in between resets the count.
 START_TEST(test_non_finite_loss_skips_the_update) {
@@ -336,7 +337,8 @@ START_TEST(test_non_finite_loss_skips_the_update) {
   auto before = snapshot();
   for (int i = 0; i < 4; ++i) {
     auto s = t.train_step();
-    ck_assert_msg(s.skipped && !std::isfinite(s.loss), "step %lld was not skipped", (long long)s.step);
+    ck_assert_msg(s.skipped && !std::isfinite(s.loss) && !s.skip_reason.empty(), "step %lld was not skipped",
+                  (long long)s.step);
     ck_assert_int_eq(s.step, 2 + i);
   }
   auto after = snapshot();

@@ -237,7 +237,7 @@ int main(int argc, char** argv) {
       auto s = trainer.train_step();
       open_log();
       if (s.skipped)
-        std::fprintf(stderr, "\nstep %lld: non-finite loss or gradient, weights not updated\n", (long long)s.step);
+        std::fprintf(stderr, "\nstep %lld: %s, weights not updated\n", (long long)s.step, s.skip_reason.c_str());
       else
         smoothed = smoothed < 0 ? s.loss : 0.98 * smoothed + 0.02 * s.loss;
       const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();

@@ -12,4 +12,11 @@ class Error : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// A training step met a value it must not pass on (a NaN sampling
+// location); the trainer skips the step instead of stopping.
+class NonFiniteError : public Error {
+ public:
+  using Error::Error;
+};
+
 }  // namespace taptr

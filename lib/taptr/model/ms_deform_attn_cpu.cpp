@@ -9,6 +9,19 @@ namespace taptr {
 
 namespace {
 
+// floor(v) for v > -1 without a libm call. Truncating v + 1 floors, except
+// where v + 1 rounds up to an integer: just below 0 (harmless, the weights
+// come out the same) and for the largest float below a power of two (64 -
+// 2^-18 + 1 rounds to 65), where a sample just inside the right or bottom
+// edge of a map of that size got the corner index W (or H): a value of the
+// next row, or a read and in training a write past the end of the values.
+// The comparison corrects both (checked against floor for every float in
+// (-1, 300)).
+inline int floor_above_minus_one(float v) {
+  const int t = static_cast<int>(v + 1.f) - 1;
+  return t - (static_cast<float>(t) > v);
+}
+
 // Weighted bilinear accumulation of one head of one query over all levels
 // and points. D is a compile-time constant for the common head widths so
 // that the channel loop vectorises. The sampling position ref * size + offset
@@ -34,8 +47,7 @@ inline void accumulate_head(float* __restrict out, const float* __restrict ref, 
       const float x = rx + off[(l * P + p) * 2];
       const float y = ry + off[(l * P + p) * 2 + 1];
       if (!(x > -1.f && y > -1.f && x < fW && y < fH)) continue;
-      // floor() without a libm call: x + 1 > 0 here, so truncation floors.
-      const int x0 = static_cast<int>(x + 1.f) - 1, y0 = static_cast<int>(y + 1.f) - 1;
+      const int x0 = floor_above_minus_one(x), y0 = floor_above_minus_one(y);
       const float ax = x - static_cast<float>(x0), ay = y - static_cast<float>(y0);
       const float aw = w[l * P + p];
       const float wx0 = x0 >= 0 ? 1.f - ax : 0.f, wx1 = x0 + 1 < W ? ax : 0.f;
@@ -82,7 +94,7 @@ inline void backward_head(const float* __restrict g, const float* __restrict ref
       g_off[k * 2 + 1] = 0.f;
       g_w[k] = 0.f;
       if (!(x > -1.f && y > -1.f && x < fW && y < fH)) continue;
-      const int x0 = static_cast<int>(x + 1.f) - 1, y0 = static_cast<int>(y + 1.f) - 1;
+      const int x0 = floor_above_minus_one(x), y0 = floor_above_minus_one(y);
       const float ax = x - static_cast<float>(x0), ay = y - static_cast<float>(y0);
       const float aw = w[k];
       const bool in_x0 = x0 >= 0, in_x1 = x0 + 1 < W, in_y0 = y0 >= 0, in_y1 = y0 + 1 < H;

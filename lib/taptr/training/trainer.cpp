@@ -309,7 +309,14 @@ StepStats Trainer::train_step() {
 
     TrackingLossWeights weights;
     weights.matching = options_.matching_loss;
-    auto out = run_unrolled_windows(model_, frames, queries, true, weights.matching > 0);
+    UnrolledOutput out;
+    try {
+      out = run_unrolled_windows(model_, frames, queries, true, weights.matching > 0);
+    } catch (const NonFiniteError& e) {
+      stats.skipped = true;
+      stats.skip_reason = e.what();
+      break;
+    }
     auto loss = tracking_loss(out, gt, occluded, qframes, weights);
     stats.loss += loss.total.item<double>() / options_.accumulate;
     stats.location += loss.location.item<double>() / options_.accumulate;
@@ -320,6 +327,7 @@ StepStats Trainer::train_step() {
     // writes outside the gradient.
     if (!std::isfinite(stats.loss)) {
       stats.skipped = true;
+      stats.skip_reason = "non-finite loss";
       break;
     }
     (loss.total / static_cast<double>(options_.accumulate)).backward();
@@ -327,16 +335,18 @@ StepStats Trainer::train_step() {
   if (!stats.skipped) {
     stats.grad_norm = torch::nn::utils::clip_grad_norm_(trainable_, options_.clip_norm);
     stats.skipped = !std::isfinite(stats.grad_norm);
+    if (stats.skipped) stats.skip_reason = "non-finite gradient";
   }
   // A non-finite loss or gradient skips the update (one odd clip must not
   // turn every weight into NaN), as mixed-precision training does; several
   // in a row mean the weights themselves have gone bad.
   if (stats.skipped) {
     optimizer_->zero_grad();
+    stats.loss = stats.location = stats.visibility = stats.matching = std::nan("");
     if (++consecutive_skips_ >= kMaxSkippedSteps)
       throw Error("training diverged: " + std::to_string(consecutive_skips_) +
-                  " steps in a row had a non-finite loss or gradient (the last at step " + std::to_string(step_ + 1) +
-                  "); the checkpoint on disk is from before them");
+                  " steps in a row had a non-finite loss, gradient or sampling location (the last at step " + std::to_string(step_ + 1) + ": " +
+                  stats.skip_reason + "); the checkpoint on disk is from before them");
   } else {
     consecutive_skips_ = 0;
     optimizer_->step();

@@ -57,7 +57,8 @@ struct StepStats {
   double lr = 0;
   double seconds = 0;  // wall time of the step
   double grad_norm = 0;  // before clipping (0 when skipped before the backward pass)
-  bool skipped = false;  // non-finite loss or gradient: the weights were not updated
+  bool skipped = false;  // the weights were not updated, for skip_reason:
+  std::string skip_reason;  // a non-finite loss, gradient or sampling location
 };
 
 class Trainer {
@@ -88,7 +89,8 @@ class Trainer {
   // Another long validation set from here on (0 clips = none).
   void set_long_validation(int64_t clips, int64_t frames);
 
-  // One optimizer step. A non-finite loss or gradient skips the update
+  // One optimizer step. A non-finite loss, gradient or training sampling
+  // location (NonFiniteError) skips the update
   // (stats.skipped; the step still counts, so the data stay those of the
   // step number); five such steps in a row throw.
   StepStats train_step();
