@@ -136,6 +136,8 @@ START_TEST(test_default_model_tracks_synthetic_clips) {
                                                      tracks.tracks, taptr::EvalMode::First));
   }
   auto mean = taptr::mean_tapvid_metrics(per_clip);
+  std::printf("default model on the three clips: AJ %.2f, OA %.2f\n", 100 * mean.average_jaccard,
+              100 * mean.occlusion_accuracy);
   ck_assert_msg(100 * mean.average_jaccard > 58.0, "default model: AJ %.2f", 100 * mean.average_jaccard);
   ck_assert_msg(100 * mean.occlusion_accuracy > 50.0, "default model: OA %.2f", 100 * mean.occlusion_accuracy);
 }
@@ -156,6 +158,7 @@ START_TEST(test_default_model_cost_volume_matches) {
   taptr::initialize_for_training(init, 0);
   const double trained = taptr::check_cost_volume(m, clips).levels.at(0).peak_within_cell;
   const double start = taptr::check_cost_volume(init, clips).levels.at(0).peak_within_cell;
+  std::printf("level-0 peak within one cell: %.3f (initialisation %.3f)\n", trained, start);
   ck_assert_msg(trained > 0.65 && trained > start + 0.2, "level-0 peak within one cell: %.3f (initialisation %.3f)",
                 trained, start);
 }
