@@ -7,9 +7,9 @@
 #include <string>
 
 #include "taptr/error.h"
-#include "taptr/model/finite_grid.h"
 #include "taptr/model/bilinear_grid.h"
 #include "taptr/model/fast_linear.h"
+#include "taptr/model/finite_grid.h"
 #include "taptr/model/local_correlation_cpu.h"
 
 namespace taptr {
@@ -175,7 +175,7 @@ torch::Tensor CostVolumeImpl::sample(const Prepared& p, const torch::Tensor& ref
     auto gx = W > 1 ? px * (2.0 / static_cast<double>(W - 1)) - 1 : torch::zeros_like(px);
     auto gy = H > 1 ? py * (2.0 / static_cast<double>(H - 1)) - 1 : torch::zeros_like(py);
     auto grid = torch::stack({gx, gy}, -1).view({p.S * p.N, 1, K * K, 2});
-    require_finite_grid(grid, "the cost-volume sampling");
+    require_finite_grid(grid, p.volumes[l], "the cost-volume sampling");
     auto v = F::grid_sample(p.volumes[l], grid,
                             F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kBorder).align_corners(true));
     out.push_back(v.view({p.S, p.N, K * K}));
@@ -210,7 +210,7 @@ torch::Tensor CostVolumeImpl::sample(const std::vector<std::vector<torch::Tensor
     auto gx = W > 1 ? px * (2.0 / static_cast<double>(W - 1)) - 1 : torch::zeros_like(px);
     auto gy = H > 1 ? py * (2.0 / static_cast<double>(H - 1)) - 1 : torch::zeros_like(py);
     auto grid = torch::stack({gx, gy}, -1);  // [S, N, K*K, 2]
-    require_finite_grid(grid, "the cost-volume sampling");
+    for (int64_t s = 0; s < S; ++s) require_finite_grid(grid[s], maps[s][l], "the cost-volume sampling");
     std::vector<torch::Tensor> frames;
     for (int64_t s = 0; s < S; ++s) {
       // Sampling the features and then correlating equals sampling the

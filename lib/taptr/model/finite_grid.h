@@ -11,10 +11,12 @@ namespace taptr {
 
 // LibTorch's CPU grid_sample backward with border padding turns a NaN
 // location into a wild offset and writes outside the gradient buffer (a
-// segmentation fault at best), so a grid that takes part in training must be
-// finite. Inference grids are not checked (no backward pass).
-inline void require_finite_grid(const torch::Tensor& grid, const char* where) {
-  if (grid.requires_grad() && !torch::isfinite(grid).all().item<bool>())
+// segmentation fault at best), so a grid that takes part in a backward pass
+// (through itself or through the sampled input) must be finite. Inference
+// grids are not checked.
+inline void require_finite_grid(const torch::Tensor& grid, const torch::Tensor& input, const char* where) {
+  const bool backward = torch::GradMode::is_enabled() && (grid.requires_grad() || input.requires_grad());
+  if (backward && !torch::isfinite(grid).all().item<bool>())
     throw NonFiniteError(std::string("non-finite sampling location in ") + where);
 }
 

@@ -166,7 +166,7 @@ torch::Tensor TaptrModelImpl::sample_query_features(const torch::Tensor& frame_m
       gy = H > 1 ? xy.select(1, 1) * static_cast<double>(W - 1) * (2.0 / static_cast<double>(H - 1)) - 1 : torch::zeros({n}, xy.options());
     }
     auto grid = torch::stack({gx, gy}, -1).view({1, 1, n, 2});
-    require_finite_grid(grid, "the query content sampling");
+    require_finite_grid(grid, map, "the query content sampling");
     auto s = F::grid_sample(map, grid,
                             F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kBorder).align_corners(true));
     samples.push_back(s.view({map.size(1), n}).t());

@@ -322,9 +322,8 @@ StepStats Trainer::train_step() {
     stats.location += loss.location.item<double>() / options_.accumulate;
     stats.visibility += loss.visibility.item<double>() / options_.accumulate;
     stats.matching += loss.matching.item<double>() / options_.accumulate;
-    // Checked before the backward pass: with a NaN location LibTorch's CPU
-    // grid_sample backward (border padding) computes a wild offset and
-    // writes outside the gradient.
+    // Checked before the backward pass, which no NaN may reach (see
+    // require_finite_grid).
     if (!std::isfinite(stats.loss)) {
       stats.skipped = true;
       stats.skip_reason = "non-finite loss";
@@ -345,8 +344,9 @@ StepStats Trainer::train_step() {
     stats.loss = stats.location = stats.visibility = stats.matching = std::nan("");
     if (++consecutive_skips_ >= kMaxSkippedSteps)
       throw Error("training diverged: " + std::to_string(consecutive_skips_) +
-                  " steps in a row had a non-finite loss, gradient or sampling location (the last at step " + std::to_string(step_ + 1) + ": " +
-                  stats.skip_reason + "); the checkpoint on disk is from before them");
+                  " steps in a row had a non-finite loss, gradient or sampling location (the last at step " +
+                  std::to_string(step_ + 1) + ": " + stats.skip_reason +
+                  "); the checkpoint on disk is from before them");
   } else {
     consecutive_skips_ = 0;
     optimizer_->step();

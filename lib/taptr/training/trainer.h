@@ -90,9 +90,9 @@ class Trainer {
   void set_long_validation(int64_t clips, int64_t frames);
 
   // One optimizer step. A non-finite loss, gradient or training sampling
-  // location (NonFiniteError) skips the update
-  // (stats.skipped; the step still counts, so the data stay those of the
-  // step number); five such steps in a row throw.
+  // location (NonFiniteError) skips the update (stats.skipped; the step
+  // still counts, so the data stay those of the step number); five such
+  // steps in a row throw.
   StepStats train_step();
   // Mean 'first'-mode AJ / delta_avg / OA (x100) of the EMA model on the
   // fixed validation clips.
@@ -121,8 +121,8 @@ class Trainer {
   torch::Device device_;
   bool resumed_ = false;
   int64_t step_ = 0;
-  // Steps skipped in a row for a non-finite loss or gradient; train_step
-  // throws at kMaxSkippedSteps.
+  // Steps skipped in a row (StepStats::skipped); train_step throws at
+  // kMaxSkippedSteps.
   int consecutive_skips_ = 0;
   static constexpr int kMaxSkippedSteps = 5;
   TaptrModel model_{nullptr}, ema_{nullptr};
