@@ -120,8 +120,8 @@ START_TEST(test_training_forward_equals_inference) {
 END_TEST
 
 // The shipped default model loads and tracks synthetic clips: it scored
-// AJ 67.9 on these three clips when it was shipped (the 20,395-step model
-// before it, at 192x192: 65.5; the 19,400-step one: 65.4; the 18,800-step one, at 160x160: 60.1;
+// AJ 70.0 on these three clips when it was shipped (the 20,900-step model
+// before it, at 224x224: 67.9; the 20,395-step one, at 192x192: 65.5; the 19,400-step one: 65.4; the 18,800-step one, at 160x160: 60.1;
 // the 17,900-step one: 59.4, the 14,000-step
 // one: 56.0, the 11,000-step one: 49.5); 58 leaves a margin for other CPUs
 // and LibTorch versions. Keeping every point at its query position
@@ -145,8 +145,9 @@ END_TEST
 
 // The shipped model's cost volume locates points far better than at the
 // training initialisation (the matching loss, docs/training.md): level 0
-// measured 0.827 here when it was shipped, at its 224x224 input (56x56
-// cells); the 192x192 models before it (48x48 cells): 0.740 for the
+// measured 0.841 here when it was shipped, at its 256x256 input (64x64
+// cells; 0.036 at initialisation); the 20,900-step model before it, at
+// 224x224 (56x56 cells): 0.827; the 192x192 models before it (48x48 cells): 0.740 for the
 // 20,395-step one, 0.728 for the 19,400-step one, 0.061 at initialisation;
 // the 160x160 ones (40x40 cells): the 18,800-step model 0.796, the 17,900-step
 // one: 0.804, the 14,000-step one: 0.792; 0.071 at initialisation).
