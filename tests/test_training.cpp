@@ -121,9 +121,10 @@ END_TEST
 
 // The shipped default model loads and tracks synthetic clips: it scored
 // AJ 70.0 on these three clips when it was shipped (the 20,900-step model
-// before it, at 224x224: 67.9; the 20,395-step one, at 192x192: 65.5; the 19,400-step one: 65.4; the 18,800-step one, at 160x160: 60.1;
-// the 17,900-step one: 59.4, the 14,000-step
-// one: 56.0, the 11,000-step one: 49.5); 58 leaves a margin for other CPUs
+// before it, at 224x224: 67.9; the 20,395-step one, at 192x192: 65.5; the
+// 19,400-step one: 65.4; the 18,800-step one, at 160x160: 60.1; the
+// 17,900-step one: 59.4, the 14,000-step one: 56.0, the 11,000-step one:
+// 49.5); 58 leaves a margin for other CPUs
 // and LibTorch versions. Keeping every point at its query position
 // scores far less (the static row of docs/benchmarks.md: 5.5 on the first
 // set).
@@ -346,7 +347,8 @@ START_TEST(test_non_finite_loss_skips_the_update) {
     ck_assert_int_eq(s.step, 2 + i);
   }
   auto after = snapshot();
-  for (size_t i = 0; i < before.size(); ++i) ck_assert(torch::equal(torch::nan_to_num(before[i]), torch::nan_to_num(after[i])));
+  for (size_t i = 0; i < before.size(); ++i)
+    ck_assert(torch::equal(torch::nan_to_num(before[i]), torch::nan_to_num(after[i])));
   { torch::NoGradGuard ng; bad[0] = kept; }
   ck_assert(!t.train_step().skipped);  // resets the count
   { torch::NoGradGuard ng; bad[0] = std::nanf(""); }
