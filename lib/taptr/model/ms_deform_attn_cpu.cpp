@@ -3,6 +3,9 @@
 #include <ATen/Parallel.h>
 #include <torch/csrc/autograd/custom_function.h>
 
+#include "taptr/error.h"
+#include "taptr/model/cpu_clones.h"
+
 #include <cmath>
 
 namespace taptr {
@@ -17,7 +20,7 @@ namespace {
 // next row, or a read and in training a write past the end of the values.
 // The comparison corrects both (checked against floor for every float in
 // (-1, 300)).
-inline int floor_above_minus_one(float v) {
+TAPTR_ALWAYS_INLINE inline int floor_above_minus_one(float v) {
   const int t = static_cast<int>(v + 1.f) - 1;
   return t - (static_cast<float>(t) > v);
 }
@@ -30,9 +33,11 @@ inline int floor_above_minus_one(float v) {
 // corners get weight zero on a clamped address, so the inner loop has no
 // branches.
 template <int64_t kD>
-inline void accumulate_head(float* __restrict out, const float* __restrict ref, const float* __restrict off,
-                            const float* __restrict w, const float* const* bases, const int64_t* heights,
-                            const int64_t* widths, int64_t L, int64_t P, int64_t col_stride, int64_t dyn_d) {
+TAPTR_ALWAYS_INLINE inline void accumulate_head(float* __restrict out, const float* __restrict ref,
+                                                const float* __restrict off, const float* __restrict w,
+                                                const float* const* bases, const int64_t* heights,
+                                                const int64_t* widths, int64_t L, int64_t P, int64_t col_stride,
+                                                int64_t dyn_d) {
   const int64_t D = kD > 0 ? kD : dyn_d;
   float acc[kD > 0 ? kD : 1];
   float* a = kD > 0 ? acc : out;
@@ -133,6 +138,35 @@ inline void backward_head(const float* __restrict g, const float* __restrict ref
       g_off[k * 2 + 1] = aw * gy;
       g_ref[0] += aw * gx * fW;
       g_ref[1] += aw * gy * fH;
+    }
+  }
+}
+
+constexpr int64_t kMaxLevels = 16;
+
+// Queries [begin, end) of the flattened batch, every head of each. Cloned
+// for AVX2: on an AMD Zen 2 CPU (no AVX-512) the baseline build of this
+// loop took a third of the encoder's time (docs/performance.md).
+TAPTR_CPU_CLONES
+void sample_queries(int64_t begin, int64_t end, int64_t Lq, int64_t M, int64_t L, int64_t P, int64_t D,
+                    const float* const* vptrs, const int64_t* starts, const int64_t* heights, const int64_t* widths,
+                    const float* rptr, const float* optr_in, const float* wptr, float* optr) {
+  const float* bases[kMaxLevels];
+  const int64_t col_stride = M * D;
+  for (int64_t bq = begin; bq < end; ++bq) {
+    const int64_t b = bq / Lq;
+    for (int64_t m = 0; m < M; ++m) {
+      for (int64_t l = 0; l < L; ++l) bases[l] = vptrs[b] + (starts[l] * M + m) * D;
+      float* o = optr + (bq * M + m) * D;
+      const float* ref = rptr + bq * 2;
+      const float* off = optr_in + (bq * M + m) * L * P * 2;
+      const float* w = wptr + (bq * M + m) * L * P;
+      switch (D) {
+        case 16: accumulate_head<16>(o, ref, off, w, bases, heights, widths, L, P, col_stride, D); break;
+        case 32: accumulate_head<32>(o, ref, off, w, bases, heights, widths, L, P, col_stride, D); break;
+        case 64: accumulate_head<64>(o, ref, off, w, bases, heights, widths, L, P, col_stride, D); break;
+        default: accumulate_head<0>(o, ref, off, w, bases, heights, widths, L, P, col_stride, D); break;
+      }
     }
   }
 }
@@ -257,26 +291,11 @@ torch::Tensor ms_deform_attn_sample_cpu(const std::vector<torch::Tensor>& values
   float* optr = out.data_ptr<float>();
   const int64_t* heights = levels.heights.data();
   const int64_t* widths = levels.widths.data();
-  const int64_t col_stride = M * D;
+  if (L > kMaxLevels) throw Error("deformable attention: more than 16 feature levels");
 
   at::parallel_for(0, B * Lq, 16, [&](int64_t begin, int64_t end) {
-    std::vector<const float*> bases(L);
-    for (int64_t bq = begin; bq < end; ++bq) {
-      const int64_t b = bq / Lq;
-      for (int64_t m = 0; m < M; ++m) {
-        for (int64_t l = 0; l < L; ++l) bases[l] = vptrs[b] + (levels.starts[l] * M + m) * D;
-        float* o = optr + (bq * M + m) * D;
-        const float* ref = rptr + bq * 2;
-        const float* off = optr_in + (bq * M + m) * L * P * 2;
-        const float* w = wptr + (bq * M + m) * L * P;
-        switch (D) {
-          case 16: accumulate_head<16>(o, ref, off, w, bases.data(), heights, widths, L, P, col_stride, D); break;
-          case 32: accumulate_head<32>(o, ref, off, w, bases.data(), heights, widths, L, P, col_stride, D); break;
-          case 64: accumulate_head<64>(o, ref, off, w, bases.data(), heights, widths, L, P, col_stride, D); break;
-          default: accumulate_head<0>(o, ref, off, w, bases.data(), heights, widths, L, P, col_stride, D); break;
-        }
-      }
-    }
+    sample_queries(begin, end, Lq, M, L, P, D, vptrs.data(), levels.starts.data(), heights, widths, rptr, optr_in,
+                   wptr, optr);
   });
   return out.view({B, Lq, M * D});
 }
