@@ -3,10 +3,11 @@
 #include <ATen/Parallel.h>
 #include <torch/csrc/autograd/custom_function.h>
 
+#include <cmath>
+#include <string>
+
 #include "taptr/error.h"
 #include "taptr/model/cpu_clones.h"
-
-#include <cmath>
 
 namespace taptr {
 
@@ -146,7 +147,7 @@ constexpr int64_t kMaxLevels = 16;
 
 // Queries [begin, end) of the flattened batch, every head of each. Cloned
 // for AVX2: on an AMD Zen 2 CPU (no AVX-512) the baseline build of this
-// loop took a third of the encoder's time (docs/performance.md).
+// loop took over a third of the encoder's time (docs/performance.md).
 TAPTR_CPU_CLONES
 void sample_queries(int64_t begin, int64_t end, int64_t Lq, int64_t M, int64_t L, int64_t P, int64_t D,
                     const float* const* vptrs, const int64_t* starts, const int64_t* heights, const int64_t* widths,
@@ -291,7 +292,7 @@ torch::Tensor ms_deform_attn_sample_cpu(const std::vector<torch::Tensor>& values
   float* optr = out.data_ptr<float>();
   const int64_t* heights = levels.heights.data();
   const int64_t* widths = levels.widths.data();
-  if (L > kMaxLevels) throw Error("deformable attention: more than 16 feature levels");
+  if (L > kMaxLevels) throw Error("deformable attention: more than " + std::to_string(kMaxLevels) + " feature levels");
 
   at::parallel_for(0, B * Lq, 16, [&](int64_t begin, int64_t end) {
     sample_queries(begin, end, Lq, M, L, P, D, vptrs.data(), levels.starts.data(), heights, widths, rptr, optr_in,
