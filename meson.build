@@ -47,6 +47,22 @@ torch_link += '-Wl,--as-needed'
 torch_dep = declare_dependency(compile_args : torch_cxxflags + torch_includes, link_args : torch_link,
   dependencies : dependency('threads'))
 
+# at::parallel_for is a header template: code compiled without OpenMP runs
+# its loop on the calling thread alone, so libtaptr's CPU kernels need
+# -fopenmp to use the thread count LibTorch is given. They must share
+# LibTorch's OpenMP runtime: the copy bundled next to it (Python wheels ship
+# libgomp-<hash>.so.1) or else the system's (Debian's LibTorch links it).
+bundled_gomp = run_command('sh', '-c', 'ls "$1"/libgomp*.so* 2>/dev/null | head -n 1', 'sh', torch_libdir,
+  check : false).stdout().strip()
+if bundled_gomp != ''
+  openmp_dep = declare_dependency(compile_args : '-fopenmp', link_args : bundled_gomp)
+else
+  openmp_dep = dependency('openmp', required : false)
+  if not openmp_dep.found()
+    warning('No OpenMP: the CPU kernels of libtaptr will run on one thread')
+  endif
+endif
+
 add_project_arguments('-Wno-unused-parameter', '-Wno-sign-compare', language : 'cpp')
 
 # The shipped default model (models/, docs/training.md).

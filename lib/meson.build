@@ -17,9 +17,11 @@ libtaptr_sources = files(
   'taptr/synthetic_render.cpp',
   'taptr/synthetic_video.cpp',
   'taptr/model/frozen_batch_norm.cpp',
+  'taptr/model/cpu_inference.cpp',
   'taptr/model/max_pool_cpu.cpp',
   'taptr/model/backbone.cpp',
   'taptr/model/position_encoding.cpp',
+  'taptr/model/sine_encode_cpu.cpp',
   'taptr/model/mlp.cpp',
   'taptr/model/multihead_attention.cpp',
   'taptr/model/short_attention_cpu.cpp',
@@ -53,7 +55,7 @@ model_dir_args = [
 libtaptr = library('taptr', libtaptr_sources,
   include_directories : libtaptr_inc,
   cpp_args : model_dir_args,
-  dependencies : torch_dep,
+  dependencies : [torch_dep, openmp_dep],
   install : true)
 libtaptr_dep = declare_dependency(link_with : libtaptr, include_directories : libtaptr_inc,
   dependencies : torch_dep)

@@ -2,7 +2,7 @@
 // own: the deformable-attention CPU kernel and its gradients against the
 // grid_sample formulation, the inference paths of multi-head attention and of linear
 // layers against tensor ops, the window schedule, the logit clamp, the sine
-// encodings, the inference caches (position encodings, folded BatchNorm),
+// encodings and their CPU kernel, the threads of the CPU kernels, the inference caches (position encodings, folded BatchNorm),
 // and non-default architectures.
 #include <cmath>
 
@@ -17,6 +17,7 @@
 #include "taptr/model/ms_deform_attn_cpu.h"
 #include "taptr/model/multihead_attention.h"
 #include "taptr/model/position_encoding.h"
+#include "taptr/model/sine_encode_cpu.h"
 #include "taptr/model/window_schedule.h"
 #include "taptr/model_file.h"
 #include "taptr/offline_tracker.h"
@@ -280,6 +281,47 @@ START_TEST(test_sine_encodings) {
 }
 END_TEST
 
+START_TEST(test_sine_kernel_matches_sin) {
+  // The inference kernel's sine against double-precision sin, over the
+  // encodings' range and beyond; then whole encodings against the tensor
+  // ops that training uses.
+  double worst = 0;
+  float worst_x = 0;
+  for (float x = -300.f; x <= 300.f; x += 0.000731f) {
+    const double err = std::fabs(static_cast<double>(sine_for_encoding(x)) - std::sin(static_cast<double>(x)));
+    if (err > worst) worst = err, worst_x = x;
+  }
+  ck_assert_msg(worst < 2.5e-7, "sine off by %g at %g", worst, worst_x);
+  ck_assert(sine_for_encoding(0.f) == 0.f);
+  torch::NoGradGuard no_grad;
+  auto boxes = torch::rand({8, 33, 4});
+  auto got = sine_box_embedding(boxes, 10000.0);
+  torch::Tensor want;
+  {
+    torch::AutoGradMode grad(true);  // the tensor-op path
+    auto b = boxes.clone().requires_grad_(true);
+    want = sine_box_embedding(b, 10000.0).detach();
+  }
+  ck_assert(got.sizes() == want.sizes());
+  ck_assert_msg(torch::allclose(got, want, 0, 3e-7), "box embedding off by %g", (got - want).abs().max().item<double>());
+  auto values = torch::randn({5, 7}) * 40;  // negative and large arguments
+  auto kernel = sine_encode(values, 9, 10.0);
+  torch::AutoGradMode grad(true);
+  auto reference = sine_encode(values.clone().requires_grad_(true), 9, 10.0).detach();
+  ck_assert_msg(torch::allclose(kernel, reference, 0, 3e-7), "encoding off by %g",
+                (kernel - reference).abs().max().item<double>());
+}
+END_TEST
+
+START_TEST(test_kernels_use_the_threads) {
+  // libtaptr compiled without OpenMP would run its kernels on one thread.
+  ck_assert_int_eq(kernel_threads(), 2);
+  taptr::set_cpu_threads(1);
+  ck_assert_int_eq(kernel_threads(), 1);
+  taptr::set_cpu_threads(2);
+}
+END_TEST
+
 START_TEST(test_other_architectures_run) {
   // A configuration far from the defaults: every size parameter changed.
   ModelConfig c;
@@ -373,6 +415,8 @@ START_TEST(test_linear_rows_matches_linear) {
       auto want = torch::nn::functional::linear(x, w, b);
       ck_assert_msg(torch::allclose(linear_rows(x, w, b), want, 1e-4, 1e-4), "%lld rows, bias %d", (long long)rows,
                     with_bias);
+      ck_assert_msg(torch::allclose(linear_relu_rows(x, w, b), torch::relu(want), 1e-4, 1e-4),
+                    "ReLU, %lld rows, bias %d", (long long)rows, with_bias);
     }
   }
   auto w = torch::randn({24, 16}), b = torch::randn({24});
@@ -431,6 +475,8 @@ int main() {
   tcase_add_test(tc, test_window_schedule);
   tcase_add_test(tc, test_inverse_sigmoid_clamp);
   tcase_add_test(tc, test_sine_encodings);
+  tcase_add_test(tc, test_sine_kernel_matches_sin);
+  tcase_add_test(tc, test_kernels_use_the_threads);
   tcase_add_test(tc, test_inference_caches_follow_weights);
   tcase_add_test(tc, test_other_architectures_run);
   suite_add_tcase(s, tc);

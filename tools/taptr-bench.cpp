@@ -47,8 +47,9 @@ torch::Tensor synthetic_video(int64_t T, int64_t H, int64_t W, int64_t first = 0
 
 // The second line of the output: which CPU kernels compute the model.
 void print_cpu_kernels() {
-  std::printf("ATen CPU kernels: %s; BLAS: %s; linear layers: %s\n", taptr::cpu_kernels_requested().c_str(),
-              taptr::blas_kernels().c_str(), taptr::linear_rows_kernel().c_str());
+  std::printf("ATen CPU kernels: %s; BLAS: %s; linear layers: %s; libtaptr kernels on %d threads\n",
+              taptr::cpu_kernels_requested().c_str(), taptr::blas_kernels().c_str(),
+              taptr::linear_rows_kernel().c_str(), taptr::kernel_threads());
 }
 
 int run_stream(taptr::TaptrModel model, const std::string& spec, int64_t H, int64_t W, int64_t IH, int64_t IW,

@@ -12,4 +12,10 @@ namespace taptr {
 // Process-wide, as LibTorch's thread settings are.
 void set_cpu_threads(int n);
 
+// How many threads libtaptr's own CPU kernels (their at::parallel_for loops)
+// run on at the current setting: LibTorch's thread count where libtaptr was
+// compiled with OpenMP, 1 where it was not (the loop then stays on the
+// calling thread whatever the setting).
+int kernel_threads();
+
 }  // namespace taptr

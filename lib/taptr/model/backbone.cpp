@@ -1,30 +1,22 @@
 #include "taptr/model/backbone.h"
 
-#include <ATen/Context.h>
-
+#include "taptr/model/cpu_inference.h"
 #include "taptr/model/max_pool_cpu.h"
 
 namespace taptr {
 
 namespace {
 
-bool cpu_inference(const torch::Tensor& x, const torch::Tensor& weight) {
-  const bool grad = torch::GradMode::is_enabled() && (x.requires_grad() || weight.requires_grad());
-  return !grad && x.device().is_cpu() && x.scalar_type() == torch::kFloat32 && at::hasMKLDNN();
-}
-
 // A convolution (padding kernel/2, no bias) and the FrozenBatchNorm after
 // it. At CPU inference they run as one oneDNN convolution with the
 // normalisation folded into weight and bias: that saves two passes over the
-// activations per convolution, and at one thread LibTorch would send
-// batch-one inputs of at most 20480 values (the default model's stages 3 and
-// 4) to its slow_conv2d path, where oneDNN is faster (0.37 -> 0.22 ms for
-// 128 channels at 10x10). Folding changes the rounding only.
+// activations per convolution, and oneDNN is faster than the slow_conv2d
+// path LibTorch picks for the small late stages (0.37 -> 0.22 ms for 128
+// channels at 10x10, one thread). Folding changes the rounding only.
 torch::Tensor conv_bn(torch::nn::Conv2dImpl& c, FrozenBatchNorm2dImpl& bn, const torch::Tensor& x) {
-  if (cpu_inference(x, c.weight)) {
+  if (onednn_conv_applies(x, c.weight)) {
     auto [weight, bias] = bn.folded_into(c.weight);
-    const auto k = *c.options.kernel_size();
-    return at::mkldnn_convolution(x, weight, bias, {k[0] / 2, k[1] / 2}, c.options.stride(), {1, 1}, 1);
+    return onednn_conv(x, weight, bias, c.options.stride());
   }
   return bn.forward(c.forward(x));
 }
@@ -40,7 +32,7 @@ torch::Tensor downsample_forward(torch::nn::Sequential& seq, const torch::Tensor
 // first but 8 ms for the second; the direct kernel 0.03 and 0.07 ms. The
 // maximum is exact, so all give the same values. Training keeps max_pool2d.
 torch::Tensor stem_max_pool(const torch::Tensor& x) {
-  if (cpu_inference(x, x)) return max_pool_3x3_s2_cpu(x);
+  if (cpu_float_inference(x, x)) return max_pool_3x3_s2_cpu(x);
   return torch::max_pool2d(x, 3, 2, 1);
 }
 

@@ -28,7 +28,7 @@ torch::Tensor DeformableEncoderLayerImpl::forward(const torch::Tensor& src, cons
   for (int64_t r = 0; r < flat.size(0); r += rows_per_block) {
     const int64_t n = std::min(rows_per_block, flat.size(0) - r);
     auto rows = flat.narrow(0, r, n);
-    out.narrow(0, r, n).copy_(norm2(rows + linear_rows(torch::relu(linear_rows(rows, linear1)), linear2)));
+    out.narrow(0, r, n).copy_(norm2(rows + linear_rows(linear_relu_rows(rows, linear1), linear2)));
   }
   return out.view_as(x);
 }

@@ -26,29 +26,45 @@ Sgemm onednn_sgemm() {
   return fn;
 }
 
-}  // namespace
+// y [rows, out] = bias in every row, or zeros: what the product accumulates onto.
+torch::Tensor bias_rows(const torch::Tensor& bias, int64_t rows, int64_t out, const torch::TensorOptions& options) {
+  if (!bias.defined()) return torch::zeros({rows, out}, options);
+  auto y = torch::empty({rows, out}, options);
+  auto b = bias.contiguous();
+  const float* src = b.data_ptr<float>();
+  float* dst = y.data_ptr<float>();
+  // A broadcast copy through TensorIterator (bias.expand().contiguous()) cost
+  // several percent of a streamed frame; whole-row copies are a fraction of it.
+  at::parallel_for(0, rows, 256, [&](int64_t begin, int64_t end) {
+    for (int64_t r = begin; r < end; ++r) std::memcpy(dst + r * out, src, out * sizeof(float));
+  });
+  return y;
+}
 
-std::string linear_rows_kernel() { return onednn_sgemm() ? "oneDNN sgemm" : "LibTorch"; }
-
-torch::Tensor linear_rows(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias) {
+torch::Tensor linear_rows_impl(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias,
+                               bool relu) {
   const int64_t in = weight.size(1), out = weight.size(0);
   const int64_t rows = x.numel() / in;
   const bool grad = torch::GradMode::is_enabled() && (x.requires_grad() || weight.requires_grad());
   const bool cpu_float = x.device().is_cpu() && x.scalar_type() == torch::kFloat32 &&
-                         weight.scalar_type() == torch::kFloat32;
+                         weight.scalar_type() == torch::kFloat32 &&
+                         (!bias.defined() || bias.scalar_type() == torch::kFloat32);
   std::vector<int64_t> shape(x.sizes().begin(), x.sizes().end());
   shape.back() = out;
   if (!grad && cpu_float && rows > 0) {
     if (auto sgemm = onednn_sgemm()) {
       auto a = x.reshape({rows, in}).contiguous();
       auto w = weight.contiguous();
-      auto y = bias.defined() ? bias.expand({rows, out}).contiguous() : torch::zeros({rows, out}, a.options());
+      auto y = bias_rows(bias, rows, out, a.options());
       // y[rows, out] = a[rows, in] w[out, in]^T + y
       if (sgemm('N', 'T', rows, out, in, 1.0f, a.data_ptr<float>(), in, w.data_ptr<float>(), in,
-                bias.defined() ? 1.0f : 0.0f, y.data_ptr<float>(), out) == 0)
+                bias.defined() ? 1.0f : 0.0f, y.data_ptr<float>(), out) == 0) {
+        if (relu) y.relu_();  // in place: the product is fresh and nothing else holds it
         return y.view(shape);
+      }
     }
   }
+  if (relu) return torch::relu(linear_rows_impl(x, weight, bias, false));
   if (grad || !cpu_float || rows < 256) return torch::nn::functional::linear(x, weight, bias);
   auto flat = x.reshape({rows, in}).contiguous();
   // [rows, in] row-major is a [1, in, rows, 1] image in channels-last layout,
@@ -57,6 +73,18 @@ torch::Tensor linear_rows(const torch::Tensor& x, const torch::Tensor& weight, c
   auto kernel = weight.view({out, in, 1, 1});
   auto y = torch::conv2d(image, kernel, bias).contiguous(at::MemoryFormat::ChannelsLast);
   return y.as_strided({rows, out}, {out, 1}).view(shape);
+}
+
+}  // namespace
+
+std::string linear_rows_kernel() { return onednn_sgemm() ? "oneDNN sgemm" : "LibTorch"; }
+
+torch::Tensor linear_rows(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias) {
+  return linear_rows_impl(x, weight, bias, false);
+}
+
+torch::Tensor linear_relu_rows(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias) {
+  return linear_rows_impl(x, weight, bias, true);
 }
 
 }  // namespace taptr

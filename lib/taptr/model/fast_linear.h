@@ -22,6 +22,13 @@ inline torch::Tensor linear_rows(const torch::Tensor& x, const torch::nn::Linear
   return linear_rows(x, layer->weight, layer->bias);
 }
 
+// relu(linear_rows(x, weight, bias)), the ReLU in place where the product is fresh.
+torch::Tensor linear_relu_rows(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias);
+
+inline torch::Tensor linear_relu_rows(const torch::Tensor& x, const torch::nn::Linear& layer) {
+  return linear_relu_rows(x, layer->weight, layer->bias);
+}
+
 // Which product linear_rows uses at CPU inference: "oneDNN sgemm", or
 // "LibTorch" when oneDNN's sgemm is not reachable or TAPTR_ONEDNN_GEMM=0
 // is set in the environment.

@@ -15,10 +15,8 @@ MLPImpl::MLPImpl(int64_t in_dim, int64_t hidden_dim, int64_t out_dim, int64_t nu
 }
 
 torch::Tensor MLPImpl::forward(torch::Tensor x) {
-  for (size_t i = 0; i < linears_.size(); ++i) {
-    x = linear_rows(x, linears_[i]);
-    if (i + 1 < linears_.size()) x = torch::relu(x);
-  }
+  for (size_t i = 0; i < linears_.size(); ++i)
+    x = i + 1 < linears_.size() ? linear_relu_rows(x, linears_[i]) : linear_rows(x, linears_[i]);
   return x;
 }
 
@@ -30,7 +28,7 @@ torch::nn::Sequential two_layer_sequential(int64_t in_dim, int64_t hidden_dim, i
 torch::Tensor two_layer_forward(const torch::nn::Sequential& seq, const torch::Tensor& x) {
   auto first = seq->ptr(0)->as<torch::nn::LinearImpl>();
   auto second = seq->ptr(2)->as<torch::nn::LinearImpl>();
-  auto hidden = torch::relu(linear_rows(x, first->weight, first->bias));
+  auto hidden = linear_relu_rows(x, first->weight, first->bias);
   return linear_rows(hidden, second->weight, second->bias);
 }
 

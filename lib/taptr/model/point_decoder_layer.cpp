@@ -40,7 +40,7 @@ torch::Tensor PointDecoderLayerImpl::forward(torch::Tensor x, const torch::Tenso
   // Deformable cross-attention into each frame's own memory.
   x = norm1(x + cross_attn(x + query_pos, reference, ca_values, levels));
 
-  return norm3(x + linear_rows(torch::relu(linear_rows(x, linear1)), linear2));
+  return norm3(x + linear_rows(linear_relu_rows(x, linear1), linear2));
 }
 
 }  // namespace taptr

@@ -2,6 +2,9 @@
 
 #include <cmath>
 
+#include "taptr/model/cpu_inference.h"
+#include "taptr/model/sine_encode_cpu.h"
+
 namespace taptr {
 
 torch::Tensor sine_encode(const torch::Tensor& values, int64_t num_freqs, double temperature) {
@@ -12,6 +15,7 @@ torch::Tensor sine_encode(const torch::Tensor& values, int64_t num_freqs, double
   auto k = torch::arange(num_freqs, opts);
   auto dim_t = torch::pow(temperature, 2 * torch::floor(k / 2) / static_cast<double>(num_freqs));
   auto phase = torch::remainder(k, 2) * (M_PI / 2);
+  if (cpu_float_inference(values, values)) return sine_encode_cpu(values, dim_t, phase);
   return torch::sin(values.unsqueeze(-1) / dim_t + phase);
 }
 

@@ -6,6 +6,7 @@
 #include <torch/cuda.h>
 
 #include "taptr/error.h"
+#include "taptr/model/cpu_inference.h"
 #include "taptr/model/finite_grid.h"
 #include "taptr/model/mlp.h"
 #include "taptr/model/position_encoding.h"
@@ -99,6 +100,14 @@ torch::Tensor TaptrModelImpl::encoder_positions(const FeatureLevels& levels, con
   return pos;
 }
 
+torch::Tensor TaptrModelImpl::project_input(size_t level, const torch::Tensor& feature) {
+  auto& seq = input_proj_[level];
+  auto& conv = *seq[0]->as<torch::nn::Conv2dImpl>();
+  if (!onednn_conv_applies(feature, conv.weight)) return seq->forward(feature);
+  // 1x1 convolution, then GroupNorm.
+  return seq[1]->as<torch::nn::GroupNormImpl>()->forward(onednn_conv(feature, conv.weight, conv.bias, {1, 1}));
+}
+
 torch::Tensor TaptrModelImpl::encode_frames(const torch::Tensor& frames, const DebugSink& sink, int64_t debug_index,
                                             EncodeTiming* timing) {
   using Clock = std::chrono::steady_clock;
@@ -122,7 +131,7 @@ torch::Tensor TaptrModelImpl::encode_frames(const torch::Tensor& frames, const D
   std::vector<torch::Tensor> srcs, poss;
   for (size_t l = 0; l < features.size(); ++l) {
     emit("debug.backbone.l" + std::to_string(l), features[l]);
-    auto src = input_proj_[l]->forward(features[l]);  // [B, C, H, W]
+    auto src = project_input(l, features[l]);  // [B, C, H, W]
     emit("debug.input_proj.l" + std::to_string(l), src);
     const int64_t H = src.size(2), W = src.size(3);
     levels.add(H, W);

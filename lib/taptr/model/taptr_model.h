@@ -69,6 +69,8 @@ class TaptrModelImpl : public torch::nn::Module {
   // Position encoding of the encoder tokens (sine map + level_embed), [Len, C].
   torch::Tensor level_position(const FeatureLevels& levels, int64_t level, const torch::TensorOptions& options) const;
   torch::Tensor encoder_positions(const FeatureLevels& levels, const torch::TensorOptions& options);
+  // input_proj[level] (1x1 convolution + GroupNorm) of one backbone output.
+  torch::Tensor project_input(size_t level, const torch::Tensor& feature);
 
   ModelConfig config_;
   // encoder_positions' last result, reused while its key holds.
