@@ -1,9 +1,10 @@
 // Unit tests of model blocks that the fixtures do not pin down on their
 // own: the deformable-attention CPU kernel and its gradients against the
-// grid_sample formulation, the inference paths of multi-head attention and of linear
-// layers against tensor ops, the window schedule, the logit clamp, the sine
-// encodings and their CPU kernel, the threads of the CPU kernels, the inference caches (position encodings, folded BatchNorm),
-// and non-default architectures.
+// grid_sample formulation, the inference paths of multi-head attention and
+// of linear layers against tensor ops, the window schedule, the logit
+// clamp, the sine encodings and their CPU kernel, the threads of the CPU
+// kernels, the inference caches (position encodings, folded BatchNorm), and
+// non-default architectures.
 #include <cmath>
 
 #include "taptr/config.h"

@@ -21,6 +21,19 @@ torch::Tensor conv_bn(torch::nn::Conv2dImpl& c, FrozenBatchNorm2dImpl& bn, const
   return bn.forward(c.forward(x));
 }
 
+// relu(x), in place at inference: x is always a fresh convolution output or
+// sum here, which nothing else holds, and the pass then allocates nothing.
+torch::Tensor relu_fresh(torch::Tensor x) {
+  if (cpu_float_inference(x, x)) return x.relu_();
+  return torch::relu(x);
+}
+
+// relu(out + identity), in place at inference as relu_fresh.
+torch::Tensor add_relu_fresh(torch::Tensor out, const torch::Tensor& identity) {
+  if (cpu_float_inference(out, identity)) return out.add_(identity).relu_();
+  return torch::relu(out + identity);
+}
+
 // The identity branch of a block that changes shape: 1x1 convolution + BN.
 torch::Tensor downsample_forward(torch::nn::Sequential& seq, const torch::Tensor& x) {
   return conv_bn(*seq[0]->as<torch::nn::Conv2dImpl>(), *seq[1]->as<FrozenBatchNorm2dImpl>(), x);
@@ -59,10 +72,10 @@ BasicBlockImpl::BasicBlockImpl(int64_t in_channels, int64_t planes, int64_t stri
 }
 
 torch::Tensor BasicBlockImpl::forward(const torch::Tensor& x) {
-  auto out = torch::relu(conv_bn(*conv1, *bn1, x));
+  auto out = relu_fresh(conv_bn(*conv1, *bn1, x));
   out = conv_bn(*conv2, *bn2, out);
   auto identity = downsample ? downsample_forward(downsample, x) : x;
-  return torch::relu(out + identity);
+  return add_relu_fresh(out, identity);
 }
 
 BottleneckImpl::BottleneckImpl(int64_t in_channels, int64_t planes, int64_t stride) {
@@ -78,11 +91,11 @@ BottleneckImpl::BottleneckImpl(int64_t in_channels, int64_t planes, int64_t stri
 }
 
 torch::Tensor BottleneckImpl::forward(const torch::Tensor& x) {
-  auto out = torch::relu(conv_bn(*conv1, *bn1, x));
-  out = torch::relu(conv_bn(*conv2, *bn2, out));
+  auto out = relu_fresh(conv_bn(*conv1, *bn1, x));
+  out = relu_fresh(conv_bn(*conv2, *bn2, out));
   out = conv_bn(*conv3, *bn3, out);
   auto identity = downsample ? downsample_forward(downsample, x) : x;
-  return torch::relu(out + identity);
+  return add_relu_fresh(out, identity);
 }
 
 ResNetBodyImpl::ResNetBodyImpl(const ModelConfig& config) : return_stages_(config.return_interm_indices) {
@@ -114,7 +127,7 @@ ResNetBodyImpl::ResNetBodyImpl(const ModelConfig& config) : return_stages_(confi
 }
 
 std::vector<torch::Tensor> ResNetBodyImpl::forward(const torch::Tensor& x) {
-  auto y = torch::relu(conv_bn(*conv1, *bn1, x));
+  auto y = relu_fresh(conv_bn(*conv1, *bn1, x));
   y = stem_max_pool(y);
   std::vector<torch::Tensor> outs;
   const int last = return_stages_.back();
