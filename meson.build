@@ -50,10 +50,12 @@ torch_dep = declare_dependency(compile_args : torch_cxxflags + torch_includes, l
 # at::parallel_for is a header template: code compiled without OpenMP runs
 # its loop on the calling thread alone, so libtaptr's CPU kernels need
 # -fopenmp to use the thread count LibTorch is given. They must share
-# LibTorch's OpenMP runtime: the copy bundled next to it (Python wheels ship
-# libgomp-<hash>.so.1) or else the system's (Debian's LibTorch links it).
-bundled_gomp = run_command('sh', '-c', 'ls "$1"/libgomp*.so* 2>/dev/null | head -n 1', 'sh', torch_libdir,
-  check : false).stdout().strip()
+# LibTorch's OpenMP runtime, so link the one in LibTorch's library directory
+# (Debian's libgomp.so.1 in the system directory; Python wheels bundle
+# libgomp-<hash>.so.1, other builds Intel's libiomp5, which has GNU entry
+# points too), and else the compiler's own.
+bundled_gomp = run_command('sh', '-c', 'ls "$1"/libgomp*.so* "$1"/libiomp5*.so 2>/dev/null | head -n 1', 'sh',
+  torch_libdir, check : false).stdout().strip()
 if bundled_gomp != ''
   openmp_dep = declare_dependency(compile_args : '-fopenmp', link_args : bundled_gomp)
 else
