@@ -103,7 +103,8 @@ torch::Tensor TaptrModelImpl::encoder_positions(const FeatureLevels& levels, con
 torch::Tensor TaptrModelImpl::project_input(size_t level, const torch::Tensor& feature) {
   auto& seq = input_proj_[level];
   auto& conv = *seq[0]->as<torch::nn::Conv2dImpl>();
-  if (!onednn_conv_applies(feature, conv.weight)) return seq->forward(feature);
+  const bool one_by_one = conv.weight.size(2) == 1 && conv.weight.size(3) == 1;
+  if (!one_by_one || !onednn_conv_applies(feature, conv.weight)) return seq->forward(feature);
   // 1x1 convolution, then GroupNorm.
   return seq[1]->as<torch::nn::GroupNormImpl>()->forward(onednn_conv(feature, conv.weight, conv.bias, {1, 1}));
 }
