@@ -76,6 +76,11 @@ inline ToolRun run_tool(const std::string& tool, const std::string& args, const 
   return {WIFEXITED(rc) ? WEXITSTATUS(rc) : -1, slurp(out_file), slurp(err_file)};
 }
 
+// Without fork, a failed assertion leaves its test by longjmp, past the
+// destructors of its guards: restoring LibTorch's grad mode before every test
+// keeps one failure from turning the tests after it into aborts.
+inline void restore_grad_mode() { torch::GradMode::set_enabled(true); }
+
 // Runs a suite without forking (LibTorch thread pools do not survive fork).
 inline int run_suite(Suite* s) {
   SRunner* sr = srunner_create(s);

@@ -1141,6 +1141,7 @@ int main() {
   taptr::set_cpu_threads(2);
   Suite* s = suite_create("model-file");
   TCase* json = tcase_create("json");
+  tcase_add_checked_fixture(json, taptr_test::restore_grad_mode, nullptr);
   tcase_add_test(json, test_json_round_trip);
   tcase_add_test(json, test_json_trailing_comma);
   tcase_add_test(json, test_json_unterminated_string);
@@ -1150,6 +1151,7 @@ int main() {
   suite_add_tcase(s, json);
 
   TCase* st = tcase_create("safetensors");
+  tcase_add_checked_fixture(st, taptr_test::restore_grad_mode, nullptr);
   tcase_add_test(st, test_safetensors_round_trip);
   tcase_add_test(st, test_safetensors_empty_file);
   tcase_add_test(st, test_safetensors_five_bytes);
@@ -1170,6 +1172,7 @@ int main() {
   suite_add_tcase(s, st);
 
   TCase* model = tcase_create("model-file");
+  tcase_add_checked_fixture(model, taptr_test::restore_grad_mode, nullptr);
   tcase_set_timeout(model, 300);
   tcase_add_test(model, test_model_fixture_loads_exactly);
   tcase_add_test(model, test_model_bf16_weights);
@@ -1192,6 +1195,7 @@ int main() {
   suite_add_tcase(s, model);
 
   TCase* clip = tcase_create("tap-clip");
+  tcase_add_checked_fixture(clip, taptr_test::restore_grad_mode, nullptr);
   tcase_add_test(clip, test_tap_clip_valid);
   tcase_add_test(clip, test_tap_clip_missing_video);
   tcase_add_test(clip, test_tap_clip_missing_queries);

@@ -581,6 +581,7 @@ int main() {
   taptr::set_cpu_threads(2);
   Suite* s = suite_create("training");
   TCase* tc = tcase_create("training");
+  tcase_add_checked_fixture(tc, taptr_test::restore_grad_mode, nullptr);
   tcase_set_timeout(tc, 600);
   tcase_add_test(tc, test_training_forward_equals_inference);
   tcase_add_test(tc, test_loss_decreases_on_a_fixed_clip);
