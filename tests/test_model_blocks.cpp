@@ -40,6 +40,8 @@ START_TEST(test_msda_kernel_matches_grid_sample) {
   // Large offsets so that many samples fall outside the maps (zero padding).
   attn->sampling_offsets->weight.normal_(0, 1.0);
   attn->sampling_offsets->bias.normal_(0, 4.0);
+  // Logits far apart too: the inference kernel takes its own softmax.
+  attn->attention_weights->bias.normal_(0, 30.0);
   auto query = torch::randn({B, Lq, C});
   auto reference = torch::rand({B, Lq, 2}) * 1.4 - 0.2;
   // A few references exactly on pixel centres and map borders.
@@ -465,6 +467,7 @@ int main() {
   taptr::set_cpu_threads(2);
   Suite* s = suite_create("model-blocks");
   TCase* tc = tcase_create("blocks");
+  tcase_add_checked_fixture(tc, taptr_test::restore_grad_mode, nullptr);
   tcase_set_timeout(tc, 300);
   tcase_add_test(tc, test_msda_kernel_matches_grid_sample);
   tcase_add_test(tc, test_msda_kernel_gradients_match_grid_sample);

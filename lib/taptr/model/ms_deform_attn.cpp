@@ -30,17 +30,22 @@ torch::Tensor MSDeformAttnImpl::forward(const torch::Tensor& query, const torch:
       throw Error("deformable attention: value tokens do not match the feature levels");
 
   auto offsets = linear_rows(query, sampling_offsets).view({B, Lq, M, L, P, 2});
-  auto weights = torch::softmax(linear_rows(query, attention_weights).view({B, Lq, M, L * P}), -1);
+  auto logits = linear_rows(query, attention_weights);
 
-  // On CPU the direct kernels: for inference, and with their own backward
-  // for training. Other devices: the grid_sample formulation, which
-  // autograd differentiates.
-  bool needs_grad = torch::GradMode::is_enabled() && (offsets.requires_grad() || weights.requires_grad() ||
+  // On CPU the direct kernels: for inference (the softmax inside), and with
+  // their own backward for training. Other devices: the grid_sample
+  // formulation, which autograd differentiates.
+  bool needs_grad = torch::GradMode::is_enabled() && (offsets.requires_grad() || logits.requires_grad() ||
                                                       reference.requires_grad());
   for (const auto& v : values) needs_grad = needs_grad || (torch::GradMode::is_enabled() && v.requires_grad());
-  if (!use_grid_sample_ && query.device().is_cpu() && query.scalar_type() == torch::kFloat32) {
+  const bool cpu_kernels = !use_grid_sample_ && query.device().is_cpu() && query.scalar_type() == torch::kFloat32;
+  if (cpu_kernels && !needs_grad)
+    return linear_rows(
+        ms_deform_attn_sample_cpu_from_logits(values, M, reference, offsets, logits.view({B, Lq, M, L, P}), levels),
+        output_proj);
+  auto weights = torch::softmax(logits.view({B, Lq, M, L * P}), -1);
+  if (cpu_kernels) {
     auto w5 = weights.view({B, Lq, M, L, P});
-    if (!needs_grad) return linear_rows(ms_deform_attn_sample_cpu(values, M, reference, offsets, w5, levels), output_proj);
     return output_proj(ms_deform_attn_sample_cpu_differentiable(values, M, reference, offsets, w5, levels));
   }
 

@@ -8,6 +8,7 @@
 
 #include "taptr/error.h"
 #include "taptr/model/cpu_clones.h"
+#include "taptr/model/float8.h"
 
 namespace taptr {
 
@@ -144,6 +145,28 @@ inline void backward_head(const float* __restrict g, const float* __restrict ref
 }
 
 constexpr int64_t kMaxLevels = 16;
+constexpr int64_t kMaxWeightsPerHead = 256;
+
+// Softmax of one head's n attention logits into w. Eight at a time where n
+// allows (n = 16 in every shipped configuration), so the encoder does not
+// spend a separate LibTorch softmax pass over all its tokens.
+TAPTR_ALWAYS_INLINE inline void softmax_weights(const float* __restrict logits, int64_t n, float* __restrict w) {
+  float m = logits[0];
+  for (int64_t k = 1; k < n; ++k) m = logits[k] > m ? logits[k] : m;
+  float sum = 0.f;
+  int64_t k = 0;
+  for (; k + 8 <= n; k += 8) {
+    const Float8 e = exp_nonpositive8(load8(logits + k) - m);
+    store8(w + k, e);
+    sum += sum8(e);
+  }
+  for (; k < n; ++k) {
+    w[k] = std::exp(logits[k] - m);
+    sum += w[k];
+  }
+  const float inv = 1.f / sum;
+  for (k = 0; k < n; ++k) w[k] *= inv;
+}
 
 // Queries [begin, end) of the flattened batch, every head of each. Cloned
 // for AVX2: on an AMD Zen 2 CPU (no AVX-512) the baseline build of this
@@ -151,8 +174,10 @@ constexpr int64_t kMaxLevels = 16;
 TAPTR_CPU_CLONES
 void sample_queries(int64_t begin, int64_t end, int64_t Lq, int64_t M, int64_t L, int64_t P, int64_t D,
                     const float* const* vptrs, const int64_t* starts, const int64_t* heights, const int64_t* widths,
-                    const float* rptr, const float* optr_in, const float* wptr, float* optr) {
+                    const float* rptr, const float* optr_in, const float* wptr, bool weights_are_logits,
+                    float* optr) {
   const float* bases[kMaxLevels];
+  float softmaxed[kMaxWeightsPerHead];
   const int64_t col_stride = M * D;
   for (int64_t bq = begin; bq < end; ++bq) {
     const int64_t b = bq / Lq;
@@ -162,6 +187,10 @@ void sample_queries(int64_t begin, int64_t end, int64_t Lq, int64_t M, int64_t L
       const float* ref = rptr + bq * 2;
       const float* off = optr_in + (bq * M + m) * L * P * 2;
       const float* w = wptr + (bq * M + m) * L * P;
+      if (weights_are_logits) {
+        softmax_weights(w, L * P, softmaxed);
+        w = softmaxed;
+      }
       switch (D) {
         case 16: accumulate_head<16>(o, ref, off, w, bases, heights, widths, L, P, col_stride, D); break;
         case 32: accumulate_head<32>(o, ref, off, w, bases, heights, widths, L, P, col_stride, D); break;
@@ -270,9 +299,11 @@ torch::Tensor ms_deform_attn_sample_cpu_differentiable(const std::vector<torch::
   return SampleFunction::apply(at::TensorList(values), heads, reference, offsets, weights, levels);
 }
 
-torch::Tensor ms_deform_attn_sample_cpu(const std::vector<torch::Tensor>& values_in, int64_t heads,
-                                        const torch::Tensor& reference_in, const torch::Tensor& offsets_in,
-                                        const torch::Tensor& weights_in, const FeatureLevels& levels) {
+namespace {
+
+torch::Tensor sample(const std::vector<torch::Tensor>& values_in, int64_t heads, const torch::Tensor& reference_in,
+                     const torch::Tensor& offsets_in, const torch::Tensor& weights_in, bool weights_are_logits,
+                     const FeatureLevels& levels) {
   auto reference = reference_in.contiguous();
   auto offsets = offsets_in.contiguous();
   auto weights = weights_in.contiguous();
@@ -293,12 +324,28 @@ torch::Tensor ms_deform_attn_sample_cpu(const std::vector<torch::Tensor>& values
   const int64_t* heights = levels.heights.data();
   const int64_t* widths = levels.widths.data();
   if (L > kMaxLevels) throw Error("deformable attention: more than " + std::to_string(kMaxLevels) + " feature levels");
+  if (weights_are_logits && L * P > kMaxWeightsPerHead)
+    throw Error("deformable attention: more than " + std::to_string(kMaxWeightsPerHead) + " samples per head");
 
   at::parallel_for(0, B * Lq, 16, [&](int64_t begin, int64_t end) {
     sample_queries(begin, end, Lq, M, L, P, D, vptrs.data(), levels.starts.data(), heights, widths, rptr, optr_in,
-                   wptr, optr);
+                   wptr, weights_are_logits, optr);
   });
   return out.view({B, Lq, M * D});
+}
+
+}  // namespace
+
+torch::Tensor ms_deform_attn_sample_cpu(const std::vector<torch::Tensor>& values, int64_t heads,
+                                        const torch::Tensor& reference, const torch::Tensor& offsets,
+                                        const torch::Tensor& weights, const FeatureLevels& levels) {
+  return sample(values, heads, reference, offsets, weights, false, levels);
+}
+
+torch::Tensor ms_deform_attn_sample_cpu_from_logits(const std::vector<torch::Tensor>& values, int64_t heads,
+                                                    const torch::Tensor& reference, const torch::Tensor& offsets,
+                                                    const torch::Tensor& logits, const FeatureLevels& levels) {
+  return sample(values, heads, reference, offsets, logits, true, levels);
 }
 
 }  // namespace taptr

@@ -22,6 +22,12 @@ torch::Tensor ms_deform_attn_sample_cpu(const std::vector<torch::Tensor>& values
                                         const torch::Tensor& reference, const torch::Tensor& offsets,
                                         const torch::Tensor& weights, const FeatureLevels& levels);
 
+// The same with the attention weights given as logits [B, Lq, M, L, P]:
+// softmax over each head's L*P logits inside the kernel (inference).
+torch::Tensor ms_deform_attn_sample_cpu_from_logits(const std::vector<torch::Tensor>& values, int64_t heads,
+                                                    const torch::Tensor& reference, const torch::Tensor& offsets,
+                                                    const torch::Tensor& logits, const FeatureLevels& levels);
+
 // The same, differentiable (autograd) with respect to the values, the
 // reference, the offsets and the weights: the training path on CPU.
 torch::Tensor ms_deform_attn_sample_cpu_differentiable(const std::vector<torch::Tensor>& values, int64_t heads,
