@@ -74,6 +74,7 @@
 #include "taptr/model_file.h"
 #include "taptr/offline_tracker.h"
 #include "taptr/online_tracker.h"
+#include "taptr/thread_count_tuner.h"
 #include "taptr/threads.h"
 #include "tracks_csv_writer.h"
 
@@ -180,6 +181,7 @@ struct Config {
  * "object lock". */
 struct GstTaptrState {
   std::unique_ptr<taptr::OnlineTracker> tracker;
+  std::unique_ptr<taptr::ThreadCountTuner> thread_tuner;  // threads=0 on the CPU
   int model_w = 0, model_h = 0;  // the model input size frames are converted to
   int window = 0, stride = 0;
 
@@ -655,9 +657,18 @@ static GstFlowReturn process(GstTaptr* self, GstBuffer* buffer) {
   if (GST_VIDEO_INFO_FPS_N(&s.in_info) <= 0 && GST_BUFFER_DURATION_IS_VALID(buffer))
     set_frame_duration(self, GST_BUFFER_DURATION(buffer), true);
 
+  if (s.thread_tuner) s.thread_tuner->before_frame();
   const auto t0 = Clock::now();
   const auto results = s.tracker->push(rgb, GST_CLOCK_TIME_IS_VALID(pts) ? static_cast<int64_t>(pts) : -1);
-  if (!results.empty()) update_processing_estimate(self, std::chrono::duration<double>(Clock::now() - t0).count());
+  const double took_s = std::chrono::duration<double>(Clock::now() - t0).count();
+  if (s.thread_tuner) {
+    const int switches = s.thread_tuner->switches();
+    s.thread_tuner->after_frame(took_s);
+    const int now = s.thread_tuner->threads();
+    if (s.thread_tuner->switches() != switches)
+      GST_INFO_OBJECT(self, "threads: %d -> %d, measured faster", now == 1 ? s.thread_tuner->max_threads() : 1, now);
+  }
+  if (!results.empty()) update_processing_estimate(self, took_s);
   handle_results(self, results);
   return push_ready(self);
 }
@@ -880,6 +891,9 @@ static bool start(GstTaptr* self) {
     return false;
   }
   const taptr::ModelConfig& mc = s.tracker->config();
+  s.thread_tuner.reset();
+  if (c.threads == 0 && options.device.is_cpu())
+    s.thread_tuner = std::make_unique<taptr::ThreadCountTuner>(0, mc.sliding_window_stride);
   s.model_w = c.input_size > 0 ? static_cast<int>(c.input_size) : mc.input_width;
   s.model_h = c.input_size > 0 ? static_cast<int>(c.input_size) : mc.input_height;
   s.window = mc.sliding_window_size;
@@ -938,6 +952,7 @@ static void stop(GstTaptr* self) {
   GstTaptrState& s = *self->state;
   drop_queue(s);
   s.tracker.reset();
+  s.thread_tuner.reset();
   if (s.converter) gst_video_converter_free(s.converter);
   s.converter = nullptr;
   if (s.rgb_buffer) gst_buffer_unref(s.rgb_buffer);
@@ -1259,12 +1274,16 @@ static void gst_taptr_class_init(GstTaptrClass* klass) {
   /**
    * GstTaptr:threads:
    *
-   * CPU threads of LibTorch, a process-wide setting applied at start.
+   * CPU threads of LibTorch, a process-wide setting applied at start. The
+   * default 0 chooses while streaming: all cores, or one core whenever a
+   * short trial every 64 strides measures one faster (as it is while
+   * another process keeps a core busy). Switches are logged at INFO level.
    */
   g_object_class_install_property(
       gobject_class, PROP_THREADS,
       g_param_spec_int("threads", "Threads",
-                       "CPU threads for inference, 0 = all cores (process-wide LibTorch setting, applied at start)",
+                       "CPU threads for inference; 0 = automatic: all cores, or one while that measures faster "
+                       "(process-wide LibTorch setting, applied at start)",
                        0, 1024, DEFAULT_THREADS, conf));
   /**
    * GstTaptr:input-size:

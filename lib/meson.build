@@ -8,6 +8,7 @@ libtaptr_sources = files(
   'taptr/offline_tracker.cpp',
   'taptr/online_tracker.cpp',
   'taptr/threads.cpp',
+  'taptr/thread_count_tuner.cpp',
   'taptr/cpu_kernels.cpp',
   'taptr/allocator.cpp',
   'taptr/tapvid_metrics.cpp',

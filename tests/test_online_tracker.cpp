@@ -3,8 +3,10 @@
 // live point edits, bad inputs, and bounded memory.
 #include <cmath>
 #include <fstream>
+#include <functional>
 #include <map>
 #include <string>
+#include <vector>
 
 #include "taptr/error.h"
 #include "taptr/json.h"
@@ -14,6 +16,7 @@
 #include "taptr/frame_preprocessing.h"
 #include "taptr/safetensors.h"
 #include "taptr/cpu_kernels.h"
+#include "taptr/thread_count_tuner.h"
 #include "taptr/threads.h"
 #include "test_common.h"
 
@@ -354,6 +357,81 @@ double rss_mb() {
 }
 }  // namespace
 
+// A stream on a simulated machine: seconds per frame at each count, given
+// by `cost` for each frame index. Returns the count each frame ran at.
+static std::vector<int> run_tuned_stream(ThreadCountTuner& tuner, int frames,
+                                         const std::function<double(int frame, int threads)>& cost) {
+  std::vector<int> ran;
+  for (int f = 0; f < frames; ++f) {
+    tuner.before_frame();
+    ran.push_back(tuner.threads());
+    tuner.after_frame(cost(f, tuner.threads()));
+  }
+  return ran;
+}
+
+START_TEST(test_thread_count_tuner) {
+  // Frames per cycle 4, a trial every 16 cycles; the applied counts are recorded.
+  std::vector<int> applied;
+  auto record = [&](int n) { applied.push_back(n); };
+  const int stride = 4, every = 16;
+  auto count = [](const std::vector<int>& v, int from, int to, int n) {
+    int c = 0;
+    for (int i = from; i < to; ++i) c += v[i] == n;
+    return c;
+  };
+
+  // Idle: two threads are faster; it stays there, trying one thread in
+  // short trials only.
+  {
+    ThreadCountTuner tuner(2, stride, every, record);
+    auto ran = run_tuned_stream(tuner, 800, [](int, int n) { return n == 2 ? 0.030 : 0.050; });
+    ck_assert_int_eq(ran[0], 2);
+    ck_assert_int_eq(applied.front(), 2);
+    ck_assert_int_eq(tuner.switches(), 0);
+    ck_assert_int_ge(tuner.trials(), 10);
+    ck_assert_int_eq(tuner.threads(), 2);
+    // Trials: 2 cycles of 4 frames each, about one per 18 cycles.
+    ck_assert_int_le(count(ran, 0, 800, 1), 8 * (800 / (4 * 16) + 1));
+  }
+  // A busy core: one thread is faster; the first trial (after the warm-up
+  // and 4 cycles) switches to it; when the load ends, a later trial
+  // switches back.
+  {
+    applied.clear();
+    ThreadCountTuner tuner(2, stride, every, record);
+    auto loaded = [](int f, int n) {
+      if (f < 400) return n == 2 ? 0.120 : 0.060;
+      return n == 2 ? 0.030 : 0.050;
+    };
+    auto ran = run_tuned_stream(tuner, 800, loaded);
+    ck_assert_int_eq(tuner.switches(), 2);
+    ck_assert_int_eq(ran[(2 + 4 + 2) * stride], 1);  // right after the first trial
+    ck_assert_int_ge(count(ran, 40, 400, 1), 360 - 8 * 6);
+    ck_assert_int_eq(tuner.threads(), 2);
+    ck_assert_int_ge(count(ran, 400 + 4 * (16 + 2), 800, 2), 800 - 400 - 4 * 18 - 8 * 6);
+    ck_assert_int_eq(applied.front(), 2);
+    ck_assert_int_eq(applied[1], 1);
+  }
+  // Within 10 %: no switch.
+  {
+    ThreadCountTuner tuner(2, stride, every, record);
+    run_tuned_stream(tuner, 800, [](int, int n) { return n == 2 ? 0.030 : 0.0285; });
+    ck_assert_int_eq(tuner.switches(), 0);
+    ck_assert_int_eq(tuner.threads(), 2);
+  }
+  // One core: nothing to choose.
+  {
+    applied.clear();
+    ThreadCountTuner tuner(1, stride, every, record);
+    auto ran = run_tuned_stream(tuner, 200, [](int, int) { return 0.03; });
+    ck_assert_int_eq(tuner.trials(), 0);
+    ck_assert_int_eq(static_cast<int>(applied.size()), 1);
+    ck_assert_int_eq(count(ran, 0, 200, 1), 200);
+  }
+}
+END_TEST
+
 START_TEST(test_memory_stays_flat) {
   ModelConfig c = ModelConfig::named("tiny-r18");
   c.input_height = c.input_width = 64;
@@ -388,6 +466,7 @@ int main() {
   tcase_add_test(tc, test_bad_inputs);
   tcase_add_test(tc, test_frame_size_changes);
   tcase_add_test(tc, test_memory_stays_flat);
+  tcase_add_test(tc, test_thread_count_tuner);
   suite_add_tcase(s, tc);
   return taptr_test::run_suite(s);
 }

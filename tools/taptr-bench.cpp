@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cstdio>
 #include <iostream>
+#include <memory>
 #include <string>
 
 #include "cli_common.h"
@@ -12,13 +13,14 @@
 #include "taptr/model_file.h"
 #include "taptr/offline_tracker.h"
 #include "taptr/online_tracker.h"
+#include "taptr/thread_count_tuner.h"
 
 namespace {
 
 const char* kUsage =
     "Usage: taptr-bench --model FILE|default|full|tiny-r18|small [--size S|HxW] [--input-size HxW|native|model]\n"
     "                   [--frames T] [--points N]\n"
-    "                   [--stream [--mode final|low-latency]] [--threads N] [--device cpu|cuda|cuda:N]\n"
+    "                   [--stream [--mode final|low-latency]] [--threads N|auto] [--device cpu|cuda|cuda:N]\n"
     "                   [--seed N]\n"
     "\n"
     "Tracks N points (queried at frame 0 at random positions) through a synthetic video (smooth\n"
@@ -31,6 +33,8 @@ const char* kUsage =
     "--size is the frame size; --input-size the model input frames are resized to: native =\n"
     "the frame size, model = the model file's input_size (default: model for a model file or\n"
     "default, native for a named config).\n"
+    "--threads auto (with --stream): the taptr element's default, all cores or one, whichever\n"
+    "the stream measures faster (taptr/thread_count_tuner.h).\n"
     "Defaults: --size 256 --frames 24 --points 64, all cores. The last line is\n"
     "  fps=<x> points_per_s=<x> peak_rss_mb=<x>\n"
     "with points_per_s = points x frames / wall time (point positions produced per second).\n";
@@ -53,7 +57,8 @@ void print_cpu_kernels() {
 }
 
 int run_stream(taptr::TaptrModel model, const std::string& spec, int64_t H, int64_t W, int64_t IH, int64_t IW,
-               int64_t T, int64_t N, taptr::EmitMode mode, const torch::Device& dev, const std::string& device_name) {
+               int64_t T, int64_t N, taptr::EmitMode mode, const torch::Device& dev, const std::string& device_name,
+               bool auto_threads) {
   using Clock = std::chrono::steady_clock;
   taptr::OnlineOptions opts;
   opts.mode = mode;
@@ -62,13 +67,16 @@ int run_stream(taptr::TaptrModel model, const std::string& spec, int64_t H, int6
   opts.input_width = IW;
   const auto cfg = model->config();
   taptr::OnlineTracker tracker(model, opts);
+  std::unique_ptr<taptr::ThreadCountTuner> tuner;
+  if (auto_threads) tuner = std::make_unique<taptr::ThreadCountTuner>(0, cfg.sliding_window_stride);
   auto q = torch::rand({N, 2});
   for (int64_t n = 0; n < N; ++n)
     tracker.add_point(0, q[n][0].item<double>() * (W - 1), q[n][1].item<double>() * (H - 1), W, H);
   std::printf("taptr-bench --stream: model %s (%s, hidden %d, %d/%d enc/dec layers), frames %lldx%lld, model input %lldx%lld, %lld frames, %lld points, %s mode, %d threads, %s\n",
               spec.c_str(), cfg.backbone.c_str(), cfg.hidden_dim, cfg.enc_layers, cfg.dec_layers, (long long)H, (long long)W,
               (long long)IH, (long long)IW,
-              (long long)T, (long long)N, mode == taptr::EmitMode::Final ? "final" : "low-latency", torch::get_num_threads(),
+              (long long)T, (long long)N, mode == taptr::EmitMode::Final ? "final" : "low-latency",
+              tuner ? tuner->max_threads() : torch::get_num_threads(),
               device_name.c_str());
   print_cpu_kernels();
   std::fflush(stdout);
@@ -77,7 +85,10 @@ int run_stream(taptr::TaptrModel model, const std::string& spec, int64_t H, int6
   auto t0 = Clock::now();
   for (int64_t t = 0; t < T; ++t) {
     auto frame = synthetic_video(1, H, W, t)[0];
+    if (tuner) tuner->before_frame();
+    const auto f0 = Clock::now();
     auto out = tracker.push(frame, t);
+    if (tuner) tuner->after_frame(std::chrono::duration<double>(Clock::now() - f0).count());
     for (const auto& r : out) max_latency = std::max(max_latency, t - r.index);
     returned += static_cast<int64_t>(out.size());
     if (t + 1 == 100) rss_100 = taptr_cli::peak_rss_mb();
@@ -99,6 +110,9 @@ int run_stream(taptr::TaptrModel model, const std::string& spec, int64_t H, int6
   row("decoder", tm.decoder_s);
   row("window update", tm.update_s);
   row("total (wall)", total);
+  if (tuner)
+    std::printf("threads auto: %d at the end, %d trials, %d switches\n", tuner->threads(), tuner->trials(),
+                tuner->switches());
   std::printf("windows decoded %lld, frames returned %lld of %lld\n", (long long)tm.windows, (long long)returned, (long long)T);
   std::printf("latency: %lld frames (mode), %lld frames (measured max)\n", (long long)tracker.latency_frames(),
               (long long)max_latency);
@@ -115,7 +129,7 @@ int main(int argc, char** argv) {
   try {
     std::string model_spec, device = "cpu", size = "256", input_size;
     int64_t T = 24, N = 64, threads = 0, seed = 0;
-    bool stream = false;
+    bool stream = false, auto_threads = false;
     taptr::EmitMode mode = taptr::EmitMode::Final;
     for (int i = 1; i < argc; ++i) {
       std::string f = argv[i];
@@ -128,7 +142,11 @@ int main(int argc, char** argv) {
       else if (f == "--input-size") input_size = value();
       else if (f == "--frames") T = taptr_cli::parse_int(f, value(), 1, 100000);
       else if (f == "--points") N = taptr_cli::parse_int(f, value(), 1, 100000);
-      else if (f == "--threads") threads = taptr_cli::parse_int(f, value(), 1, 1024);
+      else if (f == "--threads") {
+        const std::string v = value();
+        if (v == "auto") auto_threads = true;
+        else threads = taptr_cli::parse_int(f, v, 1, 1024);
+      }
       else if (f == "--device") device = value();
       else if (f == "--seed") seed = taptr_cli::parse_int(f, value(), 0, 1 << 30);
       else if (f == "--stream") stream = true;
@@ -136,6 +154,7 @@ int main(int argc, char** argv) {
       else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
     }
     if (model_spec.empty()) throw taptr::Error("--model is required (see --help)");
+    if (auto_threads && !stream) throw taptr::Error("--threads auto needs --stream");
     const auto frame = taptr_cli::parse_size("--size", size, 32, 4096, true);
     const int64_t H = frame.height, W = frame.width;
     taptr_cli::set_threads(threads);
@@ -159,7 +178,7 @@ int main(int argc, char** argv) {
     }
 
     torch::manual_seed(seed);
-    if (stream) return run_stream(model, model_spec, H, W, IH, IW, T, N, mode, dev, device);
+    if (stream) return run_stream(model, model_spec, H, W, IH, IW, T, N, mode, dev, device, auto_threads);
     auto video = synthetic_video(T, H, W);
     auto queries = torch::zeros({N, 3});
     queries.select(1, 1).uniform_(0, static_cast<double>(W - 1));
