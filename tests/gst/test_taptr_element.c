@@ -992,6 +992,45 @@ GST_START_TEST (test_pipeline_to_eos)
 }
 GST_END_TEST;
 
+/* threads=0 (the default) chooses the thread count while streaming: a
+ * stream long enough for its first trial (2 warm-up cycles, 4 at all cores,
+ * 2 at one core, of a stride each) keeps every frame and its meta. */
+static void
+count_meta (GstElement * sink, GstBuffer * buf, GstPad * pad, gpointer user_data)
+{
+  if (gst_buffer_get_taptr_points_meta (buf) != NULL)
+    (*(guint *) user_data)++;
+}
+
+GST_START_TEST (test_automatic_threads)
+{
+  GstElement *pipeline = gst_parse_launch ("videotestsrc pattern=ball num-buffers=48 ! "
+      "video/x-raw,format=I420,width=64,height=64,framerate=30/1 ! taptr name=t device=cpu input-size=64 points=20,20 ! "
+      "fakesink name=sink sync=false signal-handoffs=true", NULL);
+  GstElement *t = gst_bin_get_by_name (GST_BIN (pipeline), "t");
+  GstElement *sink = gst_bin_get_by_name (GST_BIN (pipeline), "sink");
+  GstBus *bus = gst_element_get_bus (pipeline);
+  GstMessage *msg;
+  guint with_meta = 0;
+  gint threads = -1;
+
+  g_object_get (t, "threads", &threads, NULL);
+  fail_unless_equals_int (threads, 0);
+  g_object_set (t, "model", model_path, NULL);
+  g_signal_connect (sink, "handoff", G_CALLBACK (count_meta), &with_meta);
+  fail_unless (gst_element_set_state (pipeline, GST_STATE_PLAYING) != GST_STATE_CHANGE_FAILURE);
+  msg = gst_bus_timed_pop_filtered (bus, 300 * GST_SECOND, GST_MESSAGE_EOS | GST_MESSAGE_ERROR);
+  fail_unless (msg != NULL && GST_MESSAGE_TYPE (msg) == GST_MESSAGE_EOS);
+  gst_message_unref (msg);
+  fail_unless_equals_int (with_meta, 48);
+  fail_unless_equals_int (gst_element_set_state (pipeline, GST_STATE_NULL), GST_STATE_CHANGE_SUCCESS);
+  gst_object_unref (sink);
+  gst_object_unref (t);
+  gst_object_unref (bus);
+  gst_object_unref (pipeline);
+}
+GST_END_TEST;
+
 static Suite *
 taptr_element_suite (void)
 {
@@ -1023,6 +1062,7 @@ taptr_element_suite (void)
   tcase_add_test (tc, test_model_errors);
   tcase_add_test (tc, test_state_cycling);
   tcase_add_test (tc, test_pipeline_to_eos);
+  tcase_add_test (tc, test_automatic_threads);
   return s;
 }
 
