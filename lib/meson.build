@@ -19,6 +19,7 @@ libtaptr_sources = files(
   'taptr/synthetic_video.cpp',
   'taptr/model/frozen_batch_norm.cpp',
   'taptr/model/cpu_inference.cpp',
+  'taptr/model/residual_norm_cpu.cpp',
   'taptr/model/max_pool_cpu.cpp',
   'taptr/model/backbone.cpp',
   'taptr/model/position_encoding.cpp',

@@ -16,6 +16,7 @@
 #include "taptr/model/max_pool_cpu.h"
 #include "taptr/model/ms_deform_attn.h"
 #include "taptr/model/ms_deform_attn_cpu.h"
+#include "taptr/model/residual_norm_cpu.h"
 #include "taptr/model/multihead_attention.h"
 #include "taptr/model/position_encoding.h"
 #include "taptr/model/sine_encode_cpu.h"
@@ -215,6 +216,50 @@ START_TEST(test_cost_volume_methods_agree) {
       const double err = (a - b).abs().max().item<double>();
       ck_assert_msg(err <= tolerance, "volume and %s paths differ by %g", m == Method::local ? "local" : "feature", err);
     }
+  }
+}
+END_TEST
+
+START_TEST(test_residual_layer_norm_matches_tensor_ops) {
+  torch::manual_seed(11);
+  for (int64_t C : {64, 24, 20}) {  // 20: not a multiple of 8, the tensor-op path
+    torch::nn::LayerNorm norm(torch::nn::LayerNormOptions({C}));
+    {
+      torch::NoGradGuard no_grad;
+      norm->weight.normal_(1, 0.5);
+      norm->bias.normal_(0, 0.5);
+    }
+    auto check = [&](const torch::Tensor& x, const torch::Tensor& y, const char* what) {
+      torch::NoGradGuard no_grad;
+      // Against double: at the offset of 100 below, float rounding of x + y
+      // alone puts LibTorch's own float layer norm 2-3e-5 off; a one-pass
+      // variance (E[v²] - mean²) was 3e-3 off.
+      auto expected = torch::layer_norm((x + y).to(torch::kFloat64), {C}, norm->weight.to(torch::kFloat64),
+                                        norm->bias.to(torch::kFloat64), norm->options.eps())
+                          .to(torch::kFloat32);
+      auto libtorch = torch::layer_norm(x + y, {C}, norm->weight, norm->bias, norm->options.eps());
+      auto got = residual_layer_norm(x, y, norm);
+      const double err = (got - expected).abs().max().item<double>();
+      const double err_libtorch = (libtorch - expected).abs().max().item<double>();
+      std::printf("residual_layer_norm C=%lld %s: %.3g from double (LibTorch's float: %.3g)\n", (long long)C, what, err,
+                  err_libtorch);
+      ck_assert_msg(err < 6e-5, "C=%lld %s: differs by %g", (long long)C, what, err);
+      auto out = torch::full(x.sizes(), 7.0f);
+      auto into = residual_layer_norm(x, y, norm, out);
+      ck_assert(into.data_ptr() == out.data_ptr());
+      ck_assert_msg((out - expected).abs().max().item<double>() < 6e-5, "C=%lld %s: into out", (long long)C, what);
+    };
+    // Rows with a large common offset (cancellation in a one-pass variance).
+    auto x = torch::randn({8, 37, C}) + 100;
+    auto y = torch::randn({8, 37, C});
+    check(x, y, "contiguous");
+    check(x, torch::randn({37, 8, C}).transpose(0, 1), "transposed y");
+    check(x.reshape({-1, C}).narrow(0, 5, 100), y.reshape({-1, C}).narrow(0, 9, 100), "row blocks");
+    // Training: the tensor-op path, with gradients to the weights.
+    auto xg = torch::randn({4, C}, torch::requires_grad());
+    residual_layer_norm(xg, torch::randn({4, C}), norm).pow(2).sum().backward();
+    ck_assert(xg.grad().defined() && norm->weight.grad().defined());
+    norm->weight.mutable_grad() = torch::Tensor();
   }
 }
 END_TEST
@@ -470,6 +515,7 @@ int main() {
   tcase_add_checked_fixture(tc, taptr_test::restore_grad_mode, nullptr);
   tcase_set_timeout(tc, 300);
   tcase_add_test(tc, test_msda_kernel_matches_grid_sample);
+  tcase_add_test(tc, test_residual_layer_norm_matches_tensor_ops);
   tcase_add_test(tc, test_msda_kernel_gradients_match_grid_sample);
   tcase_add_test(tc, test_msda_kernel_power_of_two_edges);
   tcase_add_test(tc, test_attention_inference_paths_match_tensor_ops);

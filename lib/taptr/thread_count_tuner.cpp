@@ -44,6 +44,7 @@ void ThreadCountTuner::after_frame(double seconds) {
 
 double ThreadCountTuner::steady_median() const {
   std::vector<double> v = steady_;
+  if (v.empty()) return 0;  // (not reached: a trial follows steady cycles)
   std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
   return v[v.size() / 2];
 }

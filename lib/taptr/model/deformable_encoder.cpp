@@ -1,6 +1,7 @@
 #include "taptr/model/deformable_encoder.h"
 
 #include "taptr/model/fast_linear.h"
+#include "taptr/model/residual_norm_cpu.h"
 
 namespace taptr {
 
@@ -15,7 +16,8 @@ DeformableEncoderLayerImpl::DeformableEncoderLayerImpl(const ModelConfig& c) {
 
 torch::Tensor DeformableEncoderLayerImpl::forward(const torch::Tensor& src, const torch::Tensor& pos,
                                                   const torch::Tensor& reference, const FeatureLevels& levels) {
-  auto x = norm1(src + self_attn->forward_batched(src + pos, reference, self_attn->project_value(src), levels));
+  auto x = residual_layer_norm(src, self_attn->forward_batched(src + pos, reference, self_attn->project_value(src), levels),
+                               norm1);
   if (torch::GradMode::is_enabled()) return norm2(x + linear2(torch::relu(linear1(x))));
   // Inference: the FFN row block by row block. Its hidden activations
   // (tokens x dim_feedforward) then stay small enough to be reused from the
@@ -28,7 +30,7 @@ torch::Tensor DeformableEncoderLayerImpl::forward(const torch::Tensor& src, cons
   for (int64_t r = 0; r < flat.size(0); r += rows_per_block) {
     const int64_t n = std::min(rows_per_block, flat.size(0) - r);
     auto rows = flat.narrow(0, r, n);
-    out.narrow(0, r, n).copy_(norm2(rows + linear_rows(linear_relu_rows(rows, linear1), linear2)));
+    residual_layer_norm(rows, linear_rows(linear_relu_rows(rows, linear1), linear2), norm2, out.narrow(0, r, n));
   }
   return out.view_as(x);
 }

@@ -2,6 +2,7 @@
 
 #include "taptr/model/fast_linear.h"
 #include "taptr/model/mlp.h"
+#include "taptr/model/residual_norm_cpu.h"
 
 namespace taptr {
 
@@ -30,17 +31,17 @@ torch::Tensor PointDecoderLayerImpl::forward(torch::Tensor x, const torch::Tenso
 
   // Temporal self-attention: sequence = frames, batch = points.
   auto q = x + query_pos;
-  x = norm_temp(x + temp_self_attn(q, q, x, temporal_forbidden));
+  x = residual_layer_norm(x, temp_self_attn(q, q, x, temporal_forbidden), norm_temp);
 
   // Spatial self-attention: sequence = points, batch = frames.
   auto xt = x.transpose(0, 1);
   auto qt = (x + query_pos).transpose(0, 1);
-  x = norm2(x + self_attn(qt, qt, xt, spatial_forbidden).transpose(0, 1));
+  x = residual_layer_norm(x, self_attn(qt, qt, xt, spatial_forbidden).transpose(0, 1), norm2);
 
   // Deformable cross-attention into each frame's own memory.
-  x = norm1(x + cross_attn(x + query_pos, reference, ca_values, levels));
+  x = residual_layer_norm(x, cross_attn(x + query_pos, reference, ca_values, levels), norm1);
 
-  return norm3(x + linear_rows(linear_relu_rows(x, linear1), linear2));
+  return residual_layer_norm(x, linear_rows(linear_relu_rows(x, linear1), linear2), norm3);
 }
 
 }  // namespace taptr
