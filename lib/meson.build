@@ -20,6 +20,7 @@ libtaptr_sources = files(
   'taptr/model/frozen_batch_norm.cpp',
   'taptr/model/cpu_inference.cpp',
   'taptr/model/residual_norm_cpu.cpp',
+  'taptr/model/level_tokens_cpu.cpp',
   'taptr/model/max_pool_cpu.cpp',
   'taptr/model/backbone.cpp',
   'taptr/model/position_encoding.cpp',

@@ -15,6 +15,7 @@
 #include "taptr/model/logit.h"
 #include "taptr/model/max_pool_cpu.h"
 #include "taptr/model/ms_deform_attn.h"
+#include "taptr/model/level_tokens_cpu.h"
 #include "taptr/model/ms_deform_attn_cpu.h"
 #include "taptr/model/residual_norm_cpu.h"
 #include "taptr/model/multihead_attention.h"
@@ -260,6 +261,26 @@ START_TEST(test_residual_layer_norm_matches_tensor_ops) {
     residual_layer_norm(xg, torch::randn({4, C}), norm).pow(2).sum().backward();
     ck_assert(xg.grad().defined() && norm->weight.grad().defined());
     norm->weight.mutable_grad() = torch::Tensor();
+  }
+}
+END_TEST
+
+START_TEST(test_level_tokens_match_flatten_and_cat) {
+  torch::manual_seed(12);
+  // Level sizes with tails of the 8x8 tiles (7x7, 3x5) and a channel count
+  // that is not a multiple of 8.
+  for (int64_t C : {64, 20}) {
+    std::vector<torch::Tensor> maps;
+    for (auto hw : std::vector<std::pair<int64_t, int64_t>>{{28, 28}, {14, 14}, {7, 7}, {3, 5}})
+      maps.push_back(torch::randn({2, C, hw.first, hw.second}));
+    std::vector<torch::Tensor> views;
+    for (const auto& m : maps) views.push_back(m.flatten(2).transpose(1, 2));
+    auto expected = torch::cat(views, 1);
+    torch::NoGradGuard no_grad;
+    auto got = level_tokens(maps);
+    ck_assert(got.is_contiguous());
+    ck_assert(got.sizes() == expected.sizes());
+    ck_assert_msg(torch::equal(got, expected), "C=%lld: tokens differ", (long long)C);
   }
 }
 END_TEST
@@ -516,6 +537,7 @@ int main() {
   tcase_set_timeout(tc, 300);
   tcase_add_test(tc, test_msda_kernel_matches_grid_sample);
   tcase_add_test(tc, test_residual_layer_norm_matches_tensor_ops);
+  tcase_add_test(tc, test_level_tokens_match_flatten_and_cat);
   tcase_add_test(tc, test_msda_kernel_gradients_match_grid_sample);
   tcase_add_test(tc, test_msda_kernel_power_of_two_edges);
   tcase_add_test(tc, test_attention_inference_paths_match_tensor_ops);

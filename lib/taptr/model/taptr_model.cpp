@@ -8,6 +8,7 @@
 #include "taptr/error.h"
 #include "taptr/model/cpu_inference.h"
 #include "taptr/model/finite_grid.h"
+#include "taptr/model/level_tokens_cpu.h"
 #include "taptr/model/mlp.h"
 #include "taptr/model/position_encoding.h"
 
@@ -129,7 +130,7 @@ torch::Tensor TaptrModelImpl::encode_frames(const torch::Tensor& frames, const D
   auto features = backbone_->body->forward(frames);
   lap(timing ? &timing->backbone_s : nullptr);
   FeatureLevels levels;
-  std::vector<torch::Tensor> srcs, poss;
+  std::vector<torch::Tensor> srcs, poss;  // srcs: the projected maps [B, C, H, W]
   for (size_t l = 0; l < features.size(); ++l) {
     emit("debug.backbone.l" + std::to_string(l), features[l]);
     auto src = project_input(l, features[l]);  // [B, C, H, W]
@@ -137,11 +138,11 @@ torch::Tensor TaptrModelImpl::encode_frames(const torch::Tensor& frames, const D
     const int64_t H = src.size(2), W = src.size(3);
     levels.add(H, W);
     if (debug) sink("debug.lvl_pos.l" + std::to_string(l), level_position(levels, l, src.options()));
-    srcs.push_back(src.flatten(2).transpose(1, 2));
+    srcs.push_back(src);
   }
   auto pos = encoder_positions(levels, srcs.front().options()).unsqueeze(0).expand({B, levels.tokens, C});
   lap(timing ? &timing->input_proj_s : nullptr);
-  auto src = torch::cat(srcs, 1);
+  auto src = level_tokens(srcs);  // [B, tokens, C]
   DebugSink layer_sink = nullptr;
   if (debug) {
     layer_sink = [&](const std::string& name, const torch::Tensor& tokens) {
