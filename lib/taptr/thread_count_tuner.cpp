@@ -42,9 +42,10 @@ void ThreadCountTuner::after_frame(double seconds) {
   end_cycle(s);
 }
 
+// Never empty when a trial ends: a trial starts only after a steady cycle,
+// and a switch seeds the steady cycles with the trial's.
 double ThreadCountTuner::steady_median() const {
   std::vector<double> v = steady_;
-  if (v.empty()) return 0;  // (not reached: a trial follows steady cycles)
   std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
   return v[v.size() / 2];
 }

@@ -37,10 +37,10 @@ void transpose_level(const float* in, int64_t C, int64_t HW, int64_t p_begin, in
 torch::Tensor level_tokens(const std::vector<torch::Tensor>& maps) {
   if (maps.empty()) throw Error("level tokens: no feature levels");
   const auto& first = maps.front();
-  bool direct = first.dim() == 4 && cpu_float_inference(first, first);
+  bool direct = true;
   for (const auto& m : maps)
-    direct = direct && m.dim() == 4 && m.is_contiguous() && m.size(0) == first.size(0) &&
-             m.size(1) == first.size(1) && cpu_float_inference(m, m);
+    direct = direct && m.dim() == 4 && m.is_contiguous() && cpu_float_inference(m, m) && m.size(0) == first.size(0) &&
+             m.size(1) == first.size(1);
   if (!direct) return tokens_by_tensor_ops(maps);
 
   const int64_t B = first.size(0), C = first.size(1);

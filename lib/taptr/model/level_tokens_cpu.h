@@ -3,7 +3,8 @@
 // over the levels, as the official flatten(2).transpose(1, 2) and cat. At
 // CPU float inference a blocked transpose writes the sequence directly:
 // LibTorch's cat of the transposed views took 1.1 ms per 256x256 frame of
-// the default model at one thread, the blocked loop 0.3 (docs/performance.md).
+// the default model at one thread, the blocked loop 0.3 in a harness
+// (docs/performance.md).
 #pragma once
 
 #include <torch/torch.h>
