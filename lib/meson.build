@@ -44,6 +44,7 @@ libtaptr_sources = files(
   'taptr/training/unrolled_tracker.cpp',
   'taptr/training/tracking_loss.cpp',
   'taptr/training/model_init.cpp',
+  'taptr/training/decoder_growth.cpp',
   'taptr/training/training_augmentation.cpp',
   'taptr/training/trainer.cpp',
   'taptr/training/cost_volume_check.cpp',

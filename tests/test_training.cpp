@@ -17,6 +17,7 @@
 #include "taptr/cpu_kernels.h"
 #include "taptr/threads.h"
 #include "taptr/training/cost_volume_check.h"
+#include "taptr/training/decoder_growth.h"
 #include "taptr/training/model_init.h"
 #include "taptr/training/tracking_loss.h"
 #include "taptr/training/trainer.h"
@@ -223,6 +224,77 @@ START_TEST(test_every_trained_tensor_gets_a_gradient) {
   std::set<std::string> names;
   for (auto& t : trainable) names.insert(t.name);
   ck_assert(names.count("transformer.decoder.bbox_embed.0.layers.0.weight") + names.count("bbox_embed.0.layers.0.weight") == 1);
+}
+END_TEST
+
+// A deeper decoder started from a trained one: the trained layers keep
+// their weights and outputs, the added layer copies the last one (and goes
+// on refining), and a run started with --init begins from those weights.
+START_TEST(test_deeper_decoder_from_a_trained_model) {
+  auto c = test_config();
+  auto trained = taptr::random_model(c, 5);
+  auto deeper_config = c;
+  deeper_config.dec_layers = c.dec_layers + 1;
+  taptr::TaptrModel deeper(deeper_config);
+  taptr::copy_into_deeper_decoder(trained, deeper);
+  auto params = deeper->named_parameters(true);
+  auto from = trained->named_parameters(true);
+  const std::string added = std::to_string(c.dec_layers), last = std::to_string(c.dec_layers - 1);
+  int copies = 0;
+  for (const auto& p : params) {
+    std::string name = p.key();
+    for (const std::string list : {"decoder.layers.", "bbox_embed.", "class_embed."}) {
+      const auto at = name.find(list + added + ".");
+      if (at != std::string::npos) name.replace(at + list.size(), added.size(), last), ++copies;
+    }
+    ck_assert_msg(from.contains(name), "%s has no source %s", p.key().c_str(), name.c_str());
+    ck_assert_msg(torch::equal(p.value(), from[name]), "%s differs from %s", p.key().c_str(), name.c_str());
+  }
+  ck_assert_msg(copies > 20, "only %d tensors of the added layer", copies);
+
+  // One window: the first layers give the trained model's output exactly.
+  auto b = make_batch(c, 21);
+  auto frames = b.frames.narrow(0, 0, c.sliding_window_size);
+  auto queries = b.queries.index({b.queries.select(1, 0) < 1});
+  {
+    torch::NoGradGuard no_grad;
+    auto t_out = taptr::track_offline(trained, frames, queries);
+    auto d_out = taptr::track_offline(deeper, frames, queries);
+    ck_assert_int_eq(d_out.loc_logits.size(), c.dec_layers + 1);
+    for (int l = 0; l < c.dec_layers; ++l)
+      ck_assert_msg(torch::allclose(t_out.loc_logits[l], d_out.loc_logits[l], 1e-5, 1e-5), "layer %d changed", l);
+    ck_assert_msg(!torch::allclose(d_out.loc_logits[c.dec_layers], d_out.loc_logits[c.dec_layers - 1]),
+                  "the added layer does not refine");
+  }
+
+  auto refused = [&](taptr::ModelConfig other) {
+    taptr::TaptrModel m(other);
+    try {
+      taptr::copy_into_deeper_decoder(trained, m);
+    } catch (const taptr::Error&) {
+      return true;
+    }
+    return false;
+  };
+  auto wider = deeper_config;
+  wider.hidden_dim = 64;
+  ck_assert_msg(refused(wider), "a wider model was accepted");
+  auto shallower = c;
+  shallower.dec_layers = c.dec_layers - 1;
+  ck_assert_msg(refused(shallower), "a shallower decoder was accepted");
+
+  // A training run started from the model file.
+  const std::string root = taptr_test::scratch_dir("training-init");
+  std::system(("rm -rf '" + root + "/run'").c_str());
+  taptr::save_model_file(root + "/trained.safetensors", trained);
+  taptr::TrainOptions o = tiny_run_options();
+  o.config = deeper_config;
+  o.init_weights = root + "/trained.safetensors";
+  o.steps = 1;
+  taptr::Trainer t(o, root + "/run");
+  auto start = t.model()->named_parameters(true);
+  for (const auto& p : params) ck_assert_msg(torch::equal(p.value(), start[p.key()]), "%s not initialised from the file", p.key().c_str());
+  ck_assert_msg(std::isfinite(t.train_step().loss), "no finite loss");
 }
 END_TEST
 
@@ -589,6 +661,7 @@ int main() {
   tcase_add_test(tc, test_default_model_cost_volume_matches);
   tcase_add_test(tc, test_every_trained_tensor_gets_a_gradient);
   tcase_add_test(tc, test_resume_takes_the_same_steps);
+  tcase_add_test(tc, test_deeper_decoder_from_a_trained_model);
   tcase_add_test(tc, test_incomplete_checkpoint_and_log_trim);
   tcase_add_test(tc, test_non_finite_loss_skips_the_update);
   tcase_add_test(tc, test_long_validation_set);

@@ -16,6 +16,7 @@
 
 #include "cli_common.h"
 #include "taptr/error.h"
+#include "taptr/model_file.h"
 #include "taptr/offline_tracker.h"
 #include "taptr/training/trainer.h"
 
@@ -28,6 +29,11 @@ const char* kUsage =
     "train-log.csv; if DIR already holds a checkpoint the run resumes from it.\n"
     "  --config NAME|FILE   architecture of a new run: a named config (small, tiny-r18,\n"
     "                       full) or a JSON file in the taptr.config format (default small)\n"
+    "  --init MODEL         a new run starts from this model file's (or \"default\") weights and\n"
+    "                       architecture instead of --config and a random initialisation\n"
+    "  --dec-layers N       decoder layers of a new run (default the config's); with\n"
+    "                       --init, more than the model's deepens its decoder, each new\n"
+    "                       layer starting as a copy of its last\n"
     "  --steps N            optimizer steps in all (default 10000)\n"
     "  --accumulate K       clips per optimizer step (default 2)\n"
     "  --input-size HxW     model input size (default the config's); given when resuming,\n"
@@ -85,6 +91,8 @@ std::string format_duration(double s) {
 int main(int argc, char** argv) {
   try {
     std::string out_dir, config_spec = "small", export_path, device_name = "cpu", drops;
+    bool config_given = false;
+    int dec_layers = 0;
     taptr::TrainOptions o;
     int64_t threads = 0;
     double max_minutes = 0;
@@ -107,7 +115,12 @@ int main(int argc, char** argv) {
         std::cout << kUsage;
         return 0;
       } else if (f == "--out") out_dir = value();
-      else if (f == "--config") config_spec = value();
+      else if (f == "--config") config_spec = value(), config_given = true;
+      else if (f == "--init") {
+        o.init_weights = value();
+        if (o.init_weights == "default") o.init_weights = taptr::default_model_path();
+      }
+      else if (f == "--dec-layers") dec_layers = static_cast<int>(taptr_cli::parse_int(f, value(), 1, 64));
       else if (f == "--input-size") {
         const auto in = taptr_cli::parse_size(f, value(), 32, 4096, false);
         input_h = static_cast<int>(in.height);
@@ -147,10 +160,17 @@ int main(int argc, char** argv) {
     if (o.ema_decay < 0 || o.ema_decay >= 1) throw taptr::Error("--ema-decay must be in [0, 1)");
     if (!(o.lr > 0) || !(o.backbone_lr >= 0)) throw taptr::Error("--lr must be > 0 and --backbone-lr >= 0");
     if (!(o.clip_norm > 0)) throw taptr::Error("--clip-norm must be > 0");
-    if (config_spec.size() > 5 && config_spec.compare(config_spec.size() - 5, 5, ".json") == 0)
+    if (!o.init_weights.empty() && config_given)
+      throw taptr::Error("--init takes the architecture from the model file: give --config or --init, not both");
+    if (!o.init_weights.empty()) {
+      const bool resuming = std::ifstream(out_dir + "/trainer.json").good();
+      if (!resuming) o.config = taptr::load_model_file(o.init_weights)->config();
+    } else if (config_spec.size() > 5 && config_spec.compare(config_spec.size() - 5, 5, ".json") == 0) {
       o.config = taptr::ModelConfig::from_json_text(read_file(config_spec), config_spec);
-    else
+    } else {
       o.config = taptr::ModelConfig::named(config_spec);
+    }
+    if (dec_layers > 0) o.config.dec_layers = dec_layers;
     if (input_h > 0) {
       o.config.input_height = input_h;
       o.config.input_width = input_w;

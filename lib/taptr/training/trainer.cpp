@@ -16,6 +16,7 @@
 #include "taptr/online_tracker.h"
 #include "taptr/safetensors.h"
 #include "taptr/tapvid_metrics.h"
+#include "taptr/training/decoder_growth.h"
 #include "taptr/training/model_init.h"
 #include "taptr/training/tracking_loss.h"
 #include "taptr/training/unrolled_tracker.h"
@@ -105,6 +106,7 @@ void write_text_atomic(const std::string& path, const std::string& text) {
 Json TrainOptions::to_json() const {
   Json j = Json::object();
   j["config"] = config.to_json();
+  j["init_weights"] = init_weights;
   j["steps"] = steps;
   j["accumulate"] = accumulate;
   j["lr"] = lr;
@@ -133,6 +135,7 @@ Json TrainOptions::to_json() const {
 TrainOptions TrainOptions::from_json(const Json& j) {
   TrainOptions o;
   o.config = ModelConfig::from_json(j.at("config"), "trainer.json");
+  if (j.contains("init_weights")) o.init_weights = j.at("init_weights").as_string();
   o.steps = j.at("steps").as_int();
   o.accumulate = j.at("accumulate").as_int();
   o.lr = j.at("lr").as_number();
@@ -187,9 +190,14 @@ Trainer::Trainer(const TrainOptions& options, const std::string& directory, torc
       throw Error("points and accumulate must be >= 1, steps >= 0");
     set_matching_loss(options_.matching_loss);
     set_augmentation_probabilities(options_.augmentation.paste_probability, options_.augmentation.blur_probability);
-    make_directory(dir_);  // the log is written from the first step on
     model_ = TaptrModel(options_.config);
-    initialize_for_training(model_, options_.seed);
+    if (options_.init_weights.empty()) {
+      initialize_for_training(model_, options_.seed);
+    } else {
+      auto trained = load_model_file(options_.init_weights);
+      copy_into_deeper_decoder(trained, model_);
+    }
+    make_directory(dir_);  // the log is written from the first step on
     ema_ = TaptrModel(options_.config);
     torch::NoGradGuard no_grad;
     auto src = state_tensors(model_), dst = state_tensors(ema_);

@@ -26,6 +26,7 @@ namespace taptr {
 
 struct TrainOptions {
   ModelConfig config;                 // architecture of a new run (input size included)
+  std::string init_weights;           // a model file a new run starts from (decoder_growth.h); empty = random init
   int64_t steps = 10000;              // optimizer steps in all
   int64_t accumulate = 2;             // clips per optimizer step
   double lr = 2e-4;                   // everything but the backbone
