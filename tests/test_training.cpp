@@ -250,7 +250,12 @@ START_TEST(test_deeper_decoder_from_a_trained_model) {
     ck_assert_msg(from.contains(name), "%s has no source %s", p.key().c_str(), name.c_str());
     ck_assert_msg(torch::equal(p.value(), from[name]), "%s differs from %s", p.key().c_str(), name.c_str());
   }
-  ck_assert_msg(copies > 20, "only %d tensors of the added layer", copies);
+  int last_layer_tensors = 0;
+  for (const auto& p : from)
+    for (const std::string list : {"decoder.layers.", "bbox_embed.", "class_embed."})
+      if (p.key().find(list + last + ".") != std::string::npos) ++last_layer_tensors;
+  ck_assert_msg(copies > 0 && copies == last_layer_tensors, "%d tensors of the added layer for %d of the last one", copies,
+                last_layer_tensors);
 
   // One window: the first layers give the trained model's output exactly.
   auto b = make_batch(c, 21);
