@@ -38,6 +38,10 @@ test_tapvid_metrics = executable('test_tapvid_metrics', 'test_tapvid_metrics.cpp
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
 test('tapvid-metrics', test_tapvid_metrics, env : test_env, timeout : 120)
 
+test_track_error_profile = executable('test_track_error_profile', 'test_track_error_profile.cpp',
+  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+test('track-error-profile', test_track_error_profile, env : test_env, timeout : 120)
+
 test_taptr_eval = executable('test_taptr_eval', 'test_taptr_eval.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
 eval_env = test_env

@@ -289,6 +289,29 @@ START_TEST(test_frames_from_query_ranges) {
 }
 END_TEST
 
+START_TEST(test_error_profile) {
+  // one_px_case: frame 1, one frame after the query, is 1 px off.
+  const std::string dir = taptr_test::scratch_dir("eval-error-profile");
+  write_gt(dir + "/gt.safetensors", one_px_case());
+  write_pred(dir + "/pred.safetensors", one_px_case());
+  const std::string base = "--gt '" + dir + "/gt.safetensors' --pred '" + dir + "/pred.safetensors'";
+  Run r = run(base + " --error-profile 2 --json '" + dir + "/p.json'", dir);
+  ck_assert_msg(r.status == 0, "%s", r.err.c_str());
+  ck_assert_msg(r.out.find("position error by frames from the query") != std::string::npos, "%s", r.out.c_str());
+  ck_assert_msg(r.out.find("error correlation between consecutive frames") != std::string::npos, "%s", r.out.c_str());
+  expect_last_line(r.out, "AJ=80.0 DAVG=80.0 OA=100.0");  // unchanged by the profile
+  Json j = Json::parse(slurp(dir + "/p.json"));
+  const auto& ages = j.at("error_profile").at("by_frames_from_query").as_array();
+  ck_assert_int_eq(ages.size(), 2);
+  ck_assert_int_eq(ages[0].at("entries").as_int(), 1);
+  expect_near(ages[0].at("median_error").as_number(), 1, "median error one frame after the query");
+  ck_assert_int_eq(ages[1].at("entries").as_int(), 0);  // the clip has 2 frames
+  ck_assert(ages[1].at("median_error").is_null());
+  ck_assert(j.at("error_profile").at("lag1_correlation").is_null());  // no pair of frames after the query
+  expect_failure(base + " --error-profile 0", dir, "--error-profile");
+}
+END_TEST
+
 START_TEST(test_nan_is_reported) {
   // One point, 3 frames, query at 0, GT occluded at both evaluated frames and
   // predicted occluded: pts_within and jaccard are 0/0; OA = 100 %.
@@ -470,6 +493,7 @@ int main() {
   tcase_add_test(tc, test_directory_mean);
   tcase_add_test(tc, test_modes);
   tcase_add_test(tc, test_frames_from_query_ranges);
+  tcase_add_test(tc, test_error_profile);
   tcase_add_test(tc, test_nan_is_reported);
   tcase_add_test(tc, test_visibility_threshold);
   tcase_add_test(tc, test_bad_inputs);

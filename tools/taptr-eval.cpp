@@ -1,7 +1,7 @@
 // taptr-eval: TAP-Vid metrics of predicted tracks against ground truth.
 //
 //   taptr-eval --gt GT --pred PRED [--mode first|strided] [--json OUT.json] [--by-frames-from-query A,B,...]
-//              [--visibility-threshold P]
+//              [--visibility-threshold P] [--error-profile N]
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -16,6 +16,7 @@
 #include <iostream>
 #include <iterator>
 #include <map>
+#include <memory>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -24,12 +25,13 @@
 #include "taptr/json.h"
 #include "taptr/safetensors.h"
 #include "taptr/tapvid_metrics.h"
+#include "taptr/track_error_profile.h"
 
 namespace {
 
 const char* kUsage =
     "Usage: taptr-eval --gt GT --pred PRED [--mode first|strided] [--json OUT.json]\n"
-    "                  [--by-frames-from-query A,B,...] [--visibility-threshold P]\n"
+    "                  [--by-frames-from-query A,B,...] [--visibility-threshold P] [--error-profile N]\n"
     "\n"
     "TAP-Vid metrics (average Jaccard AJ, average points within threshold DAVG, occlusion\n"
     "accuracy OA) of predicted tracks against ground truth, as tapnet's compute_tapvid_metrics\n"
@@ -57,6 +59,14 @@ const char* kUsage =
     "                 point's query frame on (before it the flags are kept). taptr-track writes its\n"
     "                 flags at 0.5; this measures another threshold, e.g. for the taptr element's\n"
     "                 visibility-threshold property, without tracking again\n"
+    "  --error-profile N\n"
+    "                 also where the position error comes from, pooled over the clips, for 1..N\n"
+    "                 frames after the query (ground-truth-visible entries): the median error, and\n"
+    "                 its median along the true motion since the previous frame (negative = lagging)\n"
+    "                 and the medians of its size along and across that motion; then the\n"
+    "                 correlation of the error between consecutive frames (errors under 4 px): near\n"
+    "                 1 slowly varying offsets, near 0 jitter. Printed before the overall mean, and\n"
+    "                 in the JSON under \"error_profile\" (pixels)\n"
     "  --help         this text\n"
     "\n"
     "Prints one line per clip, then the mean over clips; the last line is\n"
@@ -70,6 +80,7 @@ struct Args {
   taptr::EvalMode mode = taptr::EvalMode::First;
   std::vector<taptr::FramesFromQuery> ranges;  // --by-frames-from-query
   double visibility_threshold = std::nan("");  // NaN: the file's occluded flags
+  int64_t error_profile_ages = 0;              // --error-profile; 0: none
 };
 
 std::vector<taptr::FramesFromQuery> parse_ranges(const std::string& v) {
@@ -100,6 +111,7 @@ Args parse_args(int argc, char** argv) {
     else if (f == "--json") a.json = value();
     else if (f == "--by-frames-from-query") a.ranges = parse_ranges(value());
     else if (f == "--visibility-threshold") a.visibility_threshold = taptr_cli::parse_number(f, value(), 0, 1);
+    else if (f == "--error-profile") a.error_profile_ages = taptr_cli::parse_int(f, value(), 1, 100000);
     else if (f == "--mode") {
       const std::string m = value();
       if (m != "first" && m != "strided") throw taptr::Error("--mode expects first or strided, got \"" + m + "\"");
@@ -207,10 +219,10 @@ bool same_shape(const torch::Tensor& t, std::initializer_list<int64_t> s) {
   return t.sizes() == c10::IntArrayRef(s);
 }
 
-// The metrics of every frame, then of each range.
+// The metrics of every frame, then of each range; adds the clip to `profile` when given.
 std::vector<taptr::TapVidMetrics> evaluate(const ClipPair& c, taptr::EvalMode mode,
                                            const std::vector<taptr::FramesFromQuery>& ranges,
-                                           double visibility_threshold) {
+                                           double visibility_threshold, taptr::TrackErrorProfile* profile) {
   const taptr::SafetensorsFile g = taptr::read_safetensors(c.gt);
   const char* gt_what = "expected a TAP clip with ground truth";
   const auto& queries = need(g, c.gt, "queries", gt_what);
@@ -268,6 +280,7 @@ std::vector<taptr::TapVidMetrics> evaluate(const ClipPair& c, taptr::EvalMode mo
     for (const auto& r : ranges)
       m.push_back(
           taptr::compute_tapvid_metrics(queries.select(1, 0), gt_occ, gt_tracks, pred_occ, pred_tracks, mode, r));
+    if (profile) profile->add_clip(queries.select(1, 0), gt_occ, gt_tracks, pred_tracks);
     return m;
   } catch (const taptr::Error& e) {
     throw taptr::Error(c.gt + ": " + e.what());
@@ -314,6 +327,53 @@ void write_file_atomically(const std::string& path, const std::string& text) {
   }
 }
 
+std::string fixed(double x, int decimals) {
+  if (std::isnan(x)) return "nan";
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.*f", decimals, x);
+  return buf;
+}
+
+std::string profile_text(const taptr::TrackErrorProfile& p) {
+  std::string s = "position error by frames from the query (pixels, visible entries of all clips):\n";
+  s += "  frames  entries  median  moving  along  |along|  |across|\n";
+  for (const auto& a : p.by_age()) {
+    char line[160];
+    std::snprintf(line, sizeof line, "  %6lld  %7lld  %6s  %6lld  %5s  %7s  %8s\n",
+                  static_cast<long long>(a.frames_from_query), static_cast<long long>(a.entries),
+                  fixed(a.median_error, 2).c_str(), static_cast<long long>(a.moving_entries),
+                  fixed(a.median_along, 2).c_str(), fixed(a.median_abs_along, 2).c_str(),
+                  fixed(a.median_abs_across, 2).c_str());
+    s += line;
+  }
+  s += "error correlation between consecutive frames (errors under " +
+       fixed(taptr::TrackErrorProfile::kPrecisionRadius, 0) + " px): " + fixed(p.lag1_correlation(), 2) + " over " +
+       std::to_string(p.correlation_pairs()) + " pairs\n";
+  return s;
+}
+
+taptr::Json number_or_null(double x) { return std::isnan(x) ? taptr::Json() : taptr::Json(x); }
+
+taptr::Json profile_json(const taptr::TrackErrorProfile& p) {
+  taptr::Json ages = taptr::Json::array();
+  for (const auto& a : p.by_age()) {
+    taptr::Json o = taptr::Json::object();
+    o["frames_from_query"] = taptr::Json(a.frames_from_query);
+    o["entries"] = taptr::Json(a.entries);
+    o["median_error"] = number_or_null(a.median_error);
+    o["moving_entries"] = taptr::Json(a.moving_entries);
+    o["median_along"] = number_or_null(a.median_along);
+    o["median_abs_along"] = number_or_null(a.median_abs_along);
+    o["median_abs_across"] = number_or_null(a.median_abs_across);
+    ages.push_back(o);
+  }
+  taptr::Json j = taptr::Json::object();
+  j["by_frames_from_query"] = ages;
+  j["lag1_correlation"] = number_or_null(p.lag1_correlation());
+  j["correlation_pairs"] = taptr::Json(p.correlation_pairs());
+  return j;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -324,8 +384,10 @@ int main(int argc, char** argv) {
 
     std::vector<taptr::TapVidMetrics> per_clip;
     std::vector<std::vector<taptr::TapVidMetrics>> per_range(args.ranges.size());
+    std::unique_ptr<taptr::TrackErrorProfile> profile;
+    if (args.error_profile_ages > 0) profile = std::make_unique<taptr::TrackErrorProfile>(args.error_profile_ages);
     for (const auto& c : clips) {
-      auto m = evaluate(c, args.mode, args.ranges, args.visibility_threshold);
+      auto m = evaluate(c, args.mode, args.ranges, args.visibility_threshold, profile.get());
       per_clip.push_back(m[0]);
       for (size_t r = 0; r < args.ranges.size(); ++r) per_range[r].push_back(m[r + 1]);
     }
@@ -366,6 +428,7 @@ int main(int argc, char** argv) {
         }
         j["by_frames_from_query"] = ranges;
       }
+      if (profile) j["error_profile"] = profile_json(*profile);
       write_file_atomically(args.json, j.dump() + "\n");
     }
 
@@ -374,6 +437,7 @@ int main(int argc, char** argv) {
     for (size_t r = 0; r < args.ranges.size(); ++r)
       out += "frames from the query " + range_name(args.ranges[r]) + ": " + summary(range_means[r]) + " (" +
              std::to_string(range_clips[r]) + (range_clips[r] == 1 ? " clip)\n" : " clips)\n");
+    if (profile) out += profile_text(*profile);
     out += "mean of " + std::to_string(clips.size()) + (clips.size() == 1 ? " clip" : " clips") + " (mode " +
            taptr::eval_mode_name(args.mode) + "):\n";
     out += summary(mean) + "\n";
