@@ -127,6 +127,18 @@ START_TEST(test_bad_shapes) {
   ck_assert(throws([&] { p.add_clip(c.queries.narrow(0, 0, 1), c.occluded, c.gt, c.pred); }));
   ck_assert(throws([&] { p.add_clip(c.queries, c.occluded, c.gt.narrow(2, 0, 1), c.pred.narrow(2, 0, 1)); }));
   ck_assert(throws([] { taptr::TrackErrorProfile bad(0); }));
+  // A NaN prediction is a lost point: it raises the median, and is left out
+  // of the split and of the correlation.
+  Clip n = moving_clip(3, 3);
+  n.pred[0][1][0] = std::nanf("");
+  n.pred[2][1][1] += 0.5f;
+  taptr::TrackErrorProfile pn(1);
+  pn.add_clip(n.queries, n.occluded, n.gt, n.pred);
+  const auto an = pn.by_age();
+  ck_assert_int_eq(an[0].entries, 3);
+  near(an[0].median_error, 0.5, "median with a NaN prediction");  // of 0, 0.5 and infinity
+  ck_assert_int_eq(an[0].moving_entries, 2);
+  ck_assert_int_eq(pn.correlation_pairs(), 2);  // (1, 2) of points 1 and 2
   taptr::TrackErrorProfile empty(1);
   ck_assert(std::isnan(empty.by_age()[0].median_error));
   ck_assert(std::isnan(empty.lag1_correlation()));

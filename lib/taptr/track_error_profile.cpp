@@ -62,8 +62,11 @@ void TrackErrorProfile::add_clip(const torch::Tensor& query_frames, const torch:
       const int64_t age = t - q0;
       if (age <= static_cast<int64_t>(ages_.size())) {
         Samples& s = ages_[static_cast<size_t>(age - 1)];
-        s.error.push_back(std::hypot(ex, ey));
-        if (visible(t - 1)) {
+        const double error = std::hypot(ex, ey);
+        // A non-finite prediction counts as lost: infinitely far in the
+        // median, left out of the split.
+        s.error.push_back(std::isfinite(error) ? error : std::numeric_limits<double>::infinity());
+        if (std::isfinite(error) && visible(t - 1)) {
           const double mx = at(gd, t, 0) - at(gd, t - 1, 0), my = at(gd, t, 1) - at(gd, t - 1, 1);
           const double m = std::hypot(mx, my);
           if (m >= kMinMotion) {
