@@ -309,6 +309,21 @@ START_TEST(test_error_profile) {
   ck_assert(ages[1].at("median_error").is_null());
   ck_assert(j.at("error_profile").at("lag1_correlation").is_null());  // no pair of frames after the query
   expect_failure(base + " --error-profile 0", dir, "--error-profile");
+
+  // A NaN prediction is lost: the median of one such entry is infinite,
+  // printed "inf" and written as null (JSON has no infinity).
+  Case lost = one_px_case();
+  lost.pred_tracks[0][1][0] = std::nanf("");
+  write_pred(dir + "/lost.safetensors", lost);
+  Run rl = run("--gt '" + dir + "/gt.safetensors' --pred '" + dir + "/lost.safetensors' --error-profile 1 --json '" +
+                   dir + "/l.json'",
+               dir);
+  ck_assert_msg(rl.status == 0, "%s", rl.err.c_str());
+  ck_assert_msg(rl.out.find("     inf") != std::string::npos, "%s", rl.out.c_str());
+  Json jl = Json::parse(slurp(dir + "/l.json"));
+  const auto& lost_age = jl.at("error_profile").at("by_frames_from_query").as_array()[0];
+  ck_assert_int_eq(lost_age.at("entries").as_int(), 1);
+  ck_assert(lost_age.at("median_error").is_null());
 }
 END_TEST
 

@@ -287,12 +287,14 @@ std::vector<taptr::TapVidMetrics> evaluate(const ClipPair& c, taptr::EvalMode mo
   }
 }
 
-std::string pct(double x) {
+std::string fixed(double x, int decimals) {
   if (std::isnan(x)) return "nan";
   char buf[32];
-  std::snprintf(buf, sizeof buf, "%.1f", 100.0 * x);
+  std::snprintf(buf, sizeof buf, "%.*f", decimals, x);
   return buf;
 }
+
+std::string pct(double x) { return fixed(100.0 * x, 1); }
 
 std::string summary(const taptr::TapVidMetrics& m) {
   return "AJ=" + pct(m.average_jaccard) + " DAVG=" + pct(m.average_pts_within_thresh) + " OA=" + pct(m.occlusion_accuracy);
@@ -327,13 +329,6 @@ void write_file_atomically(const std::string& path, const std::string& text) {
   }
 }
 
-std::string fixed(double x, int decimals) {
-  if (std::isnan(x)) return "nan";
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%.*f", decimals, x);
-  return buf;
-}
-
 std::string profile_text(const taptr::TrackErrorProfile& p) {
   std::string s = "position error by frames from the query (pixels, visible entries of all clips):\n";
   s += "  frames  entries  median  moving  along  |along|  |across|\n";
@@ -352,7 +347,8 @@ std::string profile_text(const taptr::TrackErrorProfile& p) {
   return s;
 }
 
-taptr::Json number_or_null(double x) { return std::isnan(x) ? taptr::Json() : taptr::Json(x); }
+// null for NaN (no entry) and for an infinite median (more than half of the entries lost).
+taptr::Json number_or_null(double x) { return std::isfinite(x) ? taptr::Json(x) : taptr::Json(); }
 
 taptr::Json profile_json(const taptr::TrackErrorProfile& p) {
   taptr::Json ages = taptr::Json::array();
