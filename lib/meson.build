@@ -12,6 +12,7 @@ libtaptr_sources = files(
   'taptr/cpu_kernels.cpp',
   'taptr/allocator.cpp',
   'taptr/tapvid_metrics.cpp',
+  'taptr/subpixel_refinement.cpp',
   'taptr/track_error_profile.cpp',
   'taptr/texture_bank.cpp',
   'taptr/procedural_texture.cpp',

@@ -2,6 +2,7 @@
 //
 //   taptr-track --model MODEL.safetensors --clip IN.safetensors --out OUT.safetensors
 //               [--device cpu|cuda|cuda:N] [--threads N] [--input-size HxW|native] [--official-hw-swap]
+//               [--refine] ...
 #include <chrono>
 #include <cstdio>
 #include <iostream>
@@ -21,7 +22,7 @@ const char* kUsage =
     "Usage: taptr-track [--model MODEL.safetensors|default] --clip IN.safetensors --out OUT.safetensors\n"
     "                   [--device cpu|cuda|cuda:N] [--threads N] [--input-size HxW|native]\n"
     "                   [--official-hw-swap] [--offline | --bidirectional]\n"
-    "                   [--mode final|low-latency] [--live [--content-gap N]]\n"
+    "                   [--mode final|low-latency] [--live [--content-gap N]] [--refine]\n"
     "\n"
     "Tracks every query point of a TAP clip through the clip's video with a TAPTR model.\n"
     "\n"
@@ -47,6 +48,9 @@ const char* kUsage =
     "                      (each frame from the first window containing it; docs/online-tracker.md)\n"
     "  --live              treat the clip as a live stream of unknown length (the last window is\n"
     "                      padded; content copied forward after every --content-gap-th window, default 10)\n"
+    "  --refine            sub-pixel refinement of the model's positions: a Lucas-Kanade alignment of\n"
+    "                      a small patch from the model's position, kept where it is trustworthy\n"
+    "                      (online tracker only; docs/online-tracker.md). Default: the model's output\n"
     "  --help              this text\n"
     "\n"
     "A summary (frames, points, time, points/s) goes to stderr. On bad input the exit status is 1\n"
@@ -60,6 +64,7 @@ struct Args {
   bool bidirectional = false;
   bool low_latency = false;
   bool live = false;
+  bool refine = false;
   int64_t content_gap = taptr::kLiveContentPaddingGap;
 };
 
@@ -82,6 +87,7 @@ Args parse_args(int argc, char** argv) {
     else if (f == "--bidirectional") a.bidirectional = true;
     else if (f == "--mode") a.low_latency = taptr::parse_emit_mode(value()) == taptr::EmitMode::LowLatency;
     else if (f == "--live") a.live = true;
+    else if (f == "--refine") a.refine = true;
     else if (f == "--content-gap") a.content_gap = taptr_cli::parse_int(f, value(), 1, 1000000);
     else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
   }
@@ -90,6 +96,7 @@ Args parse_args(int argc, char** argv) {
   if (a.out.empty()) throw taptr::Error("--out is required (see --help)");
   if (a.offline && a.bidirectional) throw taptr::Error("--offline and --bidirectional cannot be combined");
   if (a.offline && (a.low_latency || a.live)) throw taptr::Error("--mode and --live apply to the online tracker, not --offline");
+  if (a.offline && a.refine) throw taptr::Error("--refine applies to the online tracker, not --offline (the reference path)");
   return a;
 }
 
@@ -117,6 +124,7 @@ int main(int argc, char** argv) {
     opts.low_latency = args.low_latency;
     opts.live = args.live;
     opts.live_content_padding_gap = args.content_gap;
+    opts.subpixel_refinement = args.refine;
 
     if (args.model == "default") args.model = taptr::default_model_path();
     taptr::TaptrModel model = taptr::load_model_file(args.model);
@@ -132,6 +140,7 @@ int main(int argc, char** argv) {
     std::map<std::string, std::string> meta;
     meta["taptr.model"] = args.model;
     meta["taptr.clip"] = args.clip;
+    if (args.refine) meta["taptr.subpixel_refinement"] = "1";
     taptr::write_safetensors(args.out,
                              {{"tracks", tracks.tracks}, {"visibility", tracks.visibility}, {"occluded", tracks.occluded}},
                              meta);

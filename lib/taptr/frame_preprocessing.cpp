@@ -21,4 +21,18 @@ torch::Tensor prepare_frames(const torch::Tensor& video, int64_t out_h, int64_t 
   return ((x - mean) / std).contiguous();
 }
 
+torch::Tensor prepare_gray(const torch::Tensor& frame, int64_t out_h, int64_t out_w) {
+  if (frame.dim() != 3 || frame.size(2) != 3 || frame.scalar_type() != torch::kUInt8)
+    throw Error("frame must be uint8 [H, W, 3] RGB");
+  auto g = frame.to(torch::kCPU).to(torch::kFloat32).mean(2);
+  if (g.size(0) != out_h || g.size(1) != out_w) {
+    namespace F = torch::nn::functional;
+    g = F::interpolate(g.view({1, 1, g.size(0), g.size(1)}), F::InterpolateFuncOptions()
+                                                                .size(std::vector<int64_t>{out_h, out_w})
+                                                                .mode(torch::kBilinear)
+                                                                .align_corners(false))[0][0];
+  }
+  return g.contiguous();
+}
+
 }  // namespace taptr

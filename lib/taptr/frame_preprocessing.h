@@ -10,4 +10,9 @@ namespace taptr {
 // No resize when the sizes already match.
 torch::Tensor prepare_frames(const torch::Tensor& video, int64_t out_h, int64_t out_w);
 
+// frame: uint8 [H, W, 3] RGB -> float32 [out_h, out_w] on the CPU, the mean
+// of the channels (0..255), resized like prepare_frames(): the image of the
+// sub-pixel refinement.
+torch::Tensor prepare_gray(const torch::Tensor& frame, int64_t out_h, int64_t out_w);
+
 }  // namespace taptr

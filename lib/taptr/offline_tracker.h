@@ -61,6 +61,8 @@ struct ClipOptions {
   bool low_latency = false;
   bool live = false;
   int64_t live_content_padding_gap = kLiveContentPaddingGap;
+  // Online tracking: sub-pixel refinement of the positions (OnlineOptions).
+  bool subpixel_refinement = false;
 };
 
 struct ClipTracks {

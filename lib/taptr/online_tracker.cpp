@@ -5,6 +5,7 @@
 #include <cmath>
 #include <map>
 #include <sstream>
+#include <unordered_map>
 
 #include <torch/cuda.h>
 
@@ -37,6 +38,7 @@ struct OnlineTracker::Frame {
   torch::Tensor loc;      // [D, N, 4] location logits per decoder layer
   torch::Tensor vis;      // [D, N, 3] visibility logits per decoder layer
   torch::Tensor content;  // [N, C]
+  torch::Tensor gray;     // [input_h, input_w] float, CPU: the refinement's image, until emitted
   bool emitted = false;
 };
 
@@ -92,6 +94,7 @@ void OnlineTracker::reset() {
   carry_loc_ = torch::zeros({D_, 0, 4}, opts);
   carry_vis_ = torch::zeros({D_, 0, 3}, opts);
   carry_content_ = torch::zeros({0, C_}, opts);
+  refinement_.reset();
 }
 
 int64_t OnlineTracker::latency_frames() const { return options_.mode == EmitMode::Final ? S_ - 1 : K_ - 1; }
@@ -256,6 +259,11 @@ std::vector<FrameResult> OnlineTracker::push(const torch::Tensor& frame, int64_t
   f->height = frame.size(0);
   f->width = frame.size(1);
   f->memory = memory;
+  if (options_.subpixel_refinement) {
+    const auto tg = Clock::now();
+    f->gray = prepare_gray(frame, input_h_, input_w_);
+    timings_.refinement_s += std::chrono::duration<double>(Clock::now() - tg).count();
+  }
   f->features = model_->transformer->decoder->frame_features(memory, levels_);
   timings_.frame_features_s += elapsed(t0, options_.device);
   ++timings_.frames;
@@ -349,11 +357,10 @@ void OnlineTracker::decode_window(int64_t head, int64_t window_id, bool is_last,
           r.points[n].y = xy[n][1].item<float>() * static_cast<float>(f->height - 1);
           r.points[n].visibility = v[n].item<float>();
         }
-        out.push_back(std::move(r));
+        emit(*f, std::move(r), out);
       } else {
-        out.push_back(result_of(*f));
+        emit(*f, result_of(*f), out);
       }
-      f->emitted = true;
     }
   };
   if (!provisional) last_decoded_tail_ = std::max(last_decoded_tail_, head + S_ - 1);
@@ -472,9 +479,48 @@ void OnlineTracker::emit_ready(std::vector<FrameResult>& out, bool everything) {
   for (auto& f : frames_) {
     if (f->emitted) continue;
     if (!everything && f->index >= first_needed) break;
-    out.push_back(result_of(*f));
-    f->emitted = true;
+    emit(*f, result_of(*f), out);
   }
+}
+
+// Every result leaves through here, in frame order, which the refinement needs.
+void OnlineTracker::emit(Frame& f, FrameResult r, std::vector<FrameResult>& out) {
+  f.emitted = true;
+  if (options_.subpixel_refinement && f.gray.defined()) {
+    const auto t0 = Clock::now();
+    std::unordered_map<int64_t, const Point*> point_of;
+    for (const auto& p : points_) point_of[p->id] = p.get();
+    // Positions in pixels of the model input, where the refinement works.
+    const float to_in_x = static_cast<float>(input_w_ - 1) / static_cast<float>(f.width - 1);
+    const float to_in_y = static_cast<float>(input_h_ - 1) / static_cast<float>(f.height - 1);
+    std::vector<RefinementPoint> rp;
+    for (const PointResult& p : r.points) {
+      auto found = point_of.find(p.id);
+      if (found == point_of.end()) continue;
+      RefinementPoint q;
+      q.id = p.id;
+      q.x = p.x * to_in_x;
+      q.y = p.y * to_in_y;
+      q.visible = p.visibility > 0.5f;
+      q.frames_since_query = f.index - found->second->query_frame;
+      q.query_x = found->second->xn * static_cast<float>(input_w_ - 1);
+      q.query_y = found->second->yn * static_cast<float>(input_h_ - 1);
+      rp.push_back(q);
+    }
+    refinement_.refine_frame(f.index, f.gray, rp);
+    size_t i = 0;
+    for (PointResult& p : r.points) {
+      if (i == rp.size() || rp[i].id != p.id) continue;
+      if (rp[i].refined) {
+        p.x = rp[i].x / to_in_x;
+        p.y = rp[i].y / to_in_y;
+      }
+      ++i;
+    }
+    timings_.refinement_s += std::chrono::duration<double>(Clock::now() - t0).count();
+  }
+  f.gray = torch::Tensor();
+  out.push_back(std::move(r));
 }
 
 void OnlineTracker::release_unneeded() {
@@ -495,6 +541,7 @@ ClipTracks track_clip_online(TaptrModel& model, const torch::Tensor& video, cons
   o.mode = options.low_latency ? EmitMode::LowLatency : EmitMode::Final;
   o.official_hw_swap = options.offline.official_hw_swap;
   o.device = options.device;
+  o.subpixel_refinement = options.subpixel_refinement;
   if (options.input_height < 0 || options.input_width < 0) {
     o.input_height = H;
     o.input_width = W;

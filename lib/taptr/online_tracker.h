@@ -38,6 +38,7 @@
 #include "taptr/model/point_decoder.h"
 #include "taptr/model/taptr_model.h"
 #include "taptr/offline_tracker.h"
+#include "taptr/subpixel_refinement.h"
 
 namespace taptr {
 
@@ -63,6 +64,9 @@ struct OnlineOptions {
   torch::Device device = torch::kCPU;
   // Model input size frames are resized to; 0 = the model config's input_size.
   int64_t input_height = 0, input_width = 0;
+  // Sub-pixel refinement of the emitted positions (taptr/subpixel_refinement.h),
+  // on the frames resized to the model input. Off: the model's own output.
+  bool subpixel_refinement = false;
 };
 
 struct PointResult {
@@ -82,7 +86,7 @@ struct FrameResult {
 // Wall-clock seconds per stage, accumulated since construction or reset().
 struct OnlineTimings {
   double preprocess_s = 0, backbone_s = 0, input_proj_s = 0, encoder_s = 0, frame_features_s = 0;
-  double decoder_s = 0, update_s = 0;
+  double decoder_s = 0, update_s = 0, refinement_s = 0;
   int64_t frames = 0, windows = 0;
 };
 
@@ -134,6 +138,7 @@ class OnlineTracker {
   void apply_edits();
   void emit_ready(std::vector<FrameResult>& out, bool everything);
   FrameResult result_of(Frame& f);
+  void emit(Frame& f, FrameResult r, std::vector<FrameResult>& out);
   void release_unneeded();
   Frame* held(int64_t index);
   void check_query(double x, double y, int64_t width, int64_t height) const;
@@ -158,6 +163,7 @@ class OnlineTracker {
   // What a newly pushed frame's buffers start from (the copy-forward of the
   // last decoded window's tail): per point [D, N, 4], [D, N, 3], [N, C].
   torch::Tensor carry_loc_, carry_vis_, carry_content_;
+  SubpixelRefinement refinement_;
   OnlineTimings timings_;
 };
 

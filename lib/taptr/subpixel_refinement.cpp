@@ -1,0 +1,190 @@
+#include "taptr/subpixel_refinement.h"
+
+#include <algorithm>
+#include <cmath>
+#include <iterator>
+#include <string>
+
+#include "taptr/error.h"
+
+namespace taptr {
+
+struct SubpixelRefinement::Image {
+  const float* data;
+  int64_t h, w;
+
+  // Bilinear, coordinates clamped to the image (its border repeats).
+  float at(float x, float y) const {
+    x = std::min(std::max(x, 0.0f), static_cast<float>(w - 1));
+    y = std::min(std::max(y, 0.0f), static_cast<float>(h - 1));
+    const int64_t x0 = static_cast<int64_t>(x), y0 = static_cast<int64_t>(y);
+    const int64_t x1 = std::min(x0 + 1, w - 1), y1 = std::min(y0 + 1, h - 1);
+    const float fx = x - static_cast<float>(x0), fy = y - static_cast<float>(y0);
+    const float* r0 = data + y0 * w;
+    const float* r1 = data + y1 * w;
+    const float top = r0[x0] + fx * (r0[x1] - r0[x0]);
+    const float bottom = r1[x0] + fx * (r1[x1] - r1[x0]);
+    return top + fy * (bottom - top);
+  }
+};
+
+struct SubpixelRefinement::Alignment {
+  float x, y, similarity;
+};
+
+namespace {
+
+bool finite(float x, float y) { return std::isfinite(x) && std::isfinite(y); }
+
+// Zero-mean normalised cross-correlation.
+float similarity(const std::vector<float>& a, const std::vector<float>& b) {
+  const size_t k = a.size();
+  double ma = 0, mb = 0;
+  for (size_t i = 0; i < k; ++i) {
+    ma += a[i];
+    mb += b[i];
+  }
+  ma /= static_cast<double>(k);
+  mb /= static_cast<double>(k);
+  double ab = 0, aa = 0, bb = 0;
+  for (size_t i = 0; i < k; ++i) {
+    const double da = a[i] - ma, db = b[i] - mb;
+    ab += da * db;
+    aa += da * da;
+    bb += db * db;
+  }
+  return static_cast<float>(ab / std::sqrt(aa * bb + 1e-6));
+}
+
+}  // namespace
+
+SubpixelRefinement::SubpixelRefinement(SubpixelRefinementOptions options) : options_(options) {
+  if (options_.half_window < 1 || options_.half_window > 32)
+    throw Error("sub-pixel refinement: half_window must be 1..32, got " + std::to_string(options_.half_window));
+  if (options_.iterations < 1 || options_.iterations > 100)
+    throw Error("sub-pixel refinement: iterations must be 1..100, got " + std::to_string(options_.iterations));
+  if (!(options_.max_shift > 0)) throw Error("sub-pixel refinement: max_shift must be positive");
+  const int64_t h = options_.half_window;
+  for (int64_t dy = -h; dy <= h; ++dy)
+    for (int64_t dx = -h; dx <= h; ++dx) {
+      offsets_.push_back(static_cast<float>(dx));
+      offsets_.push_back(static_cast<float>(dy));
+    }
+}
+
+SubpixelRefinement::Patch SubpixelRefinement::cut_patch(const Image& im, float x, float y) const {
+  Patch p;
+  const size_t k = offsets_.size() / 2;
+  p.value.resize(k);
+  p.gx.resize(k);
+  p.gy.resize(k);
+  for (size_t i = 0; i < k; ++i) {
+    const float px = x + offsets_[2 * i], py = y + offsets_[2 * i + 1];
+    p.value[i] = im.at(px, py);
+    p.gx[i] = 0.5f * (im.at(px + 1, py) - im.at(px - 1, py));
+    p.gy[i] = 0.5f * (im.at(px, py + 1) - im.at(px, py - 1));
+    p.hxx += static_cast<double>(p.gx[i]) * p.gx[i];
+    p.hxy += static_cast<double>(p.gx[i]) * p.gy[i];
+    p.hyy += static_cast<double>(p.gy[i]) * p.gy[i];
+  }
+  // Smallest eigenvalue of the normal matrix: a flat patch, or one with
+  // gradient in one direction only (an edge), cannot fix a position.
+  const double half_trace = 0.5 * (p.hxx + p.hyy);
+  const double min_eigen = half_trace - std::sqrt(0.25 * (p.hxx - p.hyy) * (p.hxx - p.hyy) + p.hxy * p.hxy);
+  const double side = 2.0 * static_cast<double>(options_.half_window);
+  p.usable = finite(x, y) && std::isfinite(min_eigen) && min_eigen > 1e-3 * side * side;
+  return p;
+}
+
+// Inverse-compositional Gauss-Newton on the translation, from (x0, y0).
+SubpixelRefinement::Alignment SubpixelRefinement::align(const Image& im, const Patch& t, float x0, float y0) const {
+  const size_t k = offsets_.size() / 2;
+  const double det = t.hxx * t.hyy - t.hxy * t.hxy;
+  double t_mean = 0;
+  for (float v : t.value) t_mean += v;
+  t_mean /= static_cast<double>(k);
+  std::vector<float> cur(k);
+  float x = x0, y = y0;
+  for (int64_t it = 0; it < options_.iterations; ++it) {
+    double i_mean = 0;
+    for (size_t i = 0; i < k; ++i) {
+      cur[i] = im.at(x + offsets_[2 * i], y + offsets_[2 * i + 1]);
+      i_mean += cur[i];
+    }
+    i_mean /= static_cast<double>(k);
+    double bx = 0, by = 0;
+    for (size_t i = 0; i < k; ++i) {
+      const double e = (t.value[i] - t_mean) - (cur[i] - i_mean);
+      bx += t.gx[i] * e;
+      by += t.gy[i] * e;
+    }
+    x += static_cast<float>((t.hyy * bx - t.hxy * by) / det);
+    y += static_cast<float>((t.hxx * by - t.hxy * bx) / det);
+    if (!finite(x, y)) return {x, y, -1.0f};
+  }
+  for (size_t i = 0; i < k; ++i) cur[i] = im.at(x + offsets_[2 * i], y + offsets_[2 * i + 1]);
+  return {x, y, similarity(t.value, cur)};
+}
+
+void SubpixelRefinement::refine_frame(int64_t frame_index, const torch::Tensor& gray,
+                                      std::vector<RefinementPoint>& points) {
+  if (gray.dim() != 2 || gray.scalar_type() != torch::kFloat32 || !gray.device().is_cpu())
+    throw Error("sub-pixel refinement: the image must be float32 [H, W] on the CPU, got " +
+                std::string(c10::toString(gray.scalar_type())) + " " + c10::str(gray.sizes()));
+  if (gray.size(0) < 2 || gray.size(1) < 2) throw Error("sub-pixel refinement: the image must be at least 2x2");
+  if (frame_index <= last_frame_ || gray.size(0) != height_ || gray.size(1) != width_) reset();
+  last_frame_ = frame_index;
+  height_ = gray.size(0);
+  width_ = gray.size(1);
+  const torch::Tensor g = gray.contiguous();
+  const Image im{g.data_ptr<float>(), height_, width_};
+  const float max_x = static_cast<float>(width_ - 1), max_y = static_cast<float>(height_ - 1);
+
+  for (RefinementPoint& p : points) {
+    p.refined = false;
+    if (p.frames_since_query < 0) continue;
+    if (p.frames_since_query == 0) {
+      PointState& s = states_[p.id];
+      s.anchor = cut_patch(im, p.query_x, p.query_y);
+      s.last = s.anchor;
+      continue;
+    }
+    if (!p.visible || !finite(p.x, p.y)) continue;
+    auto found = states_.find(p.id);
+    if (found == states_.end()) {  // joined after its query frame: start from here
+      PointState& s = states_[p.id];
+      s.anchor = cut_patch(im, p.x, p.y);
+      s.last = s.anchor;
+      continue;
+    }
+    PointState& s = found->second;
+    auto trusted = [&](const Patch& t, const Alignment& a) {
+      return t.usable && finite(a.x, a.y) && std::hypot(a.x - p.x, a.y - p.y) <= options_.max_shift &&
+             a.similarity >= options_.min_similarity && a.x >= 0 && a.x <= max_x && a.y >= 0 && a.y <= max_y;
+    };
+    const Alignment none{p.x, p.y, -1.0f};
+    const Alignment from_anchor = s.anchor.usable ? align(im, s.anchor, p.x, p.y) : none;
+    const Alignment from_last = s.last.usable ? align(im, s.last, p.x, p.y) : none;
+    if (trusted(s.anchor, from_anchor) && from_anchor.similarity >= options_.anchor_similarity) {
+      p.x = from_anchor.x;
+      p.y = from_anchor.y;
+      p.refined = true;
+    } else if (trusted(s.last, from_last)) {
+      p.x = from_last.x;
+      p.y = from_last.y;
+      p.refined = true;
+    }
+    s.last = cut_patch(im, p.x, p.y);
+  }
+  std::unordered_set<int64_t> given;
+  for (const RefinementPoint& p : points) given.insert(p.id);
+  for (auto it = states_.begin(); it != states_.end();) it = given.count(it->first) ? std::next(it) : states_.erase(it);
+}
+
+void SubpixelRefinement::reset() {
+  states_.clear();
+  last_frame_ = -1;
+  height_ = width_ = 0;
+}
+
+}  // namespace taptr

@@ -1,0 +1,92 @@
+// Sub-pixel refinement of tracked points (an addition to TAPTR, off unless
+// asked for). The model places a point to within about a pixel but carries
+// an offset of under a pixel that stays with the track (docs/training.md,
+// "What the position error is like"). Starting from the model's position,
+// a translational Lucas-Kanade alignment of a small patch finds the point to
+// a tenth of a pixel where the image allows it; the model keeps the track
+// through occlusion and fast motion, which Lucas-Kanade alone loses.
+//
+// Per point and frame, for visible points after their query frame:
+//   - two templates are aligned, starting at the model's position: the patch
+//     around the query position in the query frame (the anchor, which does not
+//     drift) and the patch around the point's last output position in the last
+//     frame where it was visible (which follows changes of appearance);
+//   - the residual is taken between zero-mean patches, so that brightness
+//     changes do not pull the alignment;
+//   - an alignment is trusted when it ends within max_shift pixels of the
+//     model's position, its patch correlates (zero-mean NCC) at least
+//     min_similarity with the template, and the template has gradient in
+//     both directions; the anchor wins when it correlates at least
+//     anchor_similarity, else the last-frame template, else the model's
+//     position stands.
+// Occluded points, frames before and at the query frame, and positions that
+// are not finite are left as the model gave them.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <cstdint>
+#include <unordered_map>
+#include <unordered_set>
+#include <vector>
+
+namespace taptr {
+
+struct SubpixelRefinementOptions {
+  int64_t half_window = 5;         // the patch is (2 half_window + 1)^2 pixels
+  int64_t iterations = 8;          // Gauss-Newton steps per alignment
+  float max_shift = 5.0f;          // pixels from the model's position
+  float min_similarity = 0.8f;     // zero-mean NCC of an alignment to be trusted
+  float anchor_similarity = 0.9f;  // NCC above which the query-frame template is preferred
+};
+
+// One point of one frame, in pixels of the image given to refine_frame().
+struct RefinementPoint {
+  int64_t id = 0;
+  float x = 0, y = 0;                 // in: the model's position; out: the refined one
+  bool visible = false;               // the model's visibility decision
+  int64_t frames_since_query = 0;     // < 0 before the query frame, 0 at it
+  float query_x = 0, query_y = 0;     // the query position (read at the query frame)
+  bool refined = false;               // out: the position was replaced
+};
+
+class SubpixelRefinement {
+ public:
+  explicit SubpixelRefinement(SubpixelRefinementOptions options = {});
+
+  // gray: float32 [H, W] on the CPU, intensities 0..255, pixel centres at
+  // integer coordinates. Frames must come in stream order (frame_index
+  // increasing); a smaller index or another image size starts over.
+  // Every frame lists every point: those not given are forgotten. A point
+  // starts at its query frame, or at the first visible frame it is given
+  // after it (a point that joined late).
+  void refine_frame(int64_t frame_index, const torch::Tensor& gray, std::vector<RefinementPoint>& points);
+  void reset();
+
+  const SubpixelRefinementOptions& options() const { return options_; }
+
+ private:
+  // A template: intensities and gradients at the patch offsets, and the
+  // normal matrix of the alignment (sum of gradient outer products).
+  struct Patch {
+    std::vector<float> value, gx, gy;
+    double hxx = 0, hxy = 0, hyy = 0;
+    bool usable = false;  // finite and with gradient in both directions
+  };
+  struct PointState {
+    Patch anchor, last;
+  };
+  struct Image;
+  struct Alignment;
+
+  Patch cut_patch(const Image& image, float x, float y) const;
+  Alignment align(const Image& image, const Patch& t, float x0, float y0) const;
+
+  SubpixelRefinementOptions options_;
+  std::vector<float> offsets_;  // (dx, dy) pairs of the patch
+  std::unordered_map<int64_t, PointState> states_;
+  int64_t last_frame_ = -1;
+  int64_t height_ = 0, width_ = 0;
+};
+
+}  // namespace taptr
