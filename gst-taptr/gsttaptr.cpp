@@ -90,6 +90,7 @@ GST_DEBUG_CATEGORY_STATIC(gst_taptr_debug);
 #define DEFAULT_LATENCY_MODE GST_TAPTR_LATENCY_MODE_FINAL
 #define DEFAULT_VISIBILITY_THRESHOLD 0.5
 #define DEFAULT_POST_MESSAGES FALSE
+#define DEFAULT_REFINE FALSE
 
 enum {
   PROP_0,
@@ -102,6 +103,7 @@ enum {
   PROP_GRID_REGION,
   PROP_QUERY_FILE,
   PROP_LATENCY_MODE,
+  PROP_REFINE,
   PROP_VISIBILITY_THRESHOLD,
   PROP_TRACKS_LOCATION,
   PROP_POST_MESSAGES,
@@ -173,6 +175,7 @@ struct Config {
   guint input_size = DEFAULT_INPUT_SIZE;
   guint grid_size = DEFAULT_GRID_SIZE;
   GstTaptrLatencyMode latency_mode = DEFAULT_LATENCY_MODE;
+  bool refine = DEFAULT_REFINE;
 };
 
 }  // namespace
@@ -232,6 +235,7 @@ struct _GstTaptr {
   gchar* grid_region;
   gchar* query_file;
   GstTaptrLatencyMode latency_mode;
+  gboolean refine;
   gdouble visibility_threshold;
   gchar* tracks_location;
   gboolean post_messages;
@@ -864,12 +868,14 @@ static bool start(GstTaptr* self) {
   c.grid_region = self->grid_region ? self->grid_region : "";
   c.query_file = self->query_file ? self->query_file : "";
   c.latency_mode = self->latency_mode;
+  c.refine = self->refine;
   c.tracks_location = self->tracks_location ? self->tracks_location : "";
   GST_OBJECT_UNLOCK(self);
 
   taptr::OnlineOptions options;
   if (c.input_size > 0) options.input_height = options.input_width = c.input_size;
   options.mode = c.latency_mode == GST_TAPTR_LATENCY_MODE_LOW_LATENCY ? taptr::EmitMode::LowLatency : taptr::EmitMode::Final;
+  options.subpixel_refinement = c.refine;
   try {
     const std::string device = c.device == "auto" ? (torch::cuda::is_available() ? "cuda" : "cpu") : c.device;
     options.device = taptr::parse_device(device);
@@ -1140,6 +1146,10 @@ static void gst_taptr_set_property(GObject* object, guint prop_id, const GValue*
       self->latency_mode = static_cast<GstTaptrLatencyMode>(g_value_get_enum(value));
       note_if_running(self, "latency-mode");
       break;
+    case PROP_REFINE:
+      self->refine = g_value_get_boolean(value);
+      note_if_running(self, "refine");
+      break;
     case PROP_VISIBILITY_THRESHOLD:
       self->visibility_threshold = g_value_get_double(value);
       break;
@@ -1170,6 +1180,7 @@ static void gst_taptr_get_property(GObject* object, guint prop_id, GValue* value
     case PROP_GRID_REGION: g_value_set_string(value, self->grid_region); break;
     case PROP_QUERY_FILE: g_value_set_string(value, self->query_file); break;
     case PROP_LATENCY_MODE: g_value_set_enum(value, self->latency_mode); break;
+    case PROP_REFINE: g_value_set_boolean(value, self->refine); break;
     case PROP_VISIBILITY_THRESHOLD: g_value_set_double(value, self->visibility_threshold); break;
     case PROP_TRACKS_LOCATION: g_value_set_string(value, self->tracks_location); break;
     case PROP_POST_MESSAGES: g_value_set_boolean(value, self->post_messages); break;
@@ -1224,6 +1235,7 @@ static void gst_taptr_init(GstTaptr* self) {
   self->grid_region = nullptr;
   self->query_file = nullptr;
   self->latency_mode = DEFAULT_LATENCY_MODE;
+  self->refine = DEFAULT_REFINE;
   self->visibility_threshold = DEFAULT_VISIBILITY_THRESHOLD;
   self->tracks_location = nullptr;
   self->post_messages = DEFAULT_POST_MESSAGES;
@@ -1361,6 +1373,22 @@ static void gst_taptr_class_init(GstTaptrClass* klass) {
                         "final: frames leave with their final (official) result, window-size - 1 frames late; "
                         "low-latency: with the first window's result, stride - 1 frames late",
                         GST_TYPE_TAPTR_LATENCY_MODE, DEFAULT_LATENCY_MODE, conf));
+  /**
+   * GstTaptr:refine:
+   *
+   * Sub-pixel refinement of the model's positions: a Lucas-Kanade alignment
+   * of an 11×11 patch (at the model's input size), started at the model's
+   * position and kept only where it ends within 5 pixels of it and matches
+   * its template (docs/online-tracker.md). The model keeps tracks through
+   * occlusion and fast motion; the alignment adds precision. An addition to
+   * TAPTR, so off by default: off, the points are the model's own output.
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_REFINE,
+      g_param_spec_boolean("refine", "Sub-pixel refinement",
+                           "Refine each visible point's position by aligning a small patch (Lucas-Kanade) from "
+                           "the model's position; kept where trustworthy. Off: the model's own output",
+                           DEFAULT_REFINE, conf));
   /**
    * GstTaptr:visibility-threshold:
    *

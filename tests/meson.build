@@ -42,6 +42,10 @@ test_track_error_profile = executable('test_track_error_profile', 'test_track_er
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
 test('track-error-profile', test_track_error_profile, env : test_env, timeout : 120)
 
+test_subpixel_refinement = executable('test_subpixel_refinement', 'test_subpixel_refinement.cpp',
+  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+test('subpixel-refinement', test_subpixel_refinement, env : test_env, timeout : 120)
+
 test_taptr_eval = executable('test_taptr_eval', 'test_taptr_eval.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
 eval_env = test_env

@@ -145,6 +145,32 @@ START_TEST(test_default_model_tracks_synthetic_clips) {
 }
 END_TEST
 
+// Sub-pixel refinement (taptr/subpixel_refinement.h) on the shipped model's
+// tracks of the same clips: it moves positions only, so the occlusion flags
+// stay those of the model. It scored AJ 81.6 against 70.0 here when it was
+// added (+8.7 on the first set of the report, docs/online-tracker.md); a
+// gain of 5 leaves a margin.
+START_TEST(test_refinement_sharpens_the_default_model) {
+  auto m = taptr::load_model_spec("default");
+  std::vector<taptr::TapVidMetrics> plain, refined;
+  taptr::ClipOptions with;
+  with.subpixel_refinement = true;
+  for (const auto& v : synthetic_set(4242, 3, 24, 64, 256)) {
+    auto a = taptr::track_clip_online(m, v.video, v.queries);
+    auto b = taptr::track_clip_online(m, v.video, v.queries, with);
+    ck_assert_msg(torch::equal(a.occluded, b.occluded), "refinement changed occlusion flags");
+    ck_assert_msg(!torch::equal(a.tracks, b.tracks), "refinement moved no point");
+    const auto q = v.queries.select(1, 0);
+    plain.push_back(taptr::compute_tapvid_metrics(q, v.occluded, v.tracks, a.occluded, a.tracks, taptr::EvalMode::First));
+    refined.push_back(taptr::compute_tapvid_metrics(q, v.occluded, v.tracks, b.occluded, b.tracks, taptr::EvalMode::First));
+  }
+  const double aj_plain = 100 * taptr::mean_tapvid_metrics(plain).average_jaccard;
+  const double aj_refined = 100 * taptr::mean_tapvid_metrics(refined).average_jaccard;
+  std::printf("default model on the three clips: AJ %.2f, refined %.2f\n", aj_plain, aj_refined);
+  ck_assert_msg(aj_refined > aj_plain + 5.0, "refinement: AJ %.2f against %.2f", aj_refined, aj_plain);
+}
+END_TEST
+
 // The shipped model's cost volume locates points far better than at the
 // training initialisation (the matching loss, docs/training.md): level 0
 // measured 0.841 here when it was shipped, at its 256x256 input (64x64
@@ -663,6 +689,7 @@ int main() {
   tcase_add_test(tc, test_training_forward_equals_inference);
   tcase_add_test(tc, test_loss_decreases_on_a_fixed_clip);
   tcase_add_test(tc, test_default_model_tracks_synthetic_clips);
+  tcase_add_test(tc, test_refinement_sharpens_the_default_model);
   tcase_add_test(tc, test_default_model_cost_volume_matches);
   tcase_add_test(tc, test_every_trained_tensor_gets_a_gradient);
   tcase_add_test(tc, test_resume_takes_the_same_steps);

@@ -383,6 +383,44 @@ GST_START_TEST (test_serialized_events_in_order)
 }
 GST_END_TEST;
 
+/* refine=TRUE leaves every buffer, its meta and the visibilities as they are
+ * without it; only positions may move, and they stay finite and close. */
+GST_START_TEST (test_refine)
+{
+  GstBuffer *plain[12], *refined[12];
+  gboolean def;
+  guint i, run;
+
+  {
+    GstElement *e = make_taptr (NULL);
+    g_object_get (e, "refine", &def, NULL);
+    fail_unless (!def, "refine is on by default");
+    gst_object_unref (e);
+  }
+  for (run = 0; run < 2; run++) {
+    GstHarness *h = harness_for (make_taptr ("points", "20,20;40,30", "refine", run == 1, NULL), NULL);
+    push_frames (h, 0, 12);
+    fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+    for (i = 0; i < 12; i++)
+      (run ? refined : plain)[i] = pull_checked (h, i, i, 2, 64, 64);
+    gst_harness_teardown (h);
+  }
+  for (i = 0; i < 12; i++) {
+    guint id;
+    for (id = 0; id < 2; id++) {
+      GstTaptrPoint a, b;
+      fail_unless (point_of (plain[i], id, &a) && point_of (refined[i], id, &b));
+      fail_unless (a.visibility == b.visibility && a.visible == b.visible && a.status == b.status,
+          "frame %u point %u: visibility changed by refine", i, id);
+      fail_unless (isfinite (b.x) && isfinite (b.y) && fabs (b.x - a.x) <= 5.0 && fabs (b.y - a.y) <= 5.0,
+          "frame %u point %u: refined to (%g, %g) from (%g, %g)", i, id, b.x, b.y, a.x, a.y);
+    }
+    gst_buffer_unref (plain[i]);
+    gst_buffer_unref (refined[i]);
+  }
+}
+GST_END_TEST;
+
 GST_START_TEST (test_flush_mid_window)
 {
   GstHarness *h = harness_for (make_taptr ("points", "20,20", NULL), NULL);
@@ -1047,6 +1085,7 @@ taptr_element_suite (void)
   tcase_add_test (tc, test_latency_query_low_latency);
   tcase_add_loop_test (tc, test_eos_drains, 0, G_N_ELEMENTS (eos_counts));
   tcase_add_test (tc, test_serialized_events_in_order);
+  tcase_add_test (tc, test_refine);
   tcase_add_test (tc, test_flush_mid_window);
   tcase_add_test (tc, test_caps_change_mid_window);
   tcase_add_test (tc, test_formats);

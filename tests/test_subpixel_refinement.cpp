@@ -1,0 +1,169 @@
+// SubpixelRefinement on images whose motion is known exactly: a smooth
+// pattern translated by a fixed sub-pixel step per frame.
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include "taptr/error.h"
+#include "taptr/subpixel_refinement.h"
+#include "test_common.h"
+
+namespace {
+
+const float kStepX = 1.3f, kStepY = -0.7f;  // pixels per frame
+const float kQueryX = 30.0f, kQueryY = 34.0f;
+
+// A pattern of a few sinusoids (periods 9 to 23 pixels), so that bilinear
+// sampling of the image follows it to a few hundredths of a pixel.
+double pattern(double x, double y) {
+  return 128 + 40 * std::sin(0.31 * x + 0.11 * y) + 35 * std::cos(0.07 * x - 0.45 * y + 1.0) +
+         25 * std::sin(0.52 * x + 0.38 * y + 2.0) + 20 * std::cos(0.27 * x + 0.6 * y);
+}
+
+// Frame t: the pattern moved by t steps, intensities shifted by `offset`.
+torch::Tensor frame(int64_t t, float offset = 0, int64_t h = 64, int64_t w = 72) {
+  auto g = torch::zeros({h, w}, torch::kFloat32);
+  auto a = g.accessor<float, 2>();
+  for (int64_t y = 0; y < h; ++y)
+    for (int64_t x = 0; x < w; ++x)
+      a[y][x] = static_cast<float>(pattern(x - kStepX * t, y - kStepY * t) + offset);
+  return g;
+}
+
+float true_x(int64_t t) { return kQueryX + kStepX * t; }
+float true_y(int64_t t) { return kQueryY + kStepY * t; }
+
+// The point (id 7) at frame t as the model would give it: the truth plus an offset.
+taptr::RefinementPoint model_point(int64_t t, float dx, float dy, bool visible = true) {
+  taptr::RefinementPoint p;
+  p.id = 7;
+  p.x = true_x(t) + dx;
+  p.y = true_y(t) + dy;
+  p.visible = visible;
+  p.frames_since_query = t;
+  p.query_x = kQueryX;
+  p.query_y = kQueryY;
+  return p;
+}
+
+float error_of(const taptr::RefinementPoint& p, int64_t t) { return std::hypot(p.x - true_x(t), p.y - true_y(t)); }
+
+template <typename F>
+bool throws(F f) {
+  try {
+    f();
+  } catch (const taptr::Error&) {
+    return true;
+  }
+  return false;
+}
+
+}  // namespace
+
+START_TEST(test_offset_is_removed) {
+  // The model's offset of a pixel (the size it has) is aligned away, frame
+  // after frame, under a brightness change too.
+  taptr::SubpixelRefinement r;
+  for (int64_t t = 0; t <= 6; ++t) {
+    std::vector<taptr::RefinementPoint> pts{model_point(t, 0.8f, -0.6f)};
+    r.refine_frame(t, frame(t, t >= 4 ? 25.0f : 0.0f), pts);
+    if (t == 0) {
+      ck_assert_msg(!pts[0].refined, "the query frame is left as the model gave it");
+      ck_assert_float_eq(pts[0].x, true_x(0) + 0.8f);
+      continue;
+    }
+    ck_assert_msg(pts[0].refined, "frame %lld: not refined", (long long)t);
+    ck_assert_msg(error_of(pts[0], t) < 0.05f, "frame %lld: %.3f px from the truth (the model: 1.0)", (long long)t,
+                  error_of(pts[0], t));
+  }
+}
+END_TEST
+
+START_TEST(test_untrusted_alignments_leave_the_model) {
+  // Too far from the model's position, an occluded point, a flat image, a
+  // NaN position: the model's position stands.
+  taptr::SubpixelRefinement r;
+  std::vector<taptr::RefinementPoint> q{model_point(0, 0, 0)};
+  r.refine_frame(0, frame(0), q);
+  std::vector<taptr::RefinementPoint> far{model_point(1, 7.5f, 0)};
+  r.refine_frame(1, frame(1), far);
+  ck_assert_msg(!far[0].refined && far[0].x == true_x(1) + 7.5f, "a position 7.5 px off was moved to %.2f",
+                far[0].x);
+  std::vector<taptr::RefinementPoint> hidden{model_point(2, 0.8f, 0, false)};
+  r.refine_frame(2, frame(2), hidden);
+  ck_assert(!hidden[0].refined && hidden[0].x == true_x(2) + 0.8f);
+  std::vector<taptr::RefinementPoint> lost{model_point(3, 0, 0)};
+  lost[0].x = std::nanf("");
+  r.refine_frame(3, frame(3), lost);
+  ck_assert(!lost[0].refined && std::isnan(lost[0].x));
+  // Visible again after all that: refined from its templates.
+  std::vector<taptr::RefinementPoint> back{model_point(4, -0.7f, 0.5f)};
+  r.refine_frame(4, frame(4), back);
+  ck_assert_msg(back[0].refined && error_of(back[0], 4) < 0.05f, "after occlusion: %.3f px", error_of(back[0], 4));
+
+  taptr::SubpixelRefinement flat;
+  const auto blank = torch::full({64, 72}, 90.0f);
+  std::vector<taptr::RefinementPoint> f0{model_point(0, 0, 0)};
+  flat.refine_frame(0, blank, f0);
+  std::vector<taptr::RefinementPoint> f1{model_point(1, 0.8f, 0)};
+  flat.refine_frame(1, blank, f1);
+  ck_assert_msg(!f1[0].refined && f1[0].x == true_x(1) + 0.8f, "a flat image moved the point");
+}
+END_TEST
+
+START_TEST(test_points_start_and_are_forgotten) {
+  // A point given first after its query frame (it joined late) starts there
+  // without being moved, and is refined from the next frame on; a point left
+  // out of a frame is forgotten; going back in the stream starts over.
+  taptr::SubpixelRefinement r;
+  std::vector<taptr::RefinementPoint> late{model_point(2, 0, 0)};
+  r.refine_frame(2, frame(2), late);
+  ck_assert(!late[0].refined);
+  std::vector<taptr::RefinementPoint> next{model_point(3, 0.6f, 0.6f)};
+  r.refine_frame(3, frame(3), next);
+  ck_assert_msg(next[0].refined && error_of(next[0], 3) < 0.05f, "late point: %.3f px", error_of(next[0], 3));
+  std::vector<taptr::RefinementPoint> none;
+  r.refine_frame(4, frame(4), none);
+  std::vector<taptr::RefinementPoint> again{model_point(5, 0.6f, 0)};
+  r.refine_frame(5, frame(5), again);
+  ck_assert_msg(!again[0].refined, "a forgotten point was refined from its old templates");
+  std::vector<taptr::RefinementPoint> rewound{model_point(3, 0.6f, 0)};
+  r.refine_frame(3, frame(3), rewound);
+  ck_assert_msg(!rewound[0].refined, "an earlier frame index did not start over");
+  // Before its query frame a point is not touched.
+  std::vector<taptr::RefinementPoint> before{model_point(4, 0.6f, 0)};
+  before[0].frames_since_query = -1;
+  r.refine_frame(4, frame(4), before);
+  ck_assert(!before[0].refined && before[0].x == true_x(4) + 0.6f);
+}
+END_TEST
+
+START_TEST(test_bad_input) {
+  taptr::SubpixelRefinement r;
+  std::vector<taptr::RefinementPoint> pts{model_point(0, 0, 0)};
+  ck_assert(throws([&] { r.refine_frame(0, torch::zeros({64, 72}, torch::kUInt8), pts); }));
+  ck_assert(throws([&] { r.refine_frame(0, torch::zeros({3, 64, 72}), pts); }));
+  ck_assert(throws([&] { r.refine_frame(0, torch::zeros({1, 72}), pts); }));
+  taptr::SubpixelRefinementOptions o;
+  o.half_window = 0;
+  ck_assert(throws([&] { taptr::SubpixelRefinement bad(o); }));
+  o = {};
+  o.iterations = 0;
+  ck_assert(throws([&] { taptr::SubpixelRefinement bad(o); }));
+  o = {};
+  o.max_shift = 0;
+  ck_assert(throws([&] { taptr::SubpixelRefinement bad(o); }));
+}
+END_TEST
+
+int main() {
+  torch::set_num_threads(1);
+  Suite* s = suite_create("subpixel-refinement");
+  TCase* tc = tcase_create("refinement");
+  tcase_add_test(tc, test_offset_is_removed);
+  tcase_add_test(tc, test_untrusted_alignments_leave_the_model);
+  tcase_add_test(tc, test_points_start_and_are_forgotten);
+  tcase_add_test(tc, test_bad_input);
+  suite_add_tcase(s, tc);
+  return taptr_test::run_suite(s);
+}
