@@ -1,5 +1,6 @@
 // The taptr-track command-line contract: outputs, short clips, resizing,
 // and a one-line error with nothing written for every kind of bad input.
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
@@ -145,6 +146,27 @@ START_TEST(test_bidirectional) {
 }
 END_TEST
 
+// --refine: the same occlusion flags, positions moved by at most the
+// refinement's limit (5 px of the model input, which is clip-a's 128x128),
+// recorded in the metadata; not with the reference path.
+START_TEST(test_refine) {
+  const std::string dir = taptr_test::scratch_dir("cli-refine");
+  const std::string m = "--model '" + model_path() + "' --clip '" + taptr_test::fixture("clip-a.safetensors") + "' ";
+  ck_assert_int_eq(run(m + "--out '" + dir + "/plain.safetensors'", dir).status, 0);
+  Run r = run(m + "--out '" + dir + "/refined.safetensors' --refine", dir);
+  ck_assert_msg(r.status == 0, "--refine failed: %s", r.err.c_str());
+  auto plain = read_safetensors(dir + "/plain.safetensors");
+  auto refined = read_safetensors(dir + "/refined.safetensors");
+  ck_assert(torch::equal(plain.tensors.at("occluded"), refined.tensors.at("occluded")));
+  ck_assert(torch::equal(plain.tensors.at("visibility"), refined.tensors.at("visibility")));
+  const auto moved = (plain.tensors.at("tracks") - refined.tensors.at("tracks")).abs().max().item<double>();
+  ck_assert_msg(std::isfinite(moved) && moved <= 5.0 + 1e-3, "refinement moved a point by %g px", moved);
+  ck_assert(refined.metadata.count("taptr.subpixel_refinement") == 1);
+  ck_assert(plain.metadata.count("taptr.subpixel_refinement") == 0);
+  expect_failure(m + "--refine --offline", dir + "/x.safetensors", dir, "--refine applies to the online tracker");
+}
+END_TEST
+
 START_TEST(test_help) {
   const std::string dir = taptr_test::scratch_dir("cli-help");
   Run r = run("--help", dir);
@@ -235,6 +257,7 @@ int main() {
   Suite* s = suite_create("taptr-track");
   TCase* tc = tcase_create("cli");
   tcase_set_timeout(tc, 600);
+  tcase_add_test(tc, test_refine);
   tcase_add_test(tc, test_help);
   tcase_add_test(tc, test_clip_a_matches_reference);
   tcase_add_test(tc, test_short_clip_is_padded_with_last_frame);
