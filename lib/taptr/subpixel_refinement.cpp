@@ -1,9 +1,12 @@
 #include "taptr/subpixel_refinement.h"
 
+#include <ATen/Parallel.h>
+
 #include <algorithm>
 #include <cmath>
 #include <iterator>
 #include <string>
+#include <utility>
 
 #include "taptr/error.h"
 
@@ -126,6 +129,27 @@ SubpixelRefinement::Alignment SubpixelRefinement::align(const Image& im, const P
   return {x, y, similarity(t.value, cur)};
 }
 
+void SubpixelRefinement::refine_point(const Image& im, RefinementPoint& p, PointState& s) const {
+  const float max_x = static_cast<float>(im.w - 1), max_y = static_cast<float>(im.h - 1);
+  auto trusted = [&](const Patch& t, const Alignment& a) {
+    return t.usable && finite(a.x, a.y) && std::hypot(a.x - p.x, a.y - p.y) <= options_.max_shift &&
+           a.similarity >= options_.min_similarity && a.x >= 0 && a.x <= max_x && a.y >= 0 && a.y <= max_y;
+  };
+  const Alignment none{p.x, p.y, -1.0f};
+  const Alignment from_anchor = s.anchor.usable ? align(im, s.anchor, p.x, p.y) : none;
+  const Alignment from_last = s.last.usable ? align(im, s.last, p.x, p.y) : none;
+  if (trusted(s.anchor, from_anchor) && from_anchor.similarity >= options_.anchor_similarity) {
+    p.x = from_anchor.x;
+    p.y = from_anchor.y;
+    p.refined = true;
+  } else if (trusted(s.last, from_last)) {
+    p.x = from_last.x;
+    p.y = from_last.y;
+    p.refined = true;
+  }
+  s.last = cut_patch(im, p.x, p.y);
+}
+
 void SubpixelRefinement::refine_frame(int64_t frame_index, const torch::Tensor& gray,
                                       std::vector<RefinementPoint>& points) {
   if (gray.dim() != 2 || gray.scalar_type() != torch::kFloat32 || !gray.device().is_cpu())
@@ -138,8 +162,10 @@ void SubpixelRefinement::refine_frame(int64_t frame_index, const torch::Tensor& 
   width_ = gray.size(1);
   const torch::Tensor g = gray.contiguous();
   const Image im{g.data_ptr<float>(), height_, width_};
-  const float max_x = static_cast<float>(width_ - 1), max_y = static_cast<float>(height_ - 1);
 
+  // Which points to align; new states are made here, before the parallel
+  // part, so that it only reads the map.
+  std::vector<std::pair<RefinementPoint*, PointState*>> work;
   for (RefinementPoint& p : points) {
     p.refined = false;
     if (p.frames_since_query < 0) continue;
@@ -157,25 +183,12 @@ void SubpixelRefinement::refine_frame(int64_t frame_index, const torch::Tensor& 
       s.last = s.anchor;
       continue;
     }
-    PointState& s = found->second;
-    auto trusted = [&](const Patch& t, const Alignment& a) {
-      return t.usable && finite(a.x, a.y) && std::hypot(a.x - p.x, a.y - p.y) <= options_.max_shift &&
-             a.similarity >= options_.min_similarity && a.x >= 0 && a.x <= max_x && a.y >= 0 && a.y <= max_y;
-    };
-    const Alignment none{p.x, p.y, -1.0f};
-    const Alignment from_anchor = s.anchor.usable ? align(im, s.anchor, p.x, p.y) : none;
-    const Alignment from_last = s.last.usable ? align(im, s.last, p.x, p.y) : none;
-    if (trusted(s.anchor, from_anchor) && from_anchor.similarity >= options_.anchor_similarity) {
-      p.x = from_anchor.x;
-      p.y = from_anchor.y;
-      p.refined = true;
-    } else if (trusted(s.last, from_last)) {
-      p.x = from_last.x;
-      p.y = from_last.y;
-      p.refined = true;
-    }
-    s.last = cut_patch(im, p.x, p.y);
+    work.emplace_back(&p, &found->second);
   }
+  // Points are independent: the result does not depend on the thread count.
+  at::parallel_for(0, static_cast<int64_t>(work.size()), 16, [&](int64_t begin, int64_t end) {
+    for (int64_t i = begin; i < end; ++i) refine_point(im, *work[i].first, *work[i].second);
+  });
   std::unordered_set<int64_t> given;
   for (const RefinementPoint& p : points) given.insert(p.id);
   for (auto it = states_.begin(); it != states_.end();) it = given.count(it->first) ? std::next(it) : states_.erase(it);

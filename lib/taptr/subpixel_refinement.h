@@ -57,7 +57,7 @@ class SubpixelRefinement {
   // gray: float32 [H, W] on the CPU, intensities 0..255, pixel centres at
   // integer coordinates. Frames must come in stream order (frame_index
   // increasing); a smaller index or another image size starts over.
-  // Every frame lists every point: those not given are forgotten. A point
+  // Every frame lists every point (ids distinct): those not given are forgotten. A point
   // starts at its query frame, or at the first visible frame it is given
   // after it (a point that joined late).
   void refine_frame(int64_t frame_index, const torch::Tensor& gray, std::vector<RefinementPoint>& points);
@@ -81,6 +81,7 @@ class SubpixelRefinement {
 
   Patch cut_patch(const Image& image, float x, float y) const;
   Alignment align(const Image& image, const Patch& t, float x0, float y0) const;
+  void refine_point(const Image& image, RefinementPoint& p, PointState& s) const;
 
   SubpixelRefinementOptions options_;
   std::vector<float> offsets_;  // (dx, dy) pairs of the patch
