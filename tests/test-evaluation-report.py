@@ -80,17 +80,17 @@ def test_quick_run(src, build, tmp):
     check(len(rows) >= 8, f"accuracy table rows: {len(rows)}")
     for set_name, method, mode, aj in rows:
         run_id = method if method in ("static", "lk", "dis") else f"{method}-{mode}"
-        if run_id == f"{method}-{mode}" and mode != "final":
+        if run_id == f"{method}-{mode}" and mode not in ("final", "refined"):
             continue
         m = scored(set_name, run_id)["mean"]["average_jaccard"]
         check(f"{m:.1f}" == aj, f"{set_name} {run_id}: page AJ {aj}, taptr-eval {m:.1f}")
 
     # The clip-by-clip table against the per-clip JSON entries.
-    prow = re.findall(r"^\| (first|long) \| (\w+) \| (lk|dis) \| ([+−±][\d.]+)(?: ± ([\d.]+))?[^|]* \| (\d+) of (\d+) \|",
+    prow = re.findall(r"^\| (first|long) \| (\w+) \| (final|refined) \| (lk|dis) \| ([+−±][\d.]+)(?: ± ([\d.]+))?[^|]* \| (\d+) of (\d+) \|",
                       text, re.M)
-    check(len(prow) == 4, f"clip-by-clip rows: {prow}")
-    for set_name, model, base, mean, se, wins, clips in prow:
-        mc = scored(set_name, f"{model}-final")["clips"]
+    check(len(prow) == 8, f"clip-by-clip rows: {prow}")
+    for set_name, model, mode, base, mean, se, wins, clips in prow:
+        mc = scored(set_name, f"{model}-{mode}")["clips"]
         bc = scored(set_name, base)["clips"]
         d = [mc[c]["average_jaccard"] - bc[c]["average_jaccard"] for c in mc]
         mean_v = float(mean.replace("−", "-").replace("±", ""))
