@@ -77,6 +77,10 @@ if opencv_found
     depends : [taptr_synth, taptr_track, taptr_baseline, taptr_eval, taptr_bench])
 endif
 
+test('still-point-spread', python3,
+  args : [files('test-still-point-spread.py'), meson.project_source_root(), meson.current_build_dir() / 'scratch' / 'still-point-spread'],
+  timeout : 60)
+
 test('tapvid-to-clips', python3,
   args : [files('test-tapvid-to-clips.py'), meson.project_source_root(), meson.current_build_dir() / 'scratch' / 'tapvid-to-clips',
           taptr_eval.full_path()],

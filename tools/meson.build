@@ -36,6 +36,7 @@ else
 endif
 install_data('tapvid-to-clips', install_dir : get_option('bindir'), install_mode : 'rwxr-xr-x')
 install_data('plot-training-curve', install_dir : get_option('bindir'), install_mode : 'rwxr-xr-x')
+install_data('still-point-spread', install_dir : get_option('bindir'), install_mode : 'rwxr-xr-x')
 taptr_synth = executable('taptr-synth', 'taptr-synth.cpp',
   dependencies : libtaptr_dep, install : true)
 install_data('make-texture-bank', install_dir : get_option('bindir'), install_mode : 'rwxr-xr-x')

@@ -259,14 +259,14 @@ std::vector<FrameResult> OnlineTracker::push(const torch::Tensor& frame, int64_t
   f->height = frame.size(0);
   f->width = frame.size(1);
   f->memory = memory;
+  f->features = model_->transformer->decoder->frame_features(memory, levels_);
+  timings_.frame_features_s += elapsed(t0, options_.device);
+  ++timings_.frames;
   if (options_.subpixel_refinement) {
     const auto tg = Clock::now();
     f->gray = prepare_gray(frame, input_h_, input_w_);
     timings_.refinement_s += std::chrono::duration<double>(Clock::now() - tg).count();
   }
-  f->features = model_->transformer->decoder->frame_features(memory, levels_);
-  timings_.frame_features_s += elapsed(t0, options_.device);
-  ++timings_.frames;
   f->loc = carry_loc_.clone();
   f->vis = carry_vis_.clone();
   f->content = carry_content_.clone();
