@@ -153,6 +153,19 @@ START_TEST(test_bad_input) {
   o = {};
   o.max_shift = 0;
   ck_assert(throws([&] { taptr::SubpixelRefinement bad(o); }));
+  o = {};
+  o.min_similarity = std::nanf("");
+  ck_assert(throws([&] { taptr::SubpixelRefinement bad(o); }));
+  o = {};
+  o.anchor_similarity = 1.5f;
+  ck_assert(throws([&] { taptr::SubpixelRefinement bad(o); }));
+  // A non-finite query starts nothing: the point stays the model's.
+  std::vector<taptr::RefinementPoint> q{model_point(0, 0, 0)};
+  q[0].query_x = std::nanf("");
+  r.refine_frame(0, frame(0), q);
+  std::vector<taptr::RefinementPoint> next{model_point(1, 0.8f, 0)};
+  r.refine_frame(1, frame(1), next);
+  ck_assert(!next[0].refined);
 }
 END_TEST
 

@@ -16,10 +16,11 @@ struct SubpixelRefinement::Image {
   const float* data;
   int64_t h, w;
 
-  // Bilinear, coordinates clamped to the image (its border repeats).
+  // Bilinear, coordinates clamped to the image (its border repeats; NaN reads 0).
   float at(float x, float y) const {
-    x = std::min(std::max(x, 0.0f), static_cast<float>(w - 1));
-    y = std::min(std::max(y, 0.0f), static_cast<float>(h - 1));
+    const float max_x = static_cast<float>(w - 1), max_y = static_cast<float>(h - 1);
+    x = x >= 0 ? (x <= max_x ? x : max_x) : 0.0f;
+    y = y >= 0 ? (y <= max_y ? y : max_y) : 0.0f;
     const int64_t x0 = static_cast<int64_t>(x), y0 = static_cast<int64_t>(y);
     const int64_t x1 = std::min(x0 + 1, w - 1), y1 = std::min(y0 + 1, h - 1);
     const float fx = x - static_cast<float>(x0), fy = y - static_cast<float>(y0);
@@ -66,7 +67,10 @@ SubpixelRefinement::SubpixelRefinement(SubpixelRefinementOptions options) : opti
     throw Error("sub-pixel refinement: half_window must be 1..32, got " + std::to_string(options_.half_window));
   if (options_.iterations < 1 || options_.iterations > 100)
     throw Error("sub-pixel refinement: iterations must be 1..100, got " + std::to_string(options_.iterations));
-  if (!(options_.max_shift > 0)) throw Error("sub-pixel refinement: max_shift must be positive");
+  if (!(options_.max_shift > 0) || !std::isfinite(options_.max_shift))
+    throw Error("sub-pixel refinement: max_shift must be a positive number of pixels");
+  for (float v : {options_.min_similarity, options_.anchor_similarity})
+    if (!(v >= -1 && v <= 1)) throw Error("sub-pixel refinement: similarities must be within [-1, 1]");
   const int64_t h = options_.half_window;
   for (int64_t dy = -h; dy <= h; ++dy)
     for (int64_t dx = -h; dx <= h; ++dx) {
@@ -170,6 +174,7 @@ void SubpixelRefinement::refine_frame(int64_t frame_index, const torch::Tensor& 
     p.refined = false;
     if (p.frames_since_query < 0) continue;
     if (p.frames_since_query == 0) {
+      if (!finite(p.query_x, p.query_y)) continue;
       PointState& s = states_[p.id];
       s.anchor = cut_patch(im, p.query_x, p.query_y);
       s.last = s.anchor;
