@@ -168,6 +168,29 @@ START_TEST(test_refinement_sharpens_the_default_model) {
   const double aj_refined = 100 * taptr::mean_tapvid_metrics(refined).average_jaccard;
   std::printf("default model on the three clips: AJ %.2f, refined %.2f\n", aj_plain, aj_refined);
   ck_assert_msg(aj_refined > aj_plain + 5.0, "refinement: AJ %.2f against %.2f", aj_refined, aj_plain);
+
+  // Frames of another size and shape than the model input (320x224 against
+  // 256x256): positions go to the refinement's image and back per axis.
+  // AJ 80.5 against 69.2 when added; a gain of 3 leaves a margin.
+  std::vector<taptr::TapVidMetrics> plain_wide, refined_wide;
+  for (int i = 0; i < 2; ++i) {
+    taptr::SyntheticVideoOptions o;
+    o.frames = 24;
+    o.points = 64;
+    o.height = 224;
+    o.width = 320;
+    const auto v = taptr::generate_synthetic_video(o, taptr::synthetic_clip_seed(4343, static_cast<uint64_t>(i)));
+    auto a = taptr::track_clip_online(m, v.video, v.queries);
+    auto b = taptr::track_clip_online(m, v.video, v.queries, with);
+    ck_assert(torch::equal(a.occluded, b.occluded));
+    const auto q = v.queries.select(1, 0);
+    plain_wide.push_back(taptr::compute_tapvid_metrics(q, v.occluded, v.tracks, a.occluded, a.tracks, taptr::EvalMode::First));
+    refined_wide.push_back(taptr::compute_tapvid_metrics(q, v.occluded, v.tracks, b.occluded, b.tracks, taptr::EvalMode::First));
+  }
+  const double wide_plain = 100 * taptr::mean_tapvid_metrics(plain_wide).average_jaccard;
+  const double wide_refined = 100 * taptr::mean_tapvid_metrics(refined_wide).average_jaccard;
+  std::printf("default model on two 320x224 clips: AJ %.2f, refined %.2f\n", wide_plain, wide_refined);
+  ck_assert_msg(wide_refined > wide_plain + 3.0, "refinement at 320x224: AJ %.2f against %.2f", wide_refined, wide_plain);
 }
 END_TEST
 
