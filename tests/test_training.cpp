@@ -191,6 +191,26 @@ START_TEST(test_refinement_sharpens_the_default_model) {
   const double wide_refined = 100 * taptr::mean_tapvid_metrics(refined_wide).average_jaccard;
   std::printf("default model on two 320x224 clips: AJ %.2f, refined %.2f\n", wide_plain, wide_refined);
   ck_assert_msg(wide_refined > wide_plain + 3.0, "refinement at 320x224: AJ %.2f against %.2f", wide_refined, wide_plain);
+
+  // Low-latency mode (each frame from its first window): AJ 76.6 against
+  // 65.3 when added; a gain of 3 leaves a margin.
+  taptr::ClipOptions low;
+  low.low_latency = true;
+  taptr::ClipOptions low_refined = low;
+  low_refined.subpixel_refinement = true;
+  std::vector<taptr::TapVidMetrics> plain_low, refined_low;
+  for (const auto& v : synthetic_set(4242, 3, 24, 64, 256)) {
+    auto a = taptr::track_clip_online(m, v.video, v.queries, low);
+    auto b = taptr::track_clip_online(m, v.video, v.queries, low_refined);
+    ck_assert(torch::equal(a.occluded, b.occluded));
+    const auto q = v.queries.select(1, 0);
+    plain_low.push_back(taptr::compute_tapvid_metrics(q, v.occluded, v.tracks, a.occluded, a.tracks, taptr::EvalMode::First));
+    refined_low.push_back(taptr::compute_tapvid_metrics(q, v.occluded, v.tracks, b.occluded, b.tracks, taptr::EvalMode::First));
+  }
+  const double low_plain = 100 * taptr::mean_tapvid_metrics(plain_low).average_jaccard;
+  const double low_ref = 100 * taptr::mean_tapvid_metrics(refined_low).average_jaccard;
+  std::printf("default model on the three clips, low-latency: AJ %.2f, refined %.2f\n", low_plain, low_ref);
+  ck_assert_msg(low_ref > low_plain + 3.0, "refinement, low-latency: AJ %.2f against %.2f", low_ref, low_plain);
 }
 END_TEST
 
