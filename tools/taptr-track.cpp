@@ -2,7 +2,7 @@
 //
 //   taptr-track --model MODEL.safetensors --clip IN.safetensors --out OUT.safetensors
 //               [--device cpu|cuda|cuda:N] [--threads N] [--input-size HxW|native] [--official-hw-swap]
-//               [--refine] ...
+//               [--offline | --bidirectional] [--mode final|low-latency] [--live] [--refine] (see --help)
 #include <chrono>
 #include <cstdio>
 #include <iostream>
