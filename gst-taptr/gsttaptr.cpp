@@ -38,6 +38,10 @@
  *     taptr grid-size=8 tracks-location=tracks.csv ! fakesink
  * ]| Tracks an 8×8 grid of points and writes their tracks to tracks.csv.
  * |[
+ * gst-launch-1.0 filesrc location=in.mp4 ! decodebin ! videoconvert ! \
+ *     taptr grid-size=8 refine=true tracks-location=tracks.csv ! fakesink
+ * ]| The same with the sub-pixel refinement of the positions (#GstTaptr:refine).
+ * |[
  * gst-launch-1.0 v4l2src ! videoconvert ! taptr points="320,240;100,80" \
  *     latency-mode=low-latency ! taptroverlay ! videoconvert ! autovideosink
  * ]| Tracks two points of a camera with the lowest latency and draws them.
