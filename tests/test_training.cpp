@@ -6,6 +6,7 @@
 #include <functional>
 #include <set>
 #include <string>
+#include <utility>
 
 #include "taptr/error.h"
 #include "taptr/frame_preprocessing.h"
@@ -145,72 +146,65 @@ START_TEST(test_default_model_tracks_synthetic_clips) {
 }
 END_TEST
 
-// Sub-pixel refinement (taptr/subpixel_refinement.h) on the shipped model's
-// tracks of the same clips: it moves positions only, so the occlusion flags
-// stay those of the model. It scored AJ 81.6 against 70.0 here when it was
-// added (+8.7 on the first set of the report, docs/online-tracker.md); a
-// gain of 5 leaves a margin.
-START_TEST(test_refinement_sharpens_the_default_model) {
-  auto m = taptr::load_model_spec("default");
+namespace {
+
+// Mean AJ ('first' mode, x100) of `options` on `clips`, without and with the
+// sub-pixel refinement. The refinement moves positions only: the occlusion
+// flags must stay those of the model, and some point must move.
+std::pair<double, double> aj_without_and_with_refinement(taptr::TaptrModel& m,
+                                                         const std::vector<taptr::SyntheticVideo>& clips,
+                                                         taptr::ClipOptions options) {
   std::vector<taptr::TapVidMetrics> plain, refined;
-  taptr::ClipOptions with;
-  with.subpixel_refinement = true;
-  for (const auto& v : synthetic_set(4242, 3, 24, 64, 256)) {
-    auto a = taptr::track_clip_online(m, v.video, v.queries);
-    auto b = taptr::track_clip_online(m, v.video, v.queries, with);
+  for (const auto& v : clips) {
+    options.subpixel_refinement = false;
+    auto a = taptr::track_clip_online(m, v.video, v.queries, options);
+    options.subpixel_refinement = true;
+    auto b = taptr::track_clip_online(m, v.video, v.queries, options);
     ck_assert_msg(torch::equal(a.occluded, b.occluded), "refinement changed occlusion flags");
     ck_assert_msg(!torch::equal(a.tracks, b.tracks), "refinement moved no point");
     const auto q = v.queries.select(1, 0);
     plain.push_back(taptr::compute_tapvid_metrics(q, v.occluded, v.tracks, a.occluded, a.tracks, taptr::EvalMode::First));
     refined.push_back(taptr::compute_tapvid_metrics(q, v.occluded, v.tracks, b.occluded, b.tracks, taptr::EvalMode::First));
   }
-  const double aj_plain = 100 * taptr::mean_tapvid_metrics(plain).average_jaccard;
-  const double aj_refined = 100 * taptr::mean_tapvid_metrics(refined).average_jaccard;
-  std::printf("default model on the three clips: AJ %.2f, refined %.2f\n", aj_plain, aj_refined);
-  ck_assert_msg(aj_refined > aj_plain + 5.0, "refinement: AJ %.2f against %.2f", aj_refined, aj_plain);
+  return {100 * taptr::mean_tapvid_metrics(plain).average_jaccard, 100 * taptr::mean_tapvid_metrics(refined).average_jaccard};
+}
 
-  // Frames of another size and shape than the model input (320x224 against
-  // 256x256): positions go to the refinement's image and back per axis.
-  // AJ 80.5 against 69.2 when added; a gain of 3 leaves a margin.
-  std::vector<taptr::TapVidMetrics> plain_wide, refined_wide;
+}  // namespace
+
+// Sub-pixel refinement (taptr/subpixel_refinement.h) on the shipped model's
+// tracks. AJ when it was added, and the gain asserted (a margin below it):
+//   the three clips above: 81.6 against 70.0 (+8.7 on the report's first
+//   set, docs/online-tracker.md); a gain of 5;
+//   frames of another size and shape than the model input (320x224 against
+//   256x256: positions go to the refinement's image and back per axis):
+//   80.5 against 69.2; a gain of 3;
+//   low-latency mode (each frame from its first window): 76.6 against 65.3;
+//   a gain of 3.
+START_TEST(test_refinement_sharpens_the_default_model) {
+  auto m = taptr::load_model_spec("default");
+  const auto clips = synthetic_set(4242, 3, 24, 64, 256);
+  const auto [plain, refined] = aj_without_and_with_refinement(m, clips, {});
+  std::printf("default model on the three clips: AJ %.2f, refined %.2f\n", plain, refined);
+  ck_assert_msg(refined > plain + 5.0, "refinement: AJ %.2f against %.2f", refined, plain);
+
+  std::vector<taptr::SyntheticVideo> wide;
   for (int i = 0; i < 2; ++i) {
     taptr::SyntheticVideoOptions o;
     o.frames = 24;
     o.points = 64;
     o.height = 224;
     o.width = 320;
-    const auto v = taptr::generate_synthetic_video(o, taptr::synthetic_clip_seed(4343, static_cast<uint64_t>(i)));
-    auto a = taptr::track_clip_online(m, v.video, v.queries);
-    auto b = taptr::track_clip_online(m, v.video, v.queries, with);
-    ck_assert(torch::equal(a.occluded, b.occluded));
-    const auto q = v.queries.select(1, 0);
-    plain_wide.push_back(taptr::compute_tapvid_metrics(q, v.occluded, v.tracks, a.occluded, a.tracks, taptr::EvalMode::First));
-    refined_wide.push_back(taptr::compute_tapvid_metrics(q, v.occluded, v.tracks, b.occluded, b.tracks, taptr::EvalMode::First));
+    wide.push_back(taptr::generate_synthetic_video(o, taptr::synthetic_clip_seed(4343, static_cast<uint64_t>(i))));
   }
-  const double wide_plain = 100 * taptr::mean_tapvid_metrics(plain_wide).average_jaccard;
-  const double wide_refined = 100 * taptr::mean_tapvid_metrics(refined_wide).average_jaccard;
+  const auto [wide_plain, wide_refined] = aj_without_and_with_refinement(m, wide, {});
   std::printf("default model on two 320x224 clips: AJ %.2f, refined %.2f\n", wide_plain, wide_refined);
   ck_assert_msg(wide_refined > wide_plain + 3.0, "refinement at 320x224: AJ %.2f against %.2f", wide_refined, wide_plain);
 
-  // Low-latency mode (each frame from its first window): AJ 76.6 against
-  // 65.3 when added; a gain of 3 leaves a margin.
   taptr::ClipOptions low;
   low.low_latency = true;
-  taptr::ClipOptions low_refined = low;
-  low_refined.subpixel_refinement = true;
-  std::vector<taptr::TapVidMetrics> plain_low, refined_low;
-  for (const auto& v : synthetic_set(4242, 3, 24, 64, 256)) {
-    auto a = taptr::track_clip_online(m, v.video, v.queries, low);
-    auto b = taptr::track_clip_online(m, v.video, v.queries, low_refined);
-    ck_assert(torch::equal(a.occluded, b.occluded));
-    const auto q = v.queries.select(1, 0);
-    plain_low.push_back(taptr::compute_tapvid_metrics(q, v.occluded, v.tracks, a.occluded, a.tracks, taptr::EvalMode::First));
-    refined_low.push_back(taptr::compute_tapvid_metrics(q, v.occluded, v.tracks, b.occluded, b.tracks, taptr::EvalMode::First));
-  }
-  const double low_plain = 100 * taptr::mean_tapvid_metrics(plain_low).average_jaccard;
-  const double low_ref = 100 * taptr::mean_tapvid_metrics(refined_low).average_jaccard;
-  std::printf("default model on the three clips, low-latency: AJ %.2f, refined %.2f\n", low_plain, low_ref);
-  ck_assert_msg(low_ref > low_plain + 3.0, "refinement, low-latency: AJ %.2f against %.2f", low_ref, low_plain);
+  const auto [low_plain, low_refined] = aj_without_and_with_refinement(m, clips, low);
+  std::printf("default model on the three clips, low-latency: AJ %.2f, refined %.2f\n", low_plain, low_refined);
+  ck_assert_msg(low_refined > low_plain + 3.0, "refinement, low-latency: AJ %.2f against %.2f", low_refined, low_plain);
 }
 END_TEST
 
