@@ -197,6 +197,12 @@ struct GstTaptrState {
   GstVideoConverter* converter = nullptr;
   GstVideoInfo rgb_info;
   GstBuffer* rgb_buffer = nullptr;
+  // refine=true on frames larger than the model input: each frame also in
+  // gray at its own size, for the refinement's second alignment.
+  bool refine = false;
+  GstVideoConverter* gray_converter = nullptr;
+  GstVideoInfo gray_info;
+  GstBuffer* gray_buffer = nullptr;
   GstSegment segment;
 
   std::deque<Item> queue;
@@ -602,8 +608,10 @@ static void apply_edits(GstTaptr* self) {
   }
 }
 
-/* The frame as the tracker wants it: RGB at the model input size. */
-static torch::Tensor convert_frame(GstTaptr* self, GstBuffer* buffer) {
+/* A buffer through `converter` into `out_buffer` (described by out_info), as
+ * uint8 [height, width, channels]. */
+static torch::Tensor convert_with(GstTaptr* self, GstBuffer* buffer, GstVideoConverter* converter,
+                                  const GstVideoInfo& out_info, GstBuffer* out_buffer, int64_t channels) {
   GstTaptrState& s = *self->state;
   GstVideoFrame in, out;
   if (!gst_video_frame_map(&in, &s.in_info, buffer, GST_MAP_READ))
@@ -612,17 +620,38 @@ static torch::Tensor convert_frame(GstTaptr* self, GstBuffer* buffer) {
                              std::to_string(GST_VIDEO_INFO_HEIGHT(&s.in_info)) + " " +
                              GST_VIDEO_INFO_NAME(&s.in_info) + " frame (" + std::to_string(GST_VIDEO_INFO_SIZE(&s.in_info)) +
                              " bytes)");
-  if (!gst_video_frame_map(&out, &s.rgb_info, s.rgb_buffer, GST_MAP_WRITE)) {
+  GstVideoInfo info = out_info;
+  if (!gst_video_frame_map(&out, &info, out_buffer, GST_MAP_WRITE)) {
     gst_video_frame_unmap(&in);
     throw std::runtime_error("cannot map the conversion buffer");
   }
-  gst_video_converter_frame(s.converter, &in, &out);
+  gst_video_converter_frame(converter, &in, &out);
   auto* data = static_cast<uint8_t*>(GST_VIDEO_FRAME_PLANE_DATA(&out, 0));
   const int64_t stride = GST_VIDEO_FRAME_PLANE_STRIDE(&out, 0);
-  torch::Tensor t = torch::from_blob(data, {s.model_h, s.model_w, 3}, {stride, 3, 1}, torch::kUInt8).clone();
+  const int64_t h = GST_VIDEO_INFO_HEIGHT(&info), w = GST_VIDEO_INFO_WIDTH(&info);
+  torch::Tensor t = torch::from_blob(data, {h, w, channels}, {stride, channels, 1}, torch::kUInt8).clone();
   gst_video_frame_unmap(&out);
   gst_video_frame_unmap(&in);
   return t;
+}
+
+/* The frame as the tracker wants it: RGB at the model input size. */
+static torch::Tensor convert_frame(GstTaptr* self, GstBuffer* buffer) {
+  GstTaptrState& s = *self->state;
+  return convert_with(self, buffer, s.converter, s.rgb_info, s.rgb_buffer, 3);
+}
+
+/* The refinement's detail image: gray at the frame's own size. */
+static torch::Tensor convert_gray(GstTaptr* self, GstBuffer* buffer) {
+  GstTaptrState& s = *self->state;
+  return convert_with(self, buffer, s.gray_converter, s.gray_info, s.gray_buffer, 1).squeeze(2);
+}
+
+static void free_gray_conversion(GstTaptrState& s) {
+  if (s.gray_converter) gst_video_converter_free(s.gray_converter);
+  s.gray_converter = nullptr;
+  if (s.gray_buffer) gst_buffer_unref(s.gray_buffer);
+  s.gray_buffer = nullptr;
 }
 
 static GstFlowReturn process(GstTaptr* self, GstBuffer* buffer) {
@@ -642,9 +671,10 @@ static GstFlowReturn process(GstTaptr* self, GstBuffer* buffer) {
   }
   if (!s.session) start_session(self);
 
-  torch::Tensor rgb;
+  torch::Tensor rgb, detail;
   try {
     rgb = convert_frame(self, buffer);
+    if (s.gray_converter) detail = convert_gray(self, buffer);
   } catch (...) {
     gst_buffer_unref(buffer);
     throw;
@@ -667,7 +697,7 @@ static GstFlowReturn process(GstTaptr* self, GstBuffer* buffer) {
 
   if (s.thread_tuner) s.thread_tuner->before_frame();
   const auto t0 = Clock::now();
-  const auto results = s.tracker->push(rgb, GST_CLOCK_TIME_IS_VALID(pts) ? static_cast<int64_t>(pts) : -1);
+  const auto results = s.tracker->push(rgb, GST_CLOCK_TIME_IS_VALID(pts) ? static_cast<int64_t>(pts) : -1, detail);
   const double took_s = std::chrono::duration<double>(Clock::now() - t0).count();
   if (s.thread_tuner) {
     const int switches = s.thread_tuner->switches();
@@ -729,14 +759,32 @@ static gboolean set_caps(GstTaptr* self, GstCaps* caps) {
   GST_VIDEO_INFO_FPS_N(&s.rgb_info) = GST_VIDEO_INFO_FPS_N(&info);
   GST_VIDEO_INFO_FPS_D(&s.rgb_info) = GST_VIDEO_INFO_FPS_D(&info);
   GST_VIDEO_INFO_INTERLACE_MODE(&s.rgb_info) = GST_VIDEO_INFO_INTERLACE_MODE(&info);
+  GstStructure* gray_config = gst_structure_copy(config);
   GstVideoConverter* converter = gst_video_converter_new(&info, &s.rgb_info, config);
   if (!converter) {
+    gst_structure_free(gray_config);
     GST_ELEMENT_ERROR(self, CORE, NEGOTIATION, ("Cannot convert %s to RGB", GST_VIDEO_INFO_NAME(&info)),
                       ("%" GST_PTR_FORMAT, caps));
     return FALSE;
   }
   if (s.converter) gst_video_converter_free(s.converter);
   s.converter = converter;
+  free_gray_conversion(s);
+  if (s.refine && (GST_VIDEO_INFO_WIDTH(&info) > s.model_w || GST_VIDEO_INFO_HEIGHT(&info) > s.model_h)) {
+    gst_video_info_set_format(&s.gray_info, GST_VIDEO_FORMAT_GRAY8, GST_VIDEO_INFO_WIDTH(&info),
+                              GST_VIDEO_INFO_HEIGHT(&info));
+    GST_VIDEO_INFO_FPS_N(&s.gray_info) = GST_VIDEO_INFO_FPS_N(&info);
+    GST_VIDEO_INFO_FPS_D(&s.gray_info) = GST_VIDEO_INFO_FPS_D(&info);
+    GST_VIDEO_INFO_INTERLACE_MODE(&s.gray_info) = GST_VIDEO_INFO_INTERLACE_MODE(&info);
+    s.gray_converter = gst_video_converter_new(&info, &s.gray_info, gray_config);
+    gray_config = nullptr;
+    if (s.gray_converter)
+      s.gray_buffer = gst_buffer_new_allocate(nullptr, GST_VIDEO_INFO_SIZE(&s.gray_info), nullptr);
+    else
+      GST_WARNING_OBJECT(self, "cannot convert %s to GRAY8: the refinement works at the model input only",
+                         GST_VIDEO_INFO_NAME(&info));
+  }
+  if (gray_config) gst_structure_free(gray_config);
   s.in_info = info;
   s.have_info = true;
   GST_OBJECT_LOCK(self);
@@ -880,6 +928,7 @@ static bool start(GstTaptr* self) {
   if (c.input_size > 0) options.input_height = options.input_width = c.input_size;
   options.mode = c.latency_mode == GST_TAPTR_LATENCY_MODE_LOW_LATENCY ? taptr::EmitMode::LowLatency : taptr::EmitMode::Final;
   options.subpixel_refinement = c.refine;
+  s.refine = c.refine;
   try {
     const std::string device = c.device == "auto" ? (torch::cuda::is_available() ? "cuda" : "cpu") : c.device;
     options.device = taptr::parse_device(device);
@@ -967,6 +1016,7 @@ static void stop(GstTaptr* self) {
   s.converter = nullptr;
   if (s.rgb_buffer) gst_buffer_unref(s.rgb_buffer);
   s.rgb_buffer = nullptr;
+  free_gray_conversion(s);
   s.have_info = false;
   s.session = false;
   s.points.clear();
@@ -1216,6 +1266,7 @@ static void gst_taptr_init(GstTaptr* self) {
   self->state = new GstTaptrState();
   gst_video_info_init(&self->state->in_info);
   gst_video_info_init(&self->state->rgb_info);
+  gst_video_info_init(&self->state->gray_info);
   gst_segment_init(&self->state->segment, GST_FORMAT_UNDEFINED);
 
   self->sinkpad = gst_pad_new_from_static_template(&sink_template, "sink");
@@ -1381,11 +1432,13 @@ static void gst_taptr_class_init(GstTaptrClass* klass) {
    * GstTaptr:refine:
    *
    * Sub-pixel refinement of the model's positions: a Lucas-Kanade alignment
-   * of an 11×11 patch (at the model's input size), started at the model's
-   * position and kept only where it ends within 5 pixels of it and matches
-   * its template (docs/online-tracker.md). The model keeps tracks through
-   * occlusion and fast motion; the alignment adds precision. An addition to
-   * TAPTR, so off by default: off, the points are the model's own output.
+   * of an 11×11 patch at the model's input size, then, for frames larger
+   * than the input, again at the frame's own size; started at the model's
+   * position and kept only where it ends within 5 pixels of it (of the model
+   * input) and matches its template (docs/online-tracker.md). The model
+   * keeps tracks through occlusion and fast motion; the alignment adds
+   * precision. An addition to TAPTR, so off by default: off, the points are
+   * the model's own output.
    */
   g_object_class_install_property(
       gobject_class, PROP_REFINE,

@@ -164,6 +164,27 @@ START_TEST(test_refine) {
   ck_assert(refined.metadata.count("taptr.subpixel_refinement") == 1);
   ck_assert(plain.metadata.count("taptr.subpixel_refinement") == 0);
   expect_failure(m + "--refine --offline", dir + "/x.safetensors", dir, "--refine applies to the online tracker");
+  expect_failure(m + "--refine-at input", dir + "/x.safetensors", dir, "--refine-at needs --refine");
+  expect_failure(m + "--refine --refine-at model", dir + "/x.safetensors", dir, "expected frame or input");
+
+  // Frames twice the model input: a second alignment at the frame's size
+  // (the default), within the same limit from the model's position, now of
+  // 10 frame pixels; --refine-at input leaves it out.
+  const std::string half = m + "--input-size 64x64 --out '" + dir;
+  ck_assert_int_eq(run(half + "/plain64.safetensors'", dir).status, 0);
+  ck_assert_int_eq(run(half + "/frame64.safetensors' --refine", dir).status, 0);
+  ck_assert_int_eq(run(half + "/input64.safetensors' --refine --refine-at input", dir).status, 0);
+  auto plain64 = read_safetensors(dir + "/plain64.safetensors");
+  auto frame64 = read_safetensors(dir + "/frame64.safetensors");
+  auto input64 = read_safetensors(dir + "/input64.safetensors");
+  ck_assert(torch::equal(plain64.tensors.at("occluded"), frame64.tensors.at("occluded")));
+  ck_assert(torch::equal(plain64.tensors.at("occluded"), input64.tensors.at("occluded")));
+  ck_assert_msg(!torch::equal(frame64.tensors.at("tracks"), input64.tensors.at("tracks")),
+                "the alignment at the frame's size moved no point");
+  const auto far = (plain64.tensors.at("tracks") - frame64.tensors.at("tracks")).norm(2, -1).max().item<double>();
+  ck_assert_msg(std::isfinite(far) && far <= 10.0 + 1e-3, "refinement at the frame's size moved a point by %g px", far);
+  ck_assert_str_eq(frame64.metadata.at("taptr.subpixel_refinement_at").c_str(), "frame");
+  ck_assert_str_eq(input64.metadata.at("taptr.subpixel_refinement_at").c_str(), "input");
 }
 END_TEST
 

@@ -148,25 +148,46 @@ END_TEST
 
 namespace {
 
-// Mean AJ ('first' mode, x100) of `options` on `clips`, without and with the
-// sub-pixel refinement. The refinement moves positions only: the occlusion
-// flags must stay those of the model, and some point must move.
-std::pair<double, double> aj_without_and_with_refinement(taptr::TaptrModel& m,
-                                                         const std::vector<taptr::SyntheticVideo>& clips,
-                                                         taptr::ClipOptions options) {
-  std::vector<taptr::TapVidMetrics> plain, refined;
+// Mean AJ ('first' mode, x100) on `clips` of two ways of refining. The
+// refinement moves positions only: the occlusion flags must stay the same,
+// and some point must move.
+std::pair<double, double> aj_of_two_refinements(taptr::TaptrModel& m, const std::vector<taptr::SyntheticVideo>& clips,
+                                                const taptr::ClipOptions& first, const taptr::ClipOptions& second) {
+  std::vector<taptr::TapVidMetrics> a_metrics, b_metrics;
   for (const auto& v : clips) {
-    options.subpixel_refinement = false;
-    auto a = taptr::track_clip_online(m, v.video, v.queries, options);
-    options.subpixel_refinement = true;
-    auto b = taptr::track_clip_online(m, v.video, v.queries, options);
+    auto a = taptr::track_clip_online(m, v.video, v.queries, first);
+    auto b = taptr::track_clip_online(m, v.video, v.queries, second);
     ck_assert_msg(torch::equal(a.occluded, b.occluded), "refinement changed occlusion flags");
     ck_assert_msg(!torch::equal(a.tracks, b.tracks), "refinement moved no point");
     const auto q = v.queries.select(1, 0);
-    plain.push_back(taptr::compute_tapvid_metrics(q, v.occluded, v.tracks, a.occluded, a.tracks, taptr::EvalMode::First));
-    refined.push_back(taptr::compute_tapvid_metrics(q, v.occluded, v.tracks, b.occluded, b.tracks, taptr::EvalMode::First));
+    a_metrics.push_back(taptr::compute_tapvid_metrics(q, v.occluded, v.tracks, a.occluded, a.tracks, taptr::EvalMode::First));
+    b_metrics.push_back(taptr::compute_tapvid_metrics(q, v.occluded, v.tracks, b.occluded, b.tracks, taptr::EvalMode::First));
   }
-  return {100 * taptr::mean_tapvid_metrics(plain).average_jaccard, 100 * taptr::mean_tapvid_metrics(refined).average_jaccard};
+  return {100 * taptr::mean_tapvid_metrics(a_metrics).average_jaccard,
+          100 * taptr::mean_tapvid_metrics(b_metrics).average_jaccard};
+}
+
+// The same, without and with the sub-pixel refinement.
+std::pair<double, double> aj_without_and_with_refinement(taptr::TaptrModel& m,
+                                                         const std::vector<taptr::SyntheticVideo>& clips,
+                                                         taptr::ClipOptions options) {
+  taptr::ClipOptions refined = options;
+  options.subpixel_refinement = false;
+  refined.subpixel_refinement = true;
+  return aj_of_two_refinements(m, clips, options, refined);
+}
+
+std::vector<taptr::SyntheticVideo> synthetic_clips_of_size(uint64_t seed, int n, int64_t height, int64_t width) {
+  std::vector<taptr::SyntheticVideo> clips;
+  for (int i = 0; i < n; ++i) {
+    taptr::SyntheticVideoOptions o;
+    o.frames = 24;
+    o.points = 64;
+    o.height = height;
+    o.width = width;
+    clips.push_back(taptr::generate_synthetic_video(o, taptr::synthetic_clip_seed(seed, static_cast<uint64_t>(i))));
+  }
+  return clips;
 }
 
 }  // namespace
@@ -176,10 +197,13 @@ std::pair<double, double> aj_without_and_with_refinement(taptr::TaptrModel& m,
 //   the three clips above: 81.6 against 70.0 (+8.7 on the report's first
 //   set, docs/online-tracker.md); a gain of 5;
 //   frames of another size and shape than the model input (320x224 against
-//   256x256: positions go to the refinement's image and back per axis):
-//   80.5 against 69.2; a gain of 3;
+//   256x256: positions go to the refinement's images and back per axis;
+//   wider than the input, so refined at the frame's size too): 82.9 against
+//   69.2 (80.5 refined at the model input only); a gain of 3;
 //   low-latency mode (each frame from its first window): 76.6 against 65.3;
-//   a gain of 3.
+//   a gain of 3;
+//   frames twice the model input (512x512): the second alignment at the
+//   frame's size against the model input's alone, 73.2 against 67.9; a gain of 3.
 START_TEST(test_refinement_sharpens_the_default_model) {
   auto m = taptr::load_model_spec("default");
   const auto clips = synthetic_set(4242, 3, 24, 64, 256);
@@ -187,15 +211,7 @@ START_TEST(test_refinement_sharpens_the_default_model) {
   std::printf("default model on the three clips: AJ %.2f, refined %.2f\n", plain, refined);
   ck_assert_msg(refined > plain + 5.0, "refinement: AJ %.2f against %.2f", refined, plain);
 
-  std::vector<taptr::SyntheticVideo> wide;
-  for (int i = 0; i < 2; ++i) {
-    taptr::SyntheticVideoOptions o;
-    o.frames = 24;
-    o.points = 64;
-    o.height = 224;
-    o.width = 320;
-    wide.push_back(taptr::generate_synthetic_video(o, taptr::synthetic_clip_seed(4343, static_cast<uint64_t>(i))));
-  }
+  const auto wide = synthetic_clips_of_size(4343, 2, 224, 320);
   const auto [wide_plain, wide_refined] = aj_without_and_with_refinement(m, wide, {});
   std::printf("default model on two 320x224 clips: AJ %.2f, refined %.2f\n", wide_plain, wide_refined);
   ck_assert_msg(wide_refined > wide_plain + 3.0, "refinement at 320x224: AJ %.2f against %.2f", wide_refined, wide_plain);
@@ -205,6 +221,15 @@ START_TEST(test_refinement_sharpens_the_default_model) {
   const auto [low_plain, low_refined] = aj_without_and_with_refinement(m, clips, low);
   std::printf("default model on the three clips, low-latency: AJ %.2f, refined %.2f\n", low_plain, low_refined);
   ck_assert_msg(low_refined > low_plain + 3.0, "refinement, low-latency: AJ %.2f against %.2f", low_refined, low_plain);
+
+  const auto large = synthetic_clips_of_size(4444, 2, 512, 512);
+  taptr::ClipOptions input_only, frame_size;
+  input_only.subpixel_refinement = frame_size.subpixel_refinement = true;
+  input_only.subpixel_refinement_at_frame_size = false;
+  const auto [at_input, at_frame] = aj_of_two_refinements(m, large, input_only, frame_size);
+  std::printf("default model on two 512x512 clips, refined at the input: AJ %.2f, then at the frame size %.2f\n",
+              at_input, at_frame);
+  ck_assert_msg(at_frame > at_input + 3.0, "refinement at 512x512: AJ %.2f against %.2f", at_frame, at_input);
 }
 END_TEST
 

@@ -20,8 +20,8 @@ namespace {
 const char* kUsage =
     "Usage: taptr-bench --model FILE|default|full|tiny-r18|small [--size S|HxW] [--input-size HxW|native|model]\n"
     "                   [--frames T] [--points N]\n"
-    "                   [--stream [--mode final|low-latency] [--refine]] [--threads N|auto] [--device cpu|cuda|cuda:N]\n"
-    "                   [--seed N]\n"
+    "                   [--stream [--mode final|low-latency] [--refine [--refine-at frame|input]]]\n"
+    "                   [--threads N|auto] [--device cpu|cuda|cuda:N] [--seed N]\n"
     "\n"
     "Tracks N points (queried at frame 0 at random positions) through a synthetic video (smooth\n"
     "moving colour waves) and prints the time of every stage and the peak resident memory.\n"
@@ -30,7 +30,7 @@ const char* kUsage =
     "             backbone, input projection, encoder, query preparation and each window's decoder\n"
     "  --stream   the online tracker, frame by frame: frames/s, points/s, ms/frame per stage,\n"
     "             latency in frames, peak RSS after 100 frames and at the end; --refine adds the\n"
-    "             sub-pixel refinement (taptr-track --refine) and its time\n"
+    "             sub-pixel refinement (taptr-track --refine, --refine-at) and its time\n"
     "--size is the frame size; --input-size the model input frames are resized to: native =\n"
     "the frame size, model = the model file's input_size (default: model for a model file or\n"
     "default, native for a named config).\n"
@@ -59,7 +59,7 @@ void print_cpu_kernels() {
 
 int run_stream(taptr::TaptrModel model, const std::string& spec, int64_t H, int64_t W, int64_t IH, int64_t IW,
                int64_t T, int64_t N, taptr::EmitMode mode, const torch::Device& dev, const std::string& device_name,
-               bool auto_threads, bool refine) {
+               bool auto_threads, bool refine, bool refine_at_frame_size) {
   using Clock = std::chrono::steady_clock;
   taptr::OnlineOptions opts;
   opts.mode = mode;
@@ -67,6 +67,7 @@ int run_stream(taptr::TaptrModel model, const std::string& spec, int64_t H, int6
   opts.input_height = IH;
   opts.input_width = IW;
   opts.subpixel_refinement = refine;
+  opts.subpixel_refinement_at_frame_size = refine_at_frame_size;
   const auto cfg = model->config();
   taptr::OnlineTracker tracker(model, opts);
   std::unique_ptr<taptr::ThreadCountTuner> tuner;
@@ -133,6 +134,7 @@ int main(int argc, char** argv) {
     std::string model_spec, device = "cpu", size = "256", input_size;
     int64_t T = 24, N = 64, threads = 0, seed = 0;
     bool stream = false, auto_threads = false, refine = false;
+    std::string refine_at;
     taptr::EmitMode mode = taptr::EmitMode::Final;
     for (int i = 1; i < argc; ++i) {
       std::string f = argv[i];
@@ -155,11 +157,15 @@ int main(int argc, char** argv) {
       else if (f == "--stream") stream = true;
       else if (f == "--mode") mode = taptr::parse_emit_mode(value());
       else if (f == "--refine") refine = true;
+      else if (f == "--refine-at") refine_at = value();
       else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
     }
     if (model_spec.empty()) throw taptr::Error("--model is required (see --help)");
     if (auto_threads && !stream) throw taptr::Error("--threads auto needs --stream");
     if (refine && !stream) throw taptr::Error("--refine needs --stream");
+    if (!refine_at.empty() && !refine) throw taptr::Error("--refine-at needs --refine");
+    if (!refine_at.empty() && refine_at != "frame" && refine_at != "input")
+      throw taptr::Error("--refine-at \"" + refine_at + "\": expected frame or input");
     const auto frame = taptr_cli::parse_size("--size", size, 32, 4096, true);
     const int64_t H = frame.height, W = frame.width;
     taptr_cli::set_threads(threads);
@@ -183,7 +189,8 @@ int main(int argc, char** argv) {
     }
 
     torch::manual_seed(seed);
-    if (stream) return run_stream(model, model_spec, H, W, IH, IW, T, N, mode, dev, device, auto_threads, refine);
+    if (stream) return run_stream(model, model_spec, H, W, IH, IW, T, N, mode, dev, device, auto_threads, refine,
+                                  refine_at != "input");
     auto video = synthetic_video(T, H, W);
     auto queries = torch::zeros({N, 3});
     queries.select(1, 1).uniform_(0, static_cast<double>(W - 1));

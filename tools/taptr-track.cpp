@@ -2,7 +2,8 @@
 //
 //   taptr-track --model MODEL.safetensors --clip IN.safetensors --out OUT.safetensors
 //               [--device cpu|cuda|cuda:N] [--threads N] [--input-size HxW|native] [--official-hw-swap]
-//               [--offline | --bidirectional] [--mode final|low-latency] [--live] [--refine] (see --help)
+//               [--offline | --bidirectional] [--mode final|low-latency] [--live]
+//               [--refine [--refine-at frame|input]] (see --help)
 #include <chrono>
 #include <cstdio>
 #include <iostream>
@@ -22,7 +23,8 @@ const char* kUsage =
     "Usage: taptr-track [--model MODEL.safetensors|default] --clip IN.safetensors --out OUT.safetensors\n"
     "                   [--device cpu|cuda|cuda:N] [--threads N] [--input-size HxW|native]\n"
     "                   [--official-hw-swap] [--offline | --bidirectional]\n"
-    "                   [--mode final|low-latency] [--live [--content-gap N]] [--refine]\n"
+    "                   [--mode final|low-latency] [--live [--content-gap N]]\n"
+    "                   [--refine [--refine-at frame|input]]\n"
     "\n"
     "Tracks every query point of a TAP clip through the clip's video with a TAPTR model.\n"
     "\n"
@@ -51,6 +53,8 @@ const char* kUsage =
     "  --refine            sub-pixel refinement of the model's positions: a Lucas-Kanade alignment of\n"
     "                      a small patch from the model's position, kept where it is trustworthy\n"
     "                      (online tracker only; docs/online-tracker.md). Default: the model's output\n"
+    "  --refine-at S       where --refine aligns: frame (default: at the model input, then again at the\n"
+    "                      clip's own size when its frames are larger) or input (the model input only)\n"
     "  --help              this text\n"
     "\n"
     "A summary (frames, points, time, points/s) goes to stderr. On bad input the exit status is 1\n"
@@ -65,6 +69,7 @@ struct Args {
   bool low_latency = false;
   bool live = false;
   bool refine = false;
+  std::string refine_at;
   int64_t content_gap = taptr::kLiveContentPaddingGap;
 };
 
@@ -88,6 +93,7 @@ Args parse_args(int argc, char** argv) {
     else if (f == "--mode") a.low_latency = taptr::parse_emit_mode(value()) == taptr::EmitMode::LowLatency;
     else if (f == "--live") a.live = true;
     else if (f == "--refine") a.refine = true;
+    else if (f == "--refine-at") a.refine_at = value();
     else if (f == "--content-gap") a.content_gap = taptr_cli::parse_int(f, value(), 1, 1000000);
     else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
   }
@@ -97,6 +103,9 @@ Args parse_args(int argc, char** argv) {
   if (a.offline && a.bidirectional) throw taptr::Error("--offline and --bidirectional cannot be combined");
   if (a.offline && (a.low_latency || a.live)) throw taptr::Error("--mode and --live apply to the online tracker, not --offline");
   if (a.offline && a.refine) throw taptr::Error("--refine applies to the online tracker, not --offline (the reference path)");
+  if (!a.refine_at.empty() && !a.refine) throw taptr::Error("--refine-at needs --refine");
+  if (!a.refine_at.empty() && a.refine_at != "frame" && a.refine_at != "input")
+    throw taptr::Error("--refine-at \"" + a.refine_at + "\": expected frame or input");
   return a;
 }
 
@@ -125,6 +134,7 @@ int main(int argc, char** argv) {
     opts.live = args.live;
     opts.live_content_padding_gap = args.content_gap;
     opts.subpixel_refinement = args.refine;
+    opts.subpixel_refinement_at_frame_size = args.refine_at != "input";
 
     if (args.model == "default") args.model = taptr::default_model_path();
     taptr::TaptrModel model = taptr::load_model_file(args.model);
@@ -140,7 +150,10 @@ int main(int argc, char** argv) {
     std::map<std::string, std::string> meta;
     meta["taptr.model"] = args.model;
     meta["taptr.clip"] = args.clip;
-    if (args.refine) meta["taptr.subpixel_refinement"] = "1";
+    if (args.refine) {
+      meta["taptr.subpixel_refinement"] = "1";
+      meta["taptr.subpixel_refinement_at"] = args.refine_at == "input" ? "input" : "frame";
+    }
     taptr::write_safetensors(args.out,
                              {{"tracks", tracks.tracks}, {"visibility", tracks.visibility}, {"occluded", tracks.occluded}},
                              meta);

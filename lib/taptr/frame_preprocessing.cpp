@@ -31,8 +31,20 @@ torch::Tensor prepare_frames(const torch::Tensor& video, int64_t out_h, int64_t 
 torch::Tensor prepare_gray(const torch::Tensor& frame, int64_t out_h, int64_t out_w) {
   if (frame.dim() != 3 || frame.size(2) != 3 || frame.scalar_type() != torch::kUInt8)
     throw Error("frame must be uint8 [H, W, 3] RGB");
-  auto g = frame.to(torch::kCPU).to(torch::kFloat32).mean(2);
-  return resize_bilinear(g.view({1, 1, g.size(0), g.size(1)}), out_h, out_w)[0][0].contiguous();
+  // A plain loop: ATen's mean over a last dimension of 3 is several times slower.
+  const torch::Tensor rgb = frame.to(torch::kCPU).contiguous();
+  const int64_t h = rgb.size(0), w = rgb.size(1);
+  torch::Tensor g = torch::empty({h, w}, torch::kFloat32);
+  const uint8_t* in = rgb.data_ptr<uint8_t>();
+  float* out = g.data_ptr<float>();
+  for (int64_t i = 0; i < h * w; ++i)
+    out[i] = static_cast<float>(in[3 * i] + in[3 * i + 1] + in[3 * i + 2]) / 3.0f;
+  return resize_gray(g, out_h, out_w);
+}
+
+torch::Tensor resize_gray(const torch::Tensor& gray, int64_t out_h, int64_t out_w) {
+  if (gray.dim() != 2 || gray.scalar_type() != torch::kFloat32) throw Error("gray image must be float32 [H, W]");
+  return resize_bilinear(gray.view({1, 1, gray.size(0), gray.size(1)}), out_h, out_w)[0][0].contiguous();
 }
 
 }  // namespace taptr

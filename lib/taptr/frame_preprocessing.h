@@ -15,4 +15,8 @@ torch::Tensor prepare_frames(const torch::Tensor& video, int64_t out_h, int64_t 
 // sub-pixel refinement.
 torch::Tensor prepare_gray(const torch::Tensor& frame, int64_t out_h, int64_t out_w);
 
+// gray: float32 [H, W] (from prepare_gray) -> float32 [out_h, out_w], resized
+// the same way; the same tensor when the sizes already match.
+torch::Tensor resize_gray(const torch::Tensor& gray, int64_t out_h, int64_t out_w);
+
 }  // namespace taptr

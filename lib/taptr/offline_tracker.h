@@ -63,6 +63,7 @@ struct ClipOptions {
   int64_t live_content_padding_gap = kLiveContentPaddingGap;
   // Online tracking: sub-pixel refinement of the positions (OnlineOptions).
   bool subpixel_refinement = false;
+  bool subpixel_refinement_at_frame_size = true;
 };
 
 struct ClipTracks {

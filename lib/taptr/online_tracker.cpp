@@ -39,6 +39,7 @@ struct OnlineTracker::Frame {
   torch::Tensor vis;      // [D, N, 3] visibility logits per decoder layer
   torch::Tensor content;  // [N, C]
   torch::Tensor gray;     // [input_h, input_w] float, CPU: the refinement's image, until emitted
+  torch::Tensor gray_frame_size;  // [height, width] float, CPU: the same at the frame's size, if larger
   bool emitted = false;
 };
 
@@ -95,6 +96,7 @@ void OnlineTracker::reset() {
   carry_vis_ = torch::zeros({D_, 0, 3}, opts);
   carry_content_ = torch::zeros({0, C_}, opts);
   refinement_.reset();
+  frame_size_refinement_.reset();
 }
 
 int64_t OnlineTracker::latency_frames() const { return options_.mode == EmitMode::Final ? S_ - 1 : K_ - 1; }
@@ -235,12 +237,17 @@ void OnlineTracker::apply_edits() {
   edits_ = std::move(keep);
 }
 
-std::vector<FrameResult> OnlineTracker::push(const torch::Tensor& frame, int64_t timestamp) {
+std::vector<FrameResult> OnlineTracker::push(const torch::Tensor& frame, int64_t timestamp,
+                                            const torch::Tensor& detail) {
   torch::InferenceMode inference;
   if (frame.dim() != 3 || frame.size(2) != 3 || frame.scalar_type() != torch::kUInt8)
     throw Error("frame must be uint8 [H, W, 3] RGB, got " + std::string(c10::toString(frame.scalar_type())) + " " +
                 c10::str(frame.sizes()));
   if (frame.size(0) < 2 || frame.size(1) < 2) throw Error("frame must be at least 2x2 pixels");
+  if (detail.defined() && (detail.dim() != 2 || detail.size(0) < 2 || detail.size(1) < 2 ||
+                           (detail.scalar_type() != torch::kUInt8 && detail.scalar_type() != torch::kFloat32)))
+    throw Error("detail image must be uint8 or float32 gray [H, W], at least 2x2, got " +
+                std::string(c10::toString(detail.scalar_type())) + " " + c10::str(detail.sizes()));
   if (length_known() && next_index_ >= options_.stream_length)
     throw Error("the stream was declared " + std::to_string(options_.stream_length) + " frames long");
   auto t0 = Clock::now();
@@ -264,7 +271,11 @@ std::vector<FrameResult> OnlineTracker::push(const torch::Tensor& frame, int64_t
   ++timings_.frames;
   if (options_.subpixel_refinement) {
     const auto tg = Clock::now();
-    f->gray = prepare_gray(frame, input_h_, input_w_);
+    const torch::Tensor gray = prepare_gray(frame, f->height, f->width);
+    f->gray = resize_gray(gray, input_h_, input_w_);
+    const torch::Tensor large = detail.defined() ? detail.to(torch::kCPU).to(torch::kFloat32).contiguous() : gray;
+    if (options_.subpixel_refinement_at_frame_size && (large.size(1) > input_w_ || large.size(0) > input_h_))
+      f->gray_frame_size = large;
     timings_.refinement_s += std::chrono::duration<double>(Clock::now() - tg).count();
   }
   f->loc = carry_loc_.clone();
@@ -488,39 +499,64 @@ void OnlineTracker::emit(Frame& f, FrameResult r, std::vector<FrameResult>& out)
   f.emitted = true;
   if (options_.subpixel_refinement && f.gray.defined()) {
     const auto t0 = Clock::now();
-    std::unordered_map<int64_t, const Point*> point_of;
-    for (const auto& p : points_) point_of[p->id] = p.get();
-    // Positions in pixels of the model input, where the refinement works.
-    const float to_in_x = static_cast<float>(input_w_ - 1) / static_cast<float>(f.width - 1);
-    const float to_in_y = static_cast<float>(input_h_ - 1) / static_cast<float>(f.height - 1);
-    std::vector<RefinementPoint> rp;
-    for (const PointResult& p : r.points) {
-      auto found = point_of.find(p.id);
-      if (found == point_of.end()) continue;
-      RefinementPoint q;
-      q.id = p.id;
-      q.x = p.x * to_in_x;
-      q.y = p.y * to_in_y;
-      q.visible = p.visibility > 0.5f;
-      q.frames_since_query = f.index - found->second->query_frame;
-      q.query_x = found->second->xn * static_cast<float>(input_w_ - 1);
-      q.query_y = found->second->yn * static_cast<float>(input_h_ - 1);
-      rp.push_back(q);
-    }
-    refinement_.refine_frame(f.index, f.gray, rp);
-    size_t i = 0;
-    for (PointResult& p : r.points) {
-      if (i == rp.size() || rp[i].id != p.id) continue;
-      if (rp[i].refined) {
-        p.x = rp[i].x / to_in_x;
-        p.y = rp[i].y / to_in_y;
-      }
-      ++i;
+    const std::vector<PointResult> model_points = r.points;
+    refine(refinement_, f, f.gray, r);
+    if (f.gray_frame_size.defined()) {
+      // The same distance limit as at the model input, in this frame's
+      // pixels, and from the model's position, not from the first result.
+      const float scale = std::max(static_cast<float>(f.gray_frame_size.size(1)) / static_cast<float>(input_w_),
+                                   static_cast<float>(f.gray_frame_size.size(0)) / static_cast<float>(input_h_));
+      SubpixelRefinementOptions o = refinement_.options();
+      o.max_shift *= scale;
+      if (frame_size_refinement_.options().max_shift != o.max_shift) frame_size_refinement_ = SubpixelRefinement(o);
+      const std::vector<PointResult> at_input = r.points;
+      refine(frame_size_refinement_, f, f.gray_frame_size, r);
+      const float to_in_x = static_cast<float>(input_w_ - 1) / static_cast<float>(f.width - 1);
+      const float to_in_y = static_cast<float>(input_h_ - 1) / static_cast<float>(f.height - 1);
+      for (size_t i = 0; i < r.points.size(); ++i)
+        if (std::hypot((r.points[i].x - model_points[i].x) * to_in_x, (r.points[i].y - model_points[i].y) * to_in_y) >
+            refinement_.options().max_shift)
+          r.points[i] = at_input[i];
     }
     timings_.refinement_s += std::chrono::duration<double>(Clock::now() - t0).count();
   }
   f.gray = torch::Tensor();
+  f.gray_frame_size = torch::Tensor();
   out.push_back(std::move(r));
+}
+
+// Refines r's positions in the pixels of `gray` (the model input or the frame).
+void OnlineTracker::refine(SubpixelRefinement& refinement, const Frame& f, const torch::Tensor& gray,
+                           FrameResult& r) {
+  const int64_t h = gray.size(0), w = gray.size(1);
+  std::unordered_map<int64_t, const Point*> point_of;
+  for (const auto& p : points_) point_of[p->id] = p.get();
+  const float to_x = static_cast<float>(w - 1) / static_cast<float>(f.width - 1);
+  const float to_y = static_cast<float>(h - 1) / static_cast<float>(f.height - 1);
+  std::vector<RefinementPoint> rp;
+  for (const PointResult& p : r.points) {
+    auto found = point_of.find(p.id);
+    if (found == point_of.end()) continue;
+    RefinementPoint q;
+    q.id = p.id;
+    q.x = p.x * to_x;
+    q.y = p.y * to_y;
+    q.visible = p.visibility > 0.5f;
+    q.frames_since_query = f.index - found->second->query_frame;
+    q.query_x = found->second->xn * static_cast<float>(w - 1);
+    q.query_y = found->second->yn * static_cast<float>(h - 1);
+    rp.push_back(q);
+  }
+  refinement.refine_frame(f.index, gray, rp);
+  size_t i = 0;
+  for (PointResult& p : r.points) {
+    if (i == rp.size() || rp[i].id != p.id) continue;
+    if (rp[i].refined) {
+      p.x = rp[i].x / to_x;
+      p.y = rp[i].y / to_y;
+    }
+    ++i;
+  }
 }
 
 void OnlineTracker::release_unneeded() {
@@ -542,6 +578,7 @@ ClipTracks track_clip_online(TaptrModel& model, const torch::Tensor& video, cons
   o.official_hw_swap = options.offline.official_hw_swap;
   o.device = options.device;
   o.subpixel_refinement = options.subpixel_refinement;
+  o.subpixel_refinement_at_frame_size = options.subpixel_refinement_at_frame_size;
   if (options.input_height < 0 || options.input_width < 0) {
     o.input_height = H;
     o.input_width = W;

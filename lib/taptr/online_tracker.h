@@ -67,6 +67,11 @@ struct OnlineOptions {
   // Sub-pixel refinement of the emitted positions (taptr/subpixel_refinement.h),
   // on the frames resized to the model input. Off: the model's own output.
   bool subpixel_refinement = false;
+  // Then, for frames larger than the model input (in either direction), a
+  // second alignment at the frame's own size, starting from the first one's
+  // result, with the same distance limit in the frame's pixels: the details
+  // the resize loses are what locates a point to a fraction of a frame pixel.
+  bool subpixel_refinement_at_frame_size = true;
 };
 
 struct PointResult {
@@ -101,7 +106,13 @@ class OnlineTracker {
 
   // frame: uint8 [H, W, 3] RGB, any size (resized to the model input).
   // Returns the frames that became ready, in order.
-  std::vector<FrameResult> push(const torch::Tensor& frame, int64_t timestamp);
+  // detail (optional): the same picture in gray, uint8 or float32 [H', W']
+  // (0..255), larger than `frame`, for the refinement's alignment at the
+  // frame's size (subpixel_refinement_at_frame_size) when `frame` has already
+  // been scaled down, as the taptr element does; positions stay in `frame`'s
+  // pixels. Without it a frame larger than the model input is its own.
+  std::vector<FrameResult> push(const torch::Tensor& frame, int64_t timestamp,
+                                const torch::Tensor& detail = torch::Tensor());
   // Decodes and returns everything still held. The stream is then over:
   // frames and points are forgotten and frame numbering restarts at 0.
   std::vector<FrameResult> finish();
@@ -139,6 +150,7 @@ class OnlineTracker {
   void emit_ready(std::vector<FrameResult>& out, bool everything);
   FrameResult result_of(Frame& f);
   void emit(Frame& f, FrameResult r, std::vector<FrameResult>& out);
+  void refine(SubpixelRefinement& refinement, const Frame& f, const torch::Tensor& gray, FrameResult& r);
   void release_unneeded();
   Frame* held(int64_t index);
   void check_query(double x, double y, int64_t width, int64_t height) const;
@@ -163,7 +175,8 @@ class OnlineTracker {
   // What a newly pushed frame's buffers start from (the copy-forward of the
   // last decoded window's tail): per point [D, N, 4], [D, N, 3], [N, C].
   torch::Tensor carry_loc_, carry_vis_, carry_content_;
-  SubpixelRefinement refinement_;
+  SubpixelRefinement refinement_;             // at the model input
+  SubpixelRefinement frame_size_refinement_;  // at the frame's size, when larger
   OnlineTimings timings_;
 };
 

@@ -389,7 +389,11 @@ GST_START_TEST (test_refine)
 {
   GstBuffer *plain[12], *refined[12];
   gboolean def;
-  guint i, run;
+  guint i, run, k;
+  /* At the model input, then frames twice its size: a second alignment on a
+   * gray copy of each frame at its own size, within the same limit from the
+   * model's position (5 pixels of the model input). */
+  const gint input_sizes[2] = { 64, 32 };
 
   {
     GstElement *e = make_taptr (NULL);
@@ -397,26 +401,58 @@ GST_START_TEST (test_refine)
     fail_unless (!def, "refine is on by default");
     gst_object_unref (e);
   }
-  for (run = 0; run < 2; run++) {
-    GstHarness *h = harness_for (make_taptr ("points", "20,20;40,30", "refine", run == 1, NULL), NULL);
-    push_frames (h, 0, 12);
-    fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
-    for (i = 0; i < 12; i++)
-      (run ? refined : plain)[i] = pull_checked (h, i, i, 2, 64, 64);
-    gst_harness_teardown (h);
-  }
-  for (i = 0; i < 12; i++) {
-    guint id;
-    for (id = 0; id < 2; id++) {
-      GstTaptrPoint a, b;
-      fail_unless (point_of (plain[i], id, &a) && point_of (refined[i], id, &b));
-      fail_unless (a.visibility == b.visibility && a.visible == b.visible && a.status == b.status,
-          "frame %u point %u: visibility changed by refine", i, id);
-      fail_unless (isfinite (b.x) && isfinite (b.y) && fabs (b.x - a.x) <= 5.0 && fabs (b.y - a.y) <= 5.0,
-          "frame %u point %u: refined to (%g, %g) from (%g, %g)", i, id, b.x, b.y, a.x, a.y);
+  for (k = 0; k < 2; k++) {
+    const double limit = 5.0 * 64 / input_sizes[k];
+    gboolean moved = FALSE;
+    for (run = 0; run < 2; run++) {
+      GstHarness *h = harness_for (make_taptr ("points", "20,20;40,30", "refine", run == 1,
+              "input-size", input_sizes[k], NULL), NULL);
+      push_frames (h, 0, 12);
+      fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+      for (i = 0; i < 12; i++)
+        (run ? refined : plain)[i] = pull_checked (h, i, i, 2, 64, 64);
+      gst_harness_teardown (h);
     }
-    gst_buffer_unref (plain[i]);
-    gst_buffer_unref (refined[i]);
+    for (i = 0; i < 12; i++) {
+      guint id;
+      for (id = 0; id < 2; id++) {
+        GstTaptrPoint a, b;
+        fail_unless (point_of (plain[i], id, &a) && point_of (refined[i], id, &b));
+        fail_unless (a.visibility == b.visibility && a.visible == b.visible && a.status == b.status,
+            "input %d, frame %u point %u: visibility changed by refine", input_sizes[k], i, id);
+        fail_unless (isfinite (b.x) && isfinite (b.y) && hypot (b.x - a.x, b.y - a.y) <= limit + 1e-3,
+            "input %d, frame %u point %u: refined to (%g, %g) from (%g, %g)", input_sizes[k], i, id, b.x, b.y, a.x,
+            a.y);
+        moved |= a.x != b.x || a.y != b.y;
+      }
+      gst_buffer_unref (plain[i]);
+      gst_buffer_unref (refined[i]);
+    }
+    fail_unless (moved, "input %d: refine moved no point", input_sizes[k]);
+  }
+
+  /* A caps change mid-stream with refine on: the gray copy follows the new size. */
+  {
+    GstHarness *h = harness_for (make_taptr ("points", "20,20;40,30", "refine", TRUE, "input-size", 32, NULL), NULL);
+    push_frames (h, 0, 6);
+    gst_harness_set_src_caps_str (h, "video/x-raw,format=RGB,width=96,height=48,framerate=30/1");
+    for (i = 6; i < 12; i++)
+      fail_unless_equals_int (gst_harness_push (h, make_frame_sized (i, 96 * 48 * 3)), GST_FLOW_OK);
+    fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+    fail_unless_equals_int (gst_harness_buffers_received (h), 12);
+    for (i = 0; i < 12; i++) {
+      const gboolean old = i < 6;
+      GstBuffer *b = pull_checked (h, i, i, 2, old ? 64 : 96, old ? 64 : 48);
+      guint id;
+      for (id = 0; id < 2; id++) {
+        GstTaptrPoint p;
+        fail_unless (point_of (b, id, &p));
+        fail_unless (isfinite (p.x) && isfinite (p.y) && p.x >= 0 && p.x <= (old ? 63 : 95) && p.y >= 0
+            && p.y <= (old ? 63 : 47), "frame %u point %u at (%g, %g)", i, id, p.x, p.y);
+      }
+      gst_buffer_unref (b);
+    }
+    gst_harness_teardown (h);
   }
 }
 GST_END_TEST;
