@@ -300,6 +300,10 @@ START_TEST(test_bad_inputs) {
   expect("unknown id", [&] { tracker.remove_point(12345); }, "no point with id");
   expect("bad frame", [&] { tracker.push(torch::zeros({64, 64, 3}, torch::kFloat32), 0); }, "uint8");
   expect("gray frame", [&] { tracker.push(torch::zeros({64, 64}, torch::kUInt8), 0); }, "uint8 [H, W, 3]");
+  const auto rgb64 = torch::zeros({64, 64, 3}, torch::kUInt8);
+  expect("colour detail", [&] { tracker.push(rgb64, 0, torch::zeros({128, 128, 3}, torch::kUInt8)); }, "detail image");
+  expect("int detail", [&] { tracker.push(rgb64, 0, torch::zeros({128, 128}, torch::kInt32)); }, "detail image");
+  ck_assert_int_eq(tracker.frames_pushed(), 0);
   auto frame = torch::zeros({64, 64, 3}, torch::kUInt8);
   for (int t = 0; t < 12; ++t) tracker.push(frame, t);
   expect("released frame", [&] { tracker.add_point(0, 3, 3); }, "no longer held");

@@ -39,7 +39,9 @@ struct OnlineTracker::Frame {
   torch::Tensor vis;      // [D, N, 3] visibility logits per decoder layer
   torch::Tensor content;  // [N, C]
   torch::Tensor gray;     // [input_h, input_w] float, CPU: the refinement's image, until emitted
-  torch::Tensor gray_frame_size;  // [height, width] float, CPU: the same at the frame's size, if larger
+  // [H', W'] float, CPU: the picture at the frame's own size (or the detail
+  // image pushed with it), when larger than the model input; until emitted.
+  torch::Tensor gray_frame_size;
   bool emitted = false;
 };
 
