@@ -203,7 +203,7 @@ std::vector<taptr::SyntheticVideo> synthetic_clips_of_size(uint64_t seed, int n,
 //   low-latency mode (each frame from its first window): 76.6 against 65.3;
 //   a gain of 3;
 //   frames twice the model input (512x512): the second alignment at the
-//   frame's size against the model input's alone, 73.2 against 67.9; a gain of 3.
+//   frame's size against the model input's alone, 73.1 against 67.9; a gain of 3.
 START_TEST(test_refinement_sharpens_the_default_model) {
   auto m = taptr::load_model_spec("default");
   const auto clips = synthetic_set(4242, 3, 24, 64, 256);
