@@ -197,6 +197,19 @@ point_of (GstBuffer * buf, guint id, GstTaptrPoint * p)
   return meta && gst_taptr_points_meta_find_point (meta, id, p);
 }
 
+/* Points 0..n_points-1 of frame i are finite and inside a width x height frame. */
+static void
+check_points_inside (GstBuffer * buf, guint i, guint n_points, guint width, guint height)
+{
+  guint id;
+  for (id = 0; id < n_points; id++) {
+    GstTaptrPoint p;
+    fail_unless (point_of (buf, id, &p), "frame %u has no point %u", i, id);
+    fail_unless (isfinite (p.x) && isfinite (p.y) && p.x >= 0 && p.x <= width - 1 && p.y >= 0 && p.y <= height - 1,
+        "frame %u point %u at (%g, %g)", i, id, p.x, p.y);
+  }
+}
+
 /* Records the order of buffers and events leaving the element. */
 static GstPadProbeReturn
 record_probe (GstPad * pad, GstPadProbeInfo * info, gpointer user_data)
@@ -443,13 +456,7 @@ GST_START_TEST (test_refine)
     for (i = 0; i < 12; i++) {
       const gboolean old = i < 6;
       GstBuffer *b = pull_checked (h, i, i, 2, old ? 64 : 96, old ? 64 : 48);
-      guint id;
-      for (id = 0; id < 2; id++) {
-        GstTaptrPoint p;
-        fail_unless (point_of (b, id, &p));
-        fail_unless (isfinite (p.x) && isfinite (p.y) && p.x >= 0 && p.x <= (old ? 63 : 95) && p.y >= 0
-            && p.y <= (old ? 63 : 47), "frame %u point %u at (%g, %g)", i, id, p.x, p.y);
-      }
+      check_points_inside (b, i, 2, old ? 64 : 96, old ? 64 : 48);
       gst_buffer_unref (b);
     }
     gst_harness_teardown (h);
@@ -508,10 +515,10 @@ GST_START_TEST (test_caps_change_mid_window)
     const gboolean old = i < 5;
     GstBuffer *b = pull_checked (h, i, i, 2, old ? 64 : 96, old ? 64 : 48);
     guint id;
+    check_points_inside (b, i, 2, old ? 64 : 96, old ? 64 : 48);
     for (id = 0; id < 2; id++) {
       GstTaptrPoint p;
       fail_unless (point_of (b, id, &p));
-      fail_unless (p.x >= 0 && p.x <= (old ? 63 : 95) && p.y >= 0 && p.y <= (old ? 63 : 47));
       if (i == 0 && id == 0)
         fail_unless (fabs (p.x - 60) < 1e-3 && fabs (p.y - 3) < 1e-3, "(%f, %f)", p.x, p.y);
       if (i == 5) {
