@@ -30,7 +30,9 @@
  * pure passthrough (no inference, nothing held, no meta).
  *
  * Frames are converted (scaled and colour-converted in one pass) to RGB at
- * the model's input size; the points are reported in pixels of each frame.
+ * the model's input size, and with #GstTaptr:refine on frames larger than
+ * that, also to gray at their own size; the points are reported in pixels of
+ * each frame.
  *
  * ## Example launch lines
  * |[
