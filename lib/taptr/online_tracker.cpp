@@ -275,9 +275,9 @@ std::vector<FrameResult> OnlineTracker::push(const torch::Tensor& frame, int64_t
     const auto tg = Clock::now();
     const torch::Tensor gray = prepare_gray(frame, f->height, f->width);
     f->gray = resize_gray(gray, input_h_, input_w_);
-    const torch::Tensor large = detail.defined() ? detail.to(torch::kCPU).to(torch::kFloat32).contiguous() : gray;
+    const torch::Tensor& large = detail.defined() ? detail : gray;
     if (options_.subpixel_refinement_at_frame_size && (large.size(1) > input_w_ || large.size(0) > input_h_))
-      f->gray_frame_size = large;
+      f->gray_frame_size = large.to(torch::kCPU).to(torch::kFloat32).contiguous();
     timings_.refinement_s += std::chrono::duration<double>(Clock::now() - tg).count();
   }
   f->loc = carry_loc_.clone();
@@ -501,7 +501,8 @@ void OnlineTracker::emit(Frame& f, FrameResult r, std::vector<FrameResult>& out)
   f.emitted = true;
   if (options_.subpixel_refinement && f.gray.defined()) {
     const auto t0 = Clock::now();
-    const std::vector<PointResult> model_points = r.points;
+    std::vector<PointResult> model_points;
+    if (f.gray_frame_size.defined()) model_points = r.points;
     refine(refinement_, f, f.gray, r);
     if (f.gray_frame_size.defined()) {
       // The same distance limit as at the model input, in this frame's
