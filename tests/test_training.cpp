@@ -198,7 +198,7 @@ std::vector<taptr::SyntheticVideo> synthetic_clips_of_size(uint64_t seed, int n,
 //   set, docs/online-tracker.md); a gain of 5;
 //   frames of another size and shape than the model input (320x224 against
 //   256x256: positions go to the refinement's images and back per axis;
-//   wider than the input, so refined at the frame's size too): 82.9 against
+//   wider than the input, so refined at the frame's size too): 82.6 against
 //   69.2 (80.5 refined at the model input only); a gain of 3;
 //   low-latency mode (each frame from its first window): 76.6 against 65.3;
 //   a gain of 3;
