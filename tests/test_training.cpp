@@ -402,6 +402,7 @@ START_TEST(test_resume_takes_the_same_steps) {
   o.ema_decay = 0.5;  // so that three steps move the EMA weights measurably
   o.augmentation.paste_probability = 0.5;  // the optional augmentations resume too
   o.augmentation.blur_probability = 0.5;
+  o.augmentation.panning_probability = 0.5;
   o.lr_drop_steps = {2};
   o.steps = 3;
   std::vector<torch::Tensor> straight, resumed;
@@ -440,8 +441,9 @@ START_TEST(test_resume_takes_the_same_steps) {
   {
     taptr::Trainer t(o, root + "/b");  // resumes at step 2
     ck_assert(t.options().augmentation.paste_probability == 0.5 && t.options().augmentation.blur_probability == 0.5);
+    ck_assert(t.options().augmentation.panning_probability == 0.5);
     t.set_clip_size(10, 7);
-    t.set_augmentation_probabilities(0.25, 0);
+    t.set_augmentation_probabilities(0.25, 0, 1);
     t.set_input_size(96, 80);
     t.set_matching_loss(0.5);
     const auto s = t.train_step();
@@ -457,6 +459,7 @@ START_TEST(test_resume_takes_the_same_steps) {
     ck_assert_int_eq(t.options().frames, 10);
     ck_assert_int_eq(t.options().points, 7);
     ck_assert(t.options().augmentation.paste_probability == 0.25 && t.options().augmentation.blur_probability == 0);
+    ck_assert(t.options().augmentation.panning_probability == 1);
     ck_assert_int_eq(t.options().config.input_height, 96);
     ck_assert_int_eq(t.ema_model()->config().input_width, 80);
     ck_assert_int_eq(t.model()->config().input_height, 96);
@@ -471,7 +474,8 @@ START_TEST(test_resume_takes_the_same_steps) {
     };
     ck_assert_msg(refused([&] { t.set_input_size(16, 16); }), "an input size of 16x16 was accepted");
     ck_assert_int_eq(t.ema_model()->config().input_height, 96);
-    ck_assert_msg(refused([&] { t.set_augmentation_probabilities(1.5, 0); }), "a paste probability of 1.5 was accepted");
+    ck_assert_msg(refused([&] { t.set_augmentation_probabilities(1.5, 0, 0); }), "a paste probability of 1.5 was accepted");
+    ck_assert_msg(refused([&] { t.set_augmentation_probabilities(0, 0, -0.5); }), "a panning probability of -0.5 was accepted");
     ck_assert_msg(refused([&] { t.set_clip_size(o.config.sliding_window_size - 1, 7); }),
                   "clips shorter than a window were accepted");
     ck_assert_msg(refused([&] { t.set_matching_loss(-1); }), "a negative matching-loss weight was accepted");

@@ -1,7 +1,8 @@
 // Training augmentation: every change keeps the clip consistent. Flips move
 // the tracks with the pixels, erased and pasted boxes occlude exactly the
 // points they cover (never at a query frame), blur leaves the tracks alone,
-// restarts move queries to later visible frames, and a seed gives one result.
+// the camera panning moves the tracks with its zoom and crop, restarts move
+// queries to later visible frames, and a seed gives one result.
 
 #include <cmath>
 #include <string>
@@ -34,6 +35,7 @@ taptr::AugmentationOptions nothing() {
   o.paste_probability = 0;
   o.color_jitter_probability = 0;
   o.blur_probability = 0;
+  o.panning_probability = 0;
   o.flip_probability = 0;
   o.restart_fraction = 0;
   return o;
@@ -158,6 +160,53 @@ START_TEST(test_blur_changes_pixels_not_tracks) {
 }
 END_TEST
 
+// A ramp image (red = x, green = y) comes through bilinear resampling
+// unchanged, so after the panning the colour under a visible point says
+// where in the original frame it was read: at the point's original position.
+START_TEST(test_panning_moves_tracks_with_pixels) {
+  auto clip = make_clip(17);
+  const int64_t T = clip.video.size(0), H = clip.video.size(1), W = clip.video.size(2), N = clip.tracks.size(0);
+  auto ramp_x = torch::arange(W).view({1, 1, W}).expand({T, H, W});
+  auto ramp_y = torch::arange(H).view({1, H, 1}).expand({T, H, W});
+  clip.video = torch::stack({ramp_x, ramp_y, torch::full({T, H, W}, 128, torch::kLong)}, -1).to(torch::kUInt8).contiguous();
+  auto o = nothing();
+  o.panning_probability = 1;
+  auto v = augmented(clip, o, 6);
+  ck_assert(!torch::equal(v.video, clip.video));
+  ck_assert_msg((v.tracks - clip.tracks).abs().max().item<double>() > 1.0, "the panning did not move the tracks");
+  auto colour = colour_under_points(v);
+  int64_t checked = 0, newly_occluded = 0;
+  for (int64_t n = 0; n < N; ++n) {
+    // A point that left the crop for good is replaced by a copy of another.
+    bool copy = false;
+    for (int64_t m = 0; m < N && !copy; ++m) copy = m != n && torch::equal(v.tracks[n], v.tracks[m]);
+    const int64_t q = std::lround(v.queries[n][0].item<double>());
+    ck_assert_msg(!v.occluded[n][q].item<bool>(), "point %lld is occluded at its query frame", (long long)n);
+    ck_assert(torch::equal(v.queries[n].narrow(0, 1, 2), v.tracks[n][q]));
+    if (copy) continue;
+    const int64_t q0 = std::lround(clip.queries[n][0].item<double>());
+    if (!v.occluded[n][q0].item<bool>()) ck_assert_int_eq(q, q0);
+    for (int64_t t = 0; t < T; ++t) {
+      const double x = v.tracks[n][t][0].item<double>(), y = v.tracks[n][t][1].item<double>();
+      const bool outside = x < 0 || y < 0 || x > W - 1 || y > H - 1;
+      ck_assert_msg(v.occluded[n][t].item<bool>() == (clip.occluded[n][t].item<bool>() || outside),
+                    "point %lld, frame %lld: occlusion is not the original's or the crop's", (long long)n, (long long)t);
+      newly_occluded += outside && !clip.occluded[n][t].item<bool>();
+      const double x0 = clip.tracks[n][t][0].item<double>(), y0 = clip.tracks[n][t][1].item<double>();
+      // Next to the frame's edge the ramp blends with the black padding.
+      if (v.occluded[n][t].item<bool>() || x0 < 1.5 || y0 < 1.5 || x0 > W - 2.5 || y0 > H - 2.5) continue;
+      // The nearest pixel is at most half a pixel away, and the zoom is near 1.
+      ck_assert_msg(std::abs(colour[n][t][0].item<double>() - x0) <= 1.1 && std::abs(colour[n][t][1].item<double>() - y0) <= 1.1,
+                    "point %lld, frame %lld: read at (%d, %d), tracked from (%.2f, %.2f)", (long long)n, (long long)t,
+                    colour[n][t][0].item<int>(), colour[n][t][1].item<int>(), x0, y0);
+      ++checked;
+    }
+  }
+  ck_assert_int_gt(checked, N * T / 3);
+  ck_assert_msg(newly_occluded > 0, "no point left the crop");
+}
+END_TEST
+
 START_TEST(test_restarts_move_queries_to_later_visible_frames) {
   auto clip = make_clip(15);
   auto o = nothing();
@@ -184,6 +233,7 @@ START_TEST(test_a_seed_gives_one_result) {
   taptr::AugmentationOptions o;  // the defaults, with paste and blur on
   o.paste_probability = 0.5;
   o.blur_probability = 0.5;
+  o.panning_probability = 0.5;
   auto a = augmented(clip, o, 7), b = augmented(clip, o, 7), c = augmented(clip, o, 8);
   ck_assert(torch::equal(a.video, b.video) && torch::equal(a.tracks, b.tracks));
   ck_assert(torch::equal(a.occluded, b.occluded) && torch::equal(a.queries, b.queries));
@@ -195,13 +245,14 @@ END_TEST
 
 START_TEST(test_probabilities_are_recorded_and_default_to_off) {
   taptr::AugmentationOptions o;
-  ck_assert(o.paste_probability == 0 && o.blur_probability == 0);
+  ck_assert(o.paste_probability == 0 && o.blur_probability == 0 && o.panning_probability == 0);
   o.paste_probability = 0.5;
   o.blur_probability = 0.25;
+  o.panning_probability = 1;
   auto back = taptr::AugmentationOptions::from_json(taptr::Json::parse(o.to_json().dump()));
-  ck_assert(back.paste_probability == 0.5 && back.blur_probability == 0.25);
+  ck_assert(back.paste_probability == 0.5 && back.blur_probability == 0.25 && back.panning_probability == 1);
   auto old = taptr::AugmentationOptions::from_json(taptr::Json::object());
-  ck_assert(old.paste_probability == 0 && old.blur_probability == 0);
+  ck_assert(old.paste_probability == 0 && old.blur_probability == 0 && old.panning_probability == 0);
 }
 END_TEST
 
@@ -217,6 +268,7 @@ int main() {
   tcase_add_test(tc, test_erased_boxes_occlude_what_they_cover);
   tcase_add_test(tc, test_pasted_boxes_come_from_the_clip_and_occlude);
   tcase_add_test(tc, test_blur_changes_pixels_not_tracks);
+  tcase_add_test(tc, test_panning_moves_tracks_with_pixels);
   tcase_add_test(tc, test_restarts_move_queries_to_later_visible_frames);
   tcase_add_test(tc, test_a_seed_gives_one_result);
   tcase_add_test(tc, test_probabilities_are_recorded_and_default_to_off);

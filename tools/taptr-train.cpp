@@ -49,7 +49,11 @@ const char* kUsage =
     "  --paste-probability P  per frame, paste boxes from a colour-jittered copy of the\n"
     "                       clip (default 0; official 0.5)\n"
     "  --blur-probability P per clip, blur every frame (sigma 0.1-2 px; default 0; official\n"
-    "                       0.25); both given when resuming apply from then on\n"
+    "                       0.25)\n"
+    "  --panning-probability P  per clip, the camera panning: a zoom and a crop that drift\n"
+    "                       from frame to frame (default 0; official 1); the three given\n"
+    "                       when resuming apply from then on\n"
+    "  --official-augmentation  paste 0.5, blur 0.25, panning 1 (the official values)\n"
     "  --lr X               learning rate (default 2e-4); --backbone-lr X (default 1e-4)\n"
     "  --lr-drops A,B,...   steps where the rates drop x0.1 (default 80% and 95% of --steps;\n"
     "                       given when resuming, it replaces the run's schedule)\n"
@@ -99,6 +103,7 @@ int main(int argc, char** argv) {
     bool validate_only = false;
     int input_h = 0, input_w = 0;
     bool drops_given = false, frames_given = false, points_given = false, paste_given = false, blur_given = false,
+         panning_given = false,
          matching_given = false, long_clips_given = false, long_frames_given = false;
     std::vector<std::string> kept_on_resume;  // options a checkpoint's own values override
     for (int i = 1; i < argc; ++i) {
@@ -108,7 +113,8 @@ int main(int argc, char** argv) {
                                          "--points",   "--input-size",  "--matching-loss",     "--textures",
                                          "--threads",  "--device",      "--max-minutes",       "--export",
                                          "--val-long-clips",            "--val-long-frames",           "--validate-only",
-                                         "--paste-probability",         "--blur-probability",  "--help", "-h"};
+                                         "--paste-probability",         "--blur-probability",
+                                         "--panning-probability",       "--official-augmentation", "--help", "-h"};
       if (f.rfind("--", 0) == 0 && std::find(std::begin(kResumable), std::end(kResumable), f) == std::end(kResumable))
         kept_on_resume.push_back(f);
       if (f == "--help" || f == "-h") {
@@ -135,6 +141,13 @@ int main(int argc, char** argv) {
         o.augmentation.paste_probability = taptr_cli::parse_number(f, value(), 0, 1), paste_given = true;
       else if (f == "--blur-probability")
         o.augmentation.blur_probability = taptr_cli::parse_number(f, value(), 0, 1), blur_given = true;
+      else if (f == "--panning-probability")
+        o.augmentation.panning_probability = taptr_cli::parse_number(f, value(), 0, 1), panning_given = true;
+      else if (f == "--official-augmentation") {
+        o.augmentation.paste_probability = 0.5, paste_given = true;
+        o.augmentation.blur_probability = 0.25, blur_given = true;
+        o.augmentation.panning_probability = 1, panning_given = true;
+      }
       else if (f == "--lr") o.lr = taptr_cli::parse_number(f, value(), 0, 10);
       else if (f == "--backbone-lr") o.backbone_lr = taptr_cli::parse_number(f, value(), 0, 10);
       else if (f == "--ema-decay") o.ema_decay = taptr_cli::parse_number(f, value(), 0, 1);
@@ -197,10 +210,12 @@ int main(int argc, char** argv) {
     if (trainer.resumed() && (frames_given || points_given))
       trainer.set_clip_size(frames_given ? o.frames : trainer.options().frames,
                             points_given ? o.points : trainer.options().points);
-    if (trainer.resumed() && (paste_given || blur_given)) {
+    if (trainer.resumed() && (paste_given || blur_given || panning_given)) {
       const auto& kept = trainer.options().augmentation;
       trainer.set_augmentation_probabilities(paste_given ? o.augmentation.paste_probability : kept.paste_probability,
-                                             blur_given ? o.augmentation.blur_probability : kept.blur_probability);
+                                             blur_given ? o.augmentation.blur_probability : kept.blur_probability,
+                                             panning_given ? o.augmentation.panning_probability
+                                                           : kept.panning_probability);
     }
     if (trainer.resumed() && (long_clips_given || long_frames_given)) {
       const auto& kept = trainer.options();
@@ -226,12 +241,12 @@ int main(int argc, char** argv) {
       return 0;
     }
     std::fprintf(stderr, "taptr-train: %s %s at step %lld of %lld, %s (hidden %d, %d/%d enc/dec layers), input %dx%d, "
-                 "%lld frames x %lld points x %lld clips per step, matching loss %g, paste %g, blur %g, %d threads, %s\n",
+                 "%lld frames x %lld points x %lld clips per step, matching loss %g, paste %g, blur %g, panning %g, %d threads, %s\n",
                  trainer.resumed() ? "resuming" : "new run in", out_dir.c_str(), (long long)trainer.step(),
                  (long long)opt.steps, opt.config.backbone.c_str(), opt.config.hidden_dim, opt.config.enc_layers,
                  opt.config.dec_layers, opt.config.input_height, opt.config.input_width, (long long)opt.frames,
                  (long long)opt.points, (long long)opt.accumulate, opt.matching_loss, opt.augmentation.paste_probability,
-                 opt.augmentation.blur_probability, torch::get_num_threads(), device_name.c_str());
+                 opt.augmentation.blur_probability, opt.augmentation.panning_probability, torch::get_num_threads(), device_name.c_str());
 
     const std::string log_path = out_dir + "/train-log.csv";
     if (trainer.resumed()) {

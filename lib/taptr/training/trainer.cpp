@@ -189,7 +189,8 @@ Trainer::Trainer(const TrainOptions& options, const std::string& directory, torc
     if (options_.points < 1 || options_.accumulate < 1 || options_.steps < 0)
       throw Error("points and accumulate must be >= 1, steps >= 0");
     set_matching_loss(options_.matching_loss);
-    set_augmentation_probabilities(options_.augmentation.paste_probability, options_.augmentation.blur_probability);
+    set_augmentation_probabilities(options_.augmentation.paste_probability, options_.augmentation.blur_probability,
+                                   options_.augmentation.panning_probability);
     model_ = TaptrModel(options_.config);
     if (options_.init_weights.empty()) {
       initialize_for_training(model_, options_.seed);
@@ -246,11 +247,12 @@ void Trainer::set_matching_loss(double weight) {
   options_.matching_loss = weight;
 }
 
-void Trainer::set_augmentation_probabilities(double paste, double blur) {
-  if (!(paste >= 0 && paste <= 1) || !(blur >= 0 && blur <= 1))
+void Trainer::set_augmentation_probabilities(double paste, double blur, double panning) {
+  if (!(paste >= 0 && paste <= 1) || !(blur >= 0 && blur <= 1) || !(panning >= 0 && panning <= 1))
     throw Error("augmentation probabilities must be in [0, 1]");
   options_.augmentation.paste_probability = paste;
   options_.augmentation.blur_probability = blur;
+  options_.augmentation.panning_probability = panning;
 }
 
 void Trainer::build_optimizer() {

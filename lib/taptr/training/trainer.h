@@ -85,8 +85,8 @@ class Trainer {
   void set_input_size(int height, int width);
   // The weight of the matching loss from here on (0 = the official criterion).
   void set_matching_loss(double weight);
-  // The optional official augmentations (paste, blur) from here on.
-  void set_augmentation_probabilities(double paste, double blur);
+  // The optional official augmentations (paste, blur, camera panning) from here on.
+  void set_augmentation_probabilities(double paste, double blur, double panning);
   // Another long validation set from here on (0 clips = none).
   void set_long_validation(int64_t clips, int64_t frames);
 

@@ -1,6 +1,8 @@
 #include "taptr/training/training_augmentation.h"
 
 #include <algorithm>
+#include <cmath>
+#include <vector>
 
 namespace taptr {
 
@@ -123,6 +125,156 @@ void blur_frames(SyntheticVideo& v, torch::Generator& gen) {
   v.video = f.permute({0, 2, 3, 1}).clamp(0, 255).round().to(torch::kUInt8).contiguous();
 }
 
+// The per-frame map of the camera panning, in pixels of the frame:
+// x_out = (x + pad_x) * scale_x[t] - x0[t], and the same in y.
+struct PanningPath {
+  double pad_x = 0, pad_y = 0;
+  std::vector<double> scale_x, scale_y, x0, y0;
+};
+
+// The official laws, integers included, drawn on a 512x512 frame (the
+// official clips' size) and scaled to this one, so that the pan and zoom are
+// the same share of the view at any frame size.
+PanningPath draw_panning_path(const SyntheticVideo& v, const AugmentationOptions& o, torch::Generator& gen) {
+  const int64_t T = v.video.size(0), H = v.video.size(1), W = v.video.size(2);
+  constexpr int64_t kSide = 512;
+  const double unit_x = static_cast<double>(W) / kSide, unit_y = static_cast<double>(H) / kSide;
+  const int64_t max_pad = o.panning_max_pad, margin = std::max<int64_t>(1, o.panning_margin),
+                max_offset = o.panning_max_offset;
+  auto pad = [&] { return max_pad > 0 ? randint(gen, 0, max_pad) : int64_t{0}; };
+  const int64_t pad_x0 = pad(), pad_x1 = pad(), pad_y0 = pad(), pad_y1 = pad();
+  const int64_t Wp = kSide + pad_x0 + pad_x1, Hp = kSide + pad_y0 + pad_y1;
+  PanningPath p;
+  p.pad_x = static_cast<double>(pad_x0) * unit_x;
+  p.pad_y = static_cast<double>(pad_y0) * unit_y;
+
+  // The zoom: one scale for the clip, then a smoothed drift per axis, the
+  // two axes pulled halfway together each frame; the zoomed size is an
+  // integer at least `margin` beyond the crop, and the scale follows it.
+  double sx = uniform(gen, o.panning_min_scale, o.panning_max_scale), sy = sx, dx = 0, dy = 0;
+  std::vector<int64_t> Wn, Hn;
+  for (int64_t t = 0; t < T; ++t) {
+    if (t >= 1) {
+      const double ddx = uniform(gen, -o.panning_scale_drift, o.panning_scale_drift);
+      const double ddy = uniform(gen, -o.panning_scale_drift, o.panning_scale_drift);
+      dx = t == 1 ? ddx : dx * 0.8 + ddx * 0.2;
+      dy = t == 1 ? ddy : dy * 0.8 + ddy * 0.2;
+    }
+    sx += dx;
+    sy += dy;
+    const double mean = (sx + sy) * 0.5;
+    sx = std::clamp(sx * 0.5 + mean * 0.5, 0.2, 2.0);
+    sy = std::clamp(sy * 0.5 + mean * 0.5, 0.2, 2.0);
+    Wn.push_back(std::max(static_cast<int64_t>(static_cast<double>(Wp) * sx), kSide + margin));
+    Hn.push_back(std::max(static_cast<int64_t>(static_cast<double>(Hp) * sy), kSide + margin));
+    sx = static_cast<double>(Wn.back() - 1) / static_cast<double>(Wp - 1);
+    sy = static_cast<double>(Hn.back() - 1) / static_cast<double>(Hp - 1);
+    p.scale_x.push_back(sx);
+    p.scale_y.push_back(sy);
+  }
+
+  // The crop: centred on the points visible in the first frame, then
+  // moved by a smoothed per-frame shift that adds up.
+  double mid_x = kSide, mid_y = kSide;  // the official fallback
+  auto seen = ~v.occluded.select(1, 0);
+  if (seen.any().item<bool>()) {
+    auto xy = v.tracks.select(1, 0).index({seen});
+    mid_x = (xy.select(1, 0).mean().item<double>() / unit_x + static_cast<double>(pad_x0)) * p.scale_x[0];
+    mid_y = (xy.select(1, 1).mean().item<double>() / unit_y + static_cast<double>(pad_y0)) * p.scale_y[0];
+  }
+  auto x0 = static_cast<int64_t>(mid_x - kSide / 2), y0 = static_cast<int64_t>(mid_y - kSide / 2);
+  int64_t off_x = 0, off_y = 0;
+  auto shift = [&](int64_t hi_exclusive) {
+    return max_offset > 0 ? randint(gen, -max_offset, hi_exclusive) : int64_t{0};
+  };
+  for (int64_t t = 0; t < T; ++t) {
+    if (t == 1) {
+      off_x = shift(max_offset);
+      off_y = shift(max_offset);
+    } else if (t > 1) {
+      off_x = static_cast<int64_t>(static_cast<double>(off_x) * 0.8 + static_cast<double>(shift(max_offset + 1)) * 0.2);
+      off_y = static_cast<int64_t>(static_cast<double>(off_y) * 0.8 + static_cast<double>(shift(max_offset + 1)) * 0.2);
+    }
+    const auto ts = static_cast<size_t>(t);
+    x0 = std::clamp<int64_t>(x0 + off_x, 0, Wn[ts] - kSide - 1);
+    y0 = std::clamp<int64_t>(y0 + off_y, 0, Hn[ts] - kSide - 1);
+    p.x0.push_back(static_cast<double>(x0) * unit_x);
+    p.y0.push_back(static_cast<double>(y0) * unit_y);
+  }
+  return p;
+}
+
+// A point must be visible at its query frame: one that left the crop there
+// is queried at its nearest visible frame, later ones first; one never
+// visible again takes the place of a copy of a kept point. Returns false
+// when no point is left.
+bool requery_after_panning(SyntheticVideo& v, torch::Generator& gen) {
+  const int64_t N = v.tracks.size(0), T = v.tracks.size(1);
+  auto occ = v.occluded.accessor<bool, 2>();
+  std::vector<int64_t> kept, lost;
+  for (int64_t n = 0; n < N; ++n) {
+    const int64_t q = static_cast<int64_t>(std::lround(v.queries[n][0].item<double>()));
+    int64_t t_new = -1;
+    for (int64_t t = q; t < T && t_new < 0; ++t)
+      if (!occ[n][t]) t_new = t;
+    for (int64_t t = q - 1; t >= 0 && t_new < 0; --t)
+      if (!occ[n][t]) t_new = t;
+    if (t_new < 0) {
+      lost.push_back(n);
+      continue;
+    }
+    kept.push_back(n);
+    v.queries[n][0] = static_cast<float>(t_new);
+    v.queries[n][1] = v.tracks[n][t_new][0];
+    v.queries[n][2] = v.tracks[n][t_new][1];
+  }
+  if (kept.empty()) return false;
+  for (int64_t n : lost) {
+    const int64_t from = kept[static_cast<size_t>(randint(gen, 0, static_cast<int64_t>(kept.size())))];
+    v.tracks[n].copy_(v.tracks[from]);
+    v.occluded[n].copy_(v.occluded[from]);
+    v.queries[n].copy_(v.queries[from]);
+    if (v.point_layer.defined()) v.point_layer[n] = v.point_layer[from];
+  }
+  return true;
+}
+
+void pan_camera(SyntheticVideo& v, const AugmentationOptions& o, torch::Generator& gen) {
+  const int64_t T = v.video.size(0), H = v.video.size(1), W = v.video.size(2);
+  const PanningPath p = draw_panning_path(v, o, gen);
+  SyntheticVideo panned = v;
+  auto sx = torch::tensor(p.scale_x, torch::kFloat64).view({T, 1}), sy = torch::tensor(p.scale_y, torch::kFloat64).view({T, 1});
+  auto x0 = torch::tensor(p.x0, torch::kFloat64).view({T, 1}), y0 = torch::tensor(p.y0, torch::kFloat64).view({T, 1});
+  const double px = p.pad_x, py = p.pad_y;
+
+  // Pixels: each output pixel is read at the source position its map
+  // inverts to, bilinearly, black outside the frame (the padding).
+  auto u = torch::arange(W, torch::kFloat64).view({1, W}), w = torch::arange(H, torch::kFloat64).view({1, H});
+  auto src_x = (u + x0) / sx - px, src_y = (w + y0) / sy - py;  // [T, W], [T, H]
+  auto gx = (src_x / static_cast<double>(W - 1) * 2 - 1).view({T, 1, W}).expand({T, H, W});
+  auto gy = (src_y / static_cast<double>(H - 1) * 2 - 1).view({T, H, 1}).expand({T, H, W});
+  auto grid = torch::stack({gx, gy}, -1).to(torch::kFloat32);
+  namespace F = torch::nn::functional;
+  auto frames = v.video.permute({0, 3, 1, 2}).to(torch::kFloat32);
+  auto sampled = F::grid_sample(frames, grid, F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kZeros).align_corners(true));
+  panned.video = sampled.permute({0, 2, 3, 1}).clamp(0, 255).round().to(torch::kUInt8).contiguous();
+  if (v.visible_layer.defined()) {
+    auto layers = v.visible_layer.unsqueeze(1).to(torch::kFloat32);
+    auto near = F::grid_sample(layers, grid, F::GridSampleFuncOptions().mode(torch::kNearest).padding_mode(torch::kZeros).align_corners(true));
+    panned.visible_layer = near.squeeze(1).round().to(torch::kUInt8).contiguous();
+  }
+
+  // Tracks: the same map forwards; points outside the crop are occluded.
+  auto tx = v.tracks.select(2, 0).to(torch::kFloat64), ty = v.tracks.select(2, 1).to(torch::kFloat64);  // [N, T]
+  auto nx = (tx + px) * sx.view({1, T}) - x0.view({1, T}), ny = (ty + py) * sy.view({1, T}) - y0.view({1, T});
+  panned.tracks = torch::stack({nx, ny}, -1).to(torch::kFloat32).contiguous();
+  auto outside = (nx < 0) | (nx > W - 1) | (ny < 0) | (ny > H - 1);
+  panned.occluded = (v.occluded | outside).contiguous();
+  panned.queries = v.queries.clone();
+  if (v.point_layer.defined()) panned.point_layer = v.point_layer.clone();
+  if (requery_after_panning(panned, gen)) v = std::move(panned);
+}
+
 void flip(SyntheticVideo& v, bool horizontal) {
   const int64_t H = v.video.size(1), W = v.video.size(2);
   v.video = v.video.flip({horizontal ? 2 : 1}).contiguous();
@@ -156,6 +308,7 @@ Json AugmentationOptions::to_json() const {
   Json j = Json::object();
   j["paste_probability"] = paste_probability;
   j["blur_probability"] = blur_probability;
+  j["panning_probability"] = panning_probability;
   return j;
 }
 
@@ -163,6 +316,7 @@ AugmentationOptions AugmentationOptions::from_json(const Json& j) {
   AugmentationOptions o;
   o.paste_probability = j.contains("paste_probability") ? j.at("paste_probability").as_number() : 0.0;
   o.blur_probability = j.contains("blur_probability") ? j.at("blur_probability").as_number() : 0.0;
+  o.panning_probability = j.contains("panning_probability") ? j.at("panning_probability").as_number() : 0.0;
   return o;
 }
 
@@ -175,6 +329,7 @@ void augment_training_clip(SyntheticVideo& v, const AugmentationOptions& o, torc
   if (o.paste_probability > 0) paste_boxes(v, o, gen);
   if (uniform(gen, 0, 1) < o.color_jitter_probability) v.video = jitter_colors(v.video, gen);
   if (o.blur_probability > 0 && uniform(gen, 0, 1) < o.blur_probability) blur_frames(v, gen);
+  if (o.panning_probability > 0 && uniform(gen, 0, 1) < o.panning_probability) pan_camera(v, o, gen);
   if (uniform(gen, 0, 1) < o.flip_probability) flip(v, true);
   if (uniform(gen, 0, 1) < o.flip_probability) flip(v, false);
   restart_trajectories(v, o.restart_fraction, gen);
