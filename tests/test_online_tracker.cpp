@@ -279,6 +279,52 @@ START_TEST(test_point_added_mid_stream_equals_given_at_start) {
 }
 END_TEST
 
+// A detail image (the picture at the frame's size, for the second
+// alignment) may come as uint8, as the element's GRAY8 does, or as float32:
+// the same values give the same tracks, and it is what the alignment reads.
+START_TEST(test_detail_image_types) {
+  SafetensorsFile f = read_safetensors(taptr_test::fixture("clip-a.safetensors"));
+  const auto& video = f.tensors.at("video");  // 128x128 frames
+  const auto& queries = f.tensors.at("queries");
+  const int64_t T = video.size(0), N = queries.size(0);
+  OnlineOptions opts;
+  opts.stream_length = T;
+  opts.input_height = opts.input_width = 64;
+  opts.subpixel_refinement = true;
+  // kind 0: no detail (the tracker's own gray), 1: uint8, 2: float32.
+  auto run = [&](int kind) {
+    OnlineTracker tracker(fixture_model(), opts);
+    std::map<int64_t, int64_t> row_of_id;
+    for (int64_t n = 0; n < N; ++n)
+      row_of_id[tracker.add_point(static_cast<int64_t>(queries[n][0].item<float>()), queries[n][1].item<double>(),
+                                  queries[n][2].item<double>(), 128, 128)] = n;
+    auto tracks = torch::full({N, T, 2}, NAN);
+    auto collect = [&](const std::vector<FrameResult>& rs) {
+      for (const auto& r : rs)
+        for (const auto& p : r.points) {
+          tracks[row_of_id.at(p.id)][r.index][0] = p.x;
+          tracks[row_of_id.at(p.id)][r.index][1] = p.y;
+        }
+    };
+    for (int64_t t = 0; t < T; ++t) {
+      // A gray that differs from the tracker's own (the mean of R, G, B) by its rounding and a brighter range.
+      auto gray = (video[t].to(torch::kFloat32).mean(-1) * 0.9 + 20).round().to(torch::kUInt8);
+      torch::Tensor detail;
+      if (kind == 1) detail = gray;
+      if (kind == 2) detail = gray.to(torch::kFloat32);
+      collect(tracker.push(video[t], t * 40, detail));
+    }
+    collect(tracker.finish());
+    return tracks;
+  };
+  // Frames before a point's query frame stay NaN in all three.
+  const auto own = run(0).nan_to_num(-1), as_uint8 = run(1).nan_to_num(-1), as_float = run(2).nan_to_num(-1);
+  ck_assert_msg(torch::equal(as_uint8, as_float), "uint8 and float32 details of the same values differ by %g px",
+                (as_uint8 - as_float).abs().max().item<double>());
+  ck_assert_msg(!torch::equal(own, as_uint8), "the detail image was not used");
+}
+END_TEST
+
 START_TEST(test_bad_inputs) {
   OnlineOptions opts;
   opts.input_height = opts.input_width = 64;
@@ -467,6 +513,7 @@ int main() {
   tcase_add_test(tc, test_low_latency_mode);
   tcase_add_test(tc, test_point_edits);
   tcase_add_test(tc, test_point_added_mid_stream_equals_given_at_start);
+  tcase_add_test(tc, test_detail_image_types);
   tcase_add_test(tc, test_bad_inputs);
   tcase_add_test(tc, test_frame_size_changes);
   tcase_add_test(tc, test_memory_stays_flat);

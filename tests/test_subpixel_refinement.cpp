@@ -108,6 +108,22 @@ START_TEST(test_untrusted_alignments_leave_the_model) {
   std::vector<taptr::RefinementPoint> f1{model_point(1, 0.8f, 0)};
   flat.refine_frame(1, blank, f1);
   ck_assert_msg(!f1[0].refined && f1[0].x == true_x(1) + 0.8f, "a flat image moved the point");
+
+  // Given limit_x/limit_y, the limit is measured from there: a start near the
+  // truth whose limit centre is 7.5 px away is not moved, one 4 px away is.
+  taptr::SubpixelRefinement limited;
+  std::vector<taptr::RefinementPoint> l0{model_point(0, 0, 0)};
+  limited.refine_frame(0, frame(0), l0);
+  std::vector<taptr::RefinementPoint> l1{model_point(1, 0.8f, 0)};
+  l1[0].limit_x = true_x(1) + 7.5f;
+  l1[0].limit_y = true_y(1);
+  limited.refine_frame(1, frame(1), l1);
+  ck_assert_msg(!l1[0].refined && l1[0].x == true_x(1) + 0.8f, "moved to %.2f against a limit 7.5 px away", l1[0].x);
+  std::vector<taptr::RefinementPoint> l2{model_point(2, 0.8f, 0)};
+  l2[0].limit_x = true_x(2) - 4.0f;
+  l2[0].limit_y = true_y(2);
+  limited.refine_frame(2, frame(2), l2);
+  ck_assert_msg(l2[0].refined && error_of(l2[0], 2) < 0.05f, "limit 4 px away: %.3f px", error_of(l2[0], 2));
 }
 END_TEST
 

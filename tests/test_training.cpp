@@ -7,6 +7,7 @@
 #include <set>
 #include <string>
 #include <utility>
+#include <vector>
 
 #include "taptr/error.h"
 #include "taptr/frame_preprocessing.h"
@@ -712,13 +713,30 @@ START_TEST(test_long_validation_set) {
     ck_assert(!taptr_test::exists(root + "/absent"));
     // Out-of-range or non-numeric option values: one line naming the option,
     // nothing created.
-    for (const char* bad : {"--lr -1", "--ema-decay 2", "--paste-probability 1.5", "--max-minutes x", "--clip-norm nan"}) {
+    for (const char* bad : {"--lr -1", "--ema-decay 2", "--paste-probability 1.5", "--panning-probability -1",
+                            "--max-minutes x", "--clip-norm nan"}) {
       auto r = taptr_test::run_tool(tool, "--out '" + root + "/absent' " + bad, root);
       const std::string flag = std::string(bad).substr(0, std::string(bad).find(' '));
       ck_assert_msg(r.status != 0 && taptr_test::count_lines(r.err) == 1 && r.err.find(flag + " expects a number") != std::string::npos,
                     "%s: status %d, stderr: %s", bad, r.status, r.err.c_str());
       ck_assert(!taptr_test::exists(root + "/absent"));
     }
+    // --official-augmentation sets the three official probabilities; one of
+    // them given on resumption changes only itself.
+    const std::string official = root + "/official";
+    std::system(("rm -rf '" + official + "'").c_str());
+    const std::string run = "--out '" + official + "' --steps 0 --validate-every 0 --threads 1 ";
+    auto made = taptr_test::run_tool(tool, run + "--official-augmentation", root);
+    ck_assert_msg(made.status == 0, "status %d, stderr: %s", made.status, made.err.c_str());
+    auto recorded = [&] {
+      auto j = taptr::Json::parse(taptr_test::slurp(official + "/trainer.json")).at("augmentation");
+      return std::vector<double>{j.at("paste_probability").as_number(), j.at("blur_probability").as_number(),
+                                 j.at("panning_probability").as_number()};
+    };
+    ck_assert(recorded() == (std::vector<double>{0.5, 0.25, 1}));
+    auto resumed = taptr_test::run_tool(tool, run + "--panning-probability 0", root);
+    ck_assert_msg(resumed.status == 0, "status %d, stderr: %s", resumed.status, resumed.err.c_str());
+    ck_assert(recorded() == (std::vector<double>{0.5, 0.25, 0}));
   }
 
   const std::string log = root + "/old-log.csv";

@@ -39,7 +39,7 @@ struct OnlineTracker::Frame {
   torch::Tensor vis;      // [D, N, 3] visibility logits per decoder layer
   torch::Tensor content;  // [N, C]
   torch::Tensor gray;     // [input_h, input_w] float, CPU: the refinement's image, until emitted
-  // [H', W'] float, CPU: the picture at the frame's own size (or the detail
+  // [H', W'] float32 or uint8 (as the detail came), CPU: the picture at the frame's own size (or the detail
   // image pushed with it), when larger than the model input; until emitted.
   torch::Tensor gray_frame_size;
   bool emitted = false;
@@ -277,7 +277,7 @@ std::vector<FrameResult> OnlineTracker::push(const torch::Tensor& frame, int64_t
     f->gray = resize_gray(gray, input_h_, input_w_);
     const torch::Tensor& large = detail.defined() ? detail : gray;
     if (options_.subpixel_refinement_at_frame_size && (large.size(1) > input_w_ || large.size(0) > input_h_))
-      f->gray_frame_size = large.to(torch::kCPU).to(torch::kFloat32).contiguous();
+      f->gray_frame_size = large.to(torch::kCPU).contiguous();  // uint8 details stay uint8 while held
     timings_.refinement_s += std::chrono::duration<double>(Clock::now() - tg).count();
   }
   f->loc = carry_loc_.clone();
@@ -507,19 +507,13 @@ void OnlineTracker::emit(Frame& f, FrameResult r, std::vector<FrameResult>& out)
     if (f.gray_frame_size.defined()) {
       // The same distance limit as at the model input, in this frame's
       // pixels, and from the model's position, not from the first result.
-      const float scale = std::max(static_cast<float>(f.gray_frame_size.size(1)) / static_cast<float>(input_w_),
-                                   static_cast<float>(f.gray_frame_size.size(0)) / static_cast<float>(input_h_));
+      const torch::Tensor large = f.gray_frame_size.to(torch::kFloat32).contiguous();
+      const float scale = std::max(static_cast<float>(large.size(1)) / static_cast<float>(input_w_),
+                                   static_cast<float>(large.size(0)) / static_cast<float>(input_h_));
       SubpixelRefinementOptions o = refinement_.options();
       o.max_shift *= scale;
       if (frame_size_refinement_.options().max_shift != o.max_shift) frame_size_refinement_ = SubpixelRefinement(o);
-      const std::vector<PointResult> at_input = r.points;
-      refine(frame_size_refinement_, f, f.gray_frame_size, r);
-      const float to_in_x = static_cast<float>(input_w_ - 1) / static_cast<float>(f.width - 1);
-      const float to_in_y = static_cast<float>(input_h_ - 1) / static_cast<float>(f.height - 1);
-      for (size_t i = 0; i < r.points.size(); ++i)
-        if (std::hypot((r.points[i].x - model_points[i].x) * to_in_x, (r.points[i].y - model_points[i].y) * to_in_y) >
-            refinement_.options().max_shift)
-          r.points[i] = at_input[i];
+      refine(frame_size_refinement_, f, large, r, &model_points);
     }
     timings_.refinement_s += std::chrono::duration<double>(Clock::now() - t0).count();
   }
@@ -528,22 +522,29 @@ void OnlineTracker::emit(Frame& f, FrameResult r, std::vector<FrameResult>& out)
   out.push_back(std::move(r));
 }
 
-// Refines r's positions in the pixels of `gray` (the model input or the frame).
+// Refines r's positions in the pixels of `gray` (the model input or the frame);
+// `limit_from`, when given, holds the positions (r's order, frame pixels)
+// that the distance limit is measured from.
 void OnlineTracker::refine(SubpixelRefinement& refinement, const Frame& f, const torch::Tensor& gray,
-                           FrameResult& r) {
+                           FrameResult& r, const std::vector<PointResult>* limit_from) {
   const int64_t h = gray.size(0), w = gray.size(1);
   std::unordered_map<int64_t, const Point*> point_of;
   for (const auto& p : points_) point_of[p->id] = p.get();
   const float to_x = static_cast<float>(w - 1) / static_cast<float>(f.width - 1);
   const float to_y = static_cast<float>(h - 1) / static_cast<float>(f.height - 1);
   std::vector<RefinementPoint> rp;
-  for (const PointResult& p : r.points) {
+  for (size_t k = 0; k < r.points.size(); ++k) {
+    const PointResult& p = r.points[k];
     auto found = point_of.find(p.id);
     if (found == point_of.end()) continue;
     RefinementPoint q;
     q.id = p.id;
     q.x = p.x * to_x;
     q.y = p.y * to_y;
+    if (limit_from) {
+      q.limit_x = (*limit_from)[k].x * to_x;
+      q.limit_y = (*limit_from)[k].y * to_y;
+    }
     q.visible = p.visibility > 0.5f;
     q.frames_since_query = f.index - found->second->query_frame;
     q.query_x = found->second->xn * static_cast<float>(w - 1);

@@ -150,7 +150,8 @@ class OnlineTracker {
   void emit_ready(std::vector<FrameResult>& out, bool everything);
   FrameResult result_of(Frame& f);
   void emit(Frame& f, FrameResult r, std::vector<FrameResult>& out);
-  void refine(SubpixelRefinement& refinement, const Frame& f, const torch::Tensor& gray, FrameResult& r);
+  void refine(SubpixelRefinement& refinement, const Frame& f, const torch::Tensor& gray, FrameResult& r,
+              const std::vector<PointResult>* limit_from = nullptr);
   void release_unneeded();
   Frame* held(int64_t index);
   void check_query(double x, double y, int64_t width, int64_t height) const;

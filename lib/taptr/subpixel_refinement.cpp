@@ -135,8 +135,10 @@ SubpixelRefinement::Alignment SubpixelRefinement::align(const Image& im, const P
 
 void SubpixelRefinement::refine_point(const Image& im, RefinementPoint& p, PointState& s) const {
   const float max_x = static_cast<float>(im.w - 1), max_y = static_cast<float>(im.h - 1);
+  const bool own_limit = finite(p.limit_x, p.limit_y);
+  const float limit_x = own_limit ? p.limit_x : p.x, limit_y = own_limit ? p.limit_y : p.y;
   auto trusted = [&](const Patch& t, const Alignment& a) {
-    return t.usable && finite(a.x, a.y) && std::hypot(a.x - p.x, a.y - p.y) <= options_.max_shift &&
+    return t.usable && finite(a.x, a.y) && std::hypot(a.x - limit_x, a.y - limit_y) <= options_.max_shift &&
            a.similarity >= options_.min_similarity && a.x >= 0 && a.x <= max_x && a.y >= 0 && a.y <= max_y;
   };
   const Alignment none{p.x, p.y, -1.0f};

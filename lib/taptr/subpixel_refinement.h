@@ -26,6 +26,7 @@
 #include <torch/torch.h>
 
 #include <cstdint>
+#include <limits>
 #include <unordered_map>
 #include <unordered_set>
 #include <vector>
@@ -47,6 +48,10 @@ struct RefinementPoint {
   bool visible = false;               // the model's visibility decision
   int64_t frames_since_query = 0;     // < 0 before the query frame, 0 at it
   float query_x = 0, query_y = 0;     // the query position (read at the query frame)
+  // Where the max_shift limit is measured from, when the start (x, y) is not
+  // the model's position (an alignment that starts from an earlier one's
+  // result); not finite: from (x, y).
+  float limit_x = std::numeric_limits<float>::quiet_NaN(), limit_y = std::numeric_limits<float>::quiet_NaN();
   bool refined = false;               // out: the position was replaced
 };
 
