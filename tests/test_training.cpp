@@ -199,12 +199,12 @@ std::vector<taptr::SyntheticVideo> synthetic_clips_of_size(uint64_t seed, int n,
 //   set, docs/online-tracker.md); a gain of 5;
 //   frames of another size and shape than the model input (320x224 against
 //   256x256: positions go to the refinement's images and back per axis;
-//   wider than the input, so refined at the frame's size too): 82.6 against
+//   wider than the input, so refined at the frame's size too): 82.9 against
 //   69.2 (80.5 refined at the model input only); a gain of 3;
 //   low-latency mode (each frame from its first window): 76.6 against 65.3;
 //   a gain of 3;
 //   frames twice the model input (512x512): the second alignment at the
-//   frame's size against the model input's alone, 73.1 against 67.9; a gain of 3.
+//   frame's size against the model input's alone, 73.0 against 67.9; a gain of 3.
 START_TEST(test_refinement_sharpens_the_default_model) {
   auto m = taptr::load_model_spec("default");
   const auto clips = synthetic_set(4242, 3, 24, 64, 256);
@@ -729,7 +729,7 @@ START_TEST(test_long_validation_set) {
     auto made = taptr_test::run_tool(tool, run + "--official-augmentation", root);
     ck_assert_msg(made.status == 0, "status %d, stderr: %s", made.status, made.err.c_str());
     auto recorded = [&] {
-      auto j = taptr::Json::parse(taptr_test::slurp(official + "/trainer.json")).at("augmentation");
+      auto j = taptr::Json::parse(taptr_test::slurp(official + "/trainer.json")).at("options").at("augmentation");
       return std::vector<double>{j.at("paste_probability").as_number(), j.at("blur_probability").as_number(),
                                  j.at("panning_probability").as_number()};
     };
