@@ -20,7 +20,8 @@ packages="$packages libgstreamer1.0-dev libgstreamer-plugins-base1.0-dev gstream
 # Real photographs for the training texture bank (tools/make-texture-bank, docs/training.md):
 # only when asked for, as they are large and no test needs them.
 if [ "${TAPTR_TRAINING_TEXTURES:-0}" = 1 ]; then
-  packages="$packages mate-backgrounds plasma-workspace-wallpapers"
+  # Never the evaluation's packages (tools/evaluation-photo-packages.txt) nor opencv-doc's images.
+  packages="$packages mate-backgrounds plasma-workspace-wallpapers palapeli-data tuxpaint-data tuxpaint-stamps-default"
 fi
 
 missing=""

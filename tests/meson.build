@@ -92,3 +92,6 @@ synth_env = test_env
 synth_env.set('TAPTR_SYNTH', taptr_synth.full_path())
 synth_env.set('MAKE_TEXTURE_BANK', meson.project_source_root() / 'tools' / 'make-texture-bank')
 test('synthetic-video', test_synthetic_video, env : synth_env, timeout : 300, depends : taptr_synth)
+test_synthetic_real_effects = executable('test_synthetic_real_effects', 'test_synthetic_real_effects.cpp',
+  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+test('synthetic-real-effects', test_synthetic_real_effects, env : test_env, timeout : 300)

@@ -23,7 +23,8 @@ namespace {
 const char* kUsage =
     "Usage: taptr-synth --out DIR [--clips N] [--seed S] [--frames T] [--size S|HxW] [--points N]\n"
     "                   [--textures BANK] [--late-start F] [--objects MIN-MAX] [--motion-scale F]\n"
-    "                   [--no-photometric] [--start I] [--threads N] [--bench]\n"
+    "                   [--no-photometric] [--texture-fraction F] [--real-effects]\n"
+    "                   [--first-visible-queries F] [--start I] [--threads N] [--bench]\n"
     "\n"
     "Writes synthetic TAP clips DIR/clip-0000.safetensors, ... : a textured background under a\n"
     "smooth camera motion and textured objects moving in front of it, with exact ground truth\n"
@@ -43,6 +44,11 @@ const char* kUsage =
     "  --objects MIN-MAX  objects per clip (default 2-6)\n"
     "  --motion-scale F   scales every camera and object speed (default 1)\n"
     "  --no-photometric   no lighting change, blur or noise\n"
+    "  --texture-fraction F  share of the layers textured from the bank (default 0.5)\n"
+    "  --real-effects     motion blur, JPEG artefacts, 30 % of the clips with a still camera\n"
+    "                     and 1-3 objects crossing the view\n"
+    "  --first-visible-queries F  share of points queried at their first visible frame\n"
+    "                     (hidden or outside before; default 0)\n"
     "  --threads N        LibTorch threads (default 1)\n"
     "  --bench            without --out: generate only, write nothing\n"
     "  --help             this text\n"
@@ -79,6 +85,10 @@ Args parse_args(int argc, char** argv) {
     else if (f == "--late-start") a.options.late_start_fraction = taptr_cli::parse_number(f, value(), 0, 1);
     else if (f == "--motion-scale") a.options.motion_scale = taptr_cli::parse_number(f, value(), 0, 10);
     else if (f == "--no-photometric") a.options.photometric = false;
+    else if (f == "--texture-fraction") a.options.texture_bank_fraction = taptr_cli::parse_number(f, value(), 0, 1);
+    else if (f == "--real-effects") taptr::enable_real_effects(a.options);
+    else if (f == "--first-visible-queries")
+      a.options.first_visible_query_fraction = taptr_cli::parse_number(f, value(), 0, 1);
     else if (f == "--threads") a.threads = taptr_cli::parse_int(f, value(), 1, 1024);
     else if (f == "--bench") a.bench = true;
     else if (f == "--objects") {

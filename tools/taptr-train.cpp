@@ -68,6 +68,11 @@ const char* kUsage =
     "  --checkpoint-every N (default 100)\n"
     "  --textures BANK      real-photo texture bank (tools/make-texture-bank); when resuming,\n"
     "                       where the run's bank is now\n"
+    "  --texture-fraction F share of the clip layers textured from the bank (default 0.5)\n"
+    "  --real-effects       clips with the effects of real footage: motion blur, JPEG\n"
+    "                       artefacts, 30 % with a still camera and objects crossing the view\n"
+    "  --first-visible-queries F  share of points queried at their first visible frame\n"
+    "                       (emerging from behind an occluder or entering the view; default 0)\n"
     "  --threads N          CPU threads (default all cores)\n"
     "  --device D           cpu | cuda | cuda:N (default cpu)\n"
     "  --max-minutes M      stop (with a checkpoint) after M minutes of training\n"
@@ -162,6 +167,9 @@ int main(int argc, char** argv) {
         o.val_long_frames = taptr_cli::parse_int(f, value(), 8, 10000), long_frames_given = true;
       else if (f == "--checkpoint-every") o.checkpoint_every = taptr_cli::parse_int(f, value(), 1, 100000000);
       else if (f == "--textures") o.texture_bank = value();
+      else if (f == "--texture-fraction") o.texture_fraction = taptr_cli::parse_number(f, value(), 0, 1);
+      else if (f == "--real-effects") o.real_effects = true;
+      else if (f == "--first-visible-queries") o.first_visible_queries = taptr_cli::parse_number(f, value(), 0, 1);
       else if (f == "--threads") threads = taptr_cli::parse_int(f, value(), 1, 1024);
       else if (f == "--device") device_name = value();
       else if (f == "--max-minutes") max_minutes = taptr_cli::parse_number(f, value(), 0, 1e6);

@@ -99,9 +99,10 @@ void blur(float* planes, int64_t count, int64_t H, int64_t W, double sigma) {
   }
 }
 
-}  // namespace
-
-RenderedScene render_scene(const Scene& scene, SynthRng& rng) {
+// The layers composited from back to front: float32 [3, T, H, W]; the
+// nearest layer covering each pixel by more than half goes into `vis`
+// (uint8 [T, H, W]) when given.
+torch::Tensor composite(const Scene& scene, uint8_t* vis) {
   const int64_t T = scene.frames, H = scene.height, W = scene.width, HW = H * W;
   const SceneLayer& bg = scene.layers[0];
 
@@ -117,8 +118,6 @@ RenderedScene render_scene(const Scene& scene, SynthRng& rng) {
       const float gain = bg.gain[static_cast<size_t>(t)][c], bias = bg.bias[static_cast<size_t>(t)];
       for (int64_t i = 0; i < HW; ++i) p[i] = p[i] * gain + bias;
     }
-  auto visible = torch::zeros({T, H, W}, torch::kUInt8);
-  uint8_t* vis = visible.data_ptr<uint8_t>();
 
   // Objects, back to front, each drawn in its per-frame crop.
   for (size_t k = 1; k < scene.layers.size(); ++k) {
@@ -148,10 +147,52 @@ RenderedScene render_scene(const Scene& scene, SynthRng& rng) {
             float& d = out[(ch * T + t) * HW + di];
             d += a * (sp[ch * plane + si] * gain[ch] + bias - d);
           }
-          if (a > 0.5f) vis[t * HW + di] = static_cast<uint8_t>(k);
+          if (vis && a > 0.5f) vis[t * HW + di] = static_cast<uint8_t>(k);
         }
     }
   }
+  return frames;
+}
+
+// The scene at sub-frame offset `s` (in frames, |s| <= 0.5): every layer's
+// transform interpolated linearly between neighbouring frames (extrapolated
+// at the ends of the clip).
+Scene shifted_scene(const Scene& scene, double s) {
+  Scene out = scene;
+  const int64_t T = scene.frames;
+  for (size_t k = 0; k < out.layers.size(); ++k) {
+    SceneLayer& l = out.layers[k];
+    for (int64_t t = 0; t < T; ++t) {
+      // M(t + s) ~ M(t) + |s| (M(u) - M(t)) with u the neighbour on the side of s,
+      // or - |s| (M(u) - M(t)) with the other neighbour at the ends.
+      const int64_t u = s < 0 ? (t > 0 ? t - 1 : t + 1) : (t + 1 < T ? t + 1 : t - 1);
+      const double w = (u < t) == (s < 0) ? std::abs(s) : -std::abs(s);
+      const Mat3& a = scene.layers[k].forward[static_cast<size_t>(t)];
+      const Mat3& b = scene.layers[k].forward[static_cast<size_t>(u)];
+      Mat3 m;
+      for (int i = 0; i < 9; ++i) m.m[i] = a.m[i] + w * (b.m[i] - a.m[i]);
+      l.forward[static_cast<size_t>(t)] = m;
+      l.inverse[static_cast<size_t>(t)] = m.inverse();
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
+RenderedScene render_scene(const Scene& scene, SynthRng& rng) {
+  const int64_t T = scene.frames, H = scene.height, W = scene.width, HW = H * W;
+  auto visible = torch::zeros({T, H, W}, torch::kUInt8);
+  auto frames = composite(scene, visible.data_ptr<uint8_t>());
+  if (scene.motion_exposure > 0 && T > 1) {
+    // Motion blur: the mean of the frame time and two sub-frame times, the
+    // shutter open for motion_exposure of the frame interval, centred on the
+    // frame time (where the ground truth is).
+    const double e = 0.5 * scene.motion_exposure;
+    frames = (frames + composite(shifted_scene(scene, -e), nullptr) + composite(shifted_scene(scene, e), nullptr)) / 3.0;
+    frames = frames.contiguous();
+  }
+  float* out = frames.data_ptr<float>();
 
   if (scene.blur_sigma > 0) blur(out, 3 * T, H, W, scene.blur_sigma);
 
@@ -175,7 +216,77 @@ RenderedScene render_scene(const Scene& scene, SynthRng& rng) {
         px[ch] = static_cast<uint8_t>(std::clamp(x + 0.5f, 0.0f, 255.0f));
       }
     }
+  if (scene.jpeg_quality > 0) video = jpeg_artefacts(video, scene.jpeg_quality);
   return {video, visible};
+}
+
+namespace {
+
+// Replicates the last rows and columns of x [N, C, h, w] up to multiples of m.
+torch::Tensor pad_to(const torch::Tensor& x, int64_t m) {
+  const int64_t h = x.size(2), w = x.size(3), ph = (m - h % m) % m, pw = (m - w % m) % m;
+  if (ph == 0 && pw == 0) return x;
+  return F::pad(x, F::PadFuncOptions({0, pw, 0, ph}).mode(torch::kReplicate));
+}
+
+// Each 8x8 block of x [N, C, h, w] (level-shifted) through the DCT, its
+// coefficients rounded to multiples of `table` [8, 8], and back.
+torch::Tensor dct_quantise(const torch::Tensor& x, const torch::Tensor& table, const torch::Tensor& dct) {
+  const int64_t h = x.size(2), w = x.size(3);
+  auto p = pad_to(x, 8) - 128.0;
+  const int64_t N = p.size(0), C = p.size(1), bh = p.size(2) / 8, bw = p.size(3) / 8;
+  auto blocks = p.reshape({N, C, bh, 8, bw, 8}).permute({0, 1, 2, 4, 3, 5});
+  auto coef = torch::matmul(torch::matmul(dct, blocks), dct.t());
+  coef = torch::round(coef / table) * table;
+  auto back = torch::matmul(torch::matmul(dct.t(), coef), dct);
+  back = back.permute({0, 1, 2, 4, 3, 5}).reshape({N, C, bh * 8, bw * 8});
+  return back.slice(2, 0, h).slice(3, 0, w) + 128.0;
+}
+
+torch::Tensor quant_table(const int (&base)[64], double quality) {
+  // The IJG scaling of the standard tables.
+  const double q = std::clamp(quality, 1.0, 100.0);
+  const double scale = q < 50 ? 5000.0 / q : 200.0 - 2.0 * q;
+  auto t = torch::empty({8, 8}, torch::kFloat64);
+  double* d = t.data_ptr<double>();
+  for (int i = 0; i < 64; ++i) d[i] = std::clamp(std::floor((base[i] * scale + 50.0) / 100.0), 1.0, 255.0);
+  return t;
+}
+
+}  // namespace
+
+torch::Tensor jpeg_artefacts(const torch::Tensor& video, double quality) {
+  static const int kLuma[64] = {16, 11, 10, 16, 24,  40,  51,  61,  12, 12, 14, 19, 26,  58,  60,  55,
+                                14, 13, 16, 24, 40,  57,  69,  56,  14, 17, 22, 29, 51,  87,  80,  62,
+                                18, 22, 37, 56, 68,  109, 103, 77,  24, 35, 55, 64, 81,  104, 113, 92,
+                                49, 64, 78, 87, 103, 121, 120, 101, 72, 92, 95, 98, 112, 100, 103, 99};
+  static const int kChroma[64] = {17, 18, 24, 47, 99, 99, 99, 99, 18, 21, 26, 66, 99, 99, 99, 99, 24, 26, 56, 99, 99, 99,
+                                  99, 99, 47, 66, 99, 99, 99, 99, 99, 99, 99, 99, 99, 99, 99, 99, 99, 99, 99, 99, 99, 99,
+                                  99, 99, 99, 99, 99, 99, 99, 99, 99, 99, 99, 99, 99, 99, 99, 99, 99, 99, 99, 99};
+  torch::NoGradGuard no_grad;
+  const int64_t H = video.size(1), W = video.size(2);
+  auto dct = torch::empty({8, 8}, torch::kFloat64);
+  double* d = dct.data_ptr<double>();
+  for (int k = 0; k < 8; ++k)
+    for (int n = 0; n < 8; ++n)
+      d[k * 8 + n] = (k == 0 ? std::sqrt(0.125) : 0.5) * std::cos((2 * n + 1) * k * 3.14159265358979323846 / 16);
+  auto x = video.to(torch::kFloat64).permute({0, 3, 1, 2});  // [T, 3, H, W]
+  auto r = x.select(1, 0), g = x.select(1, 1), b = x.select(1, 2);
+  auto y = (0.299 * r + 0.587 * g + 0.114 * b).unsqueeze(1);
+  auto c = torch::stack({-0.168736 * r - 0.331264 * g + 0.5 * b + 128.0, 0.5 * r - 0.418688 * g - 0.081312 * b + 128.0}, 1);
+  // 4:2:0: chroma at half resolution (2x2 means), quantised, upsampled back.
+  c = F::avg_pool2d(pad_to(c, 2), F::AvgPool2dFuncOptions(2));
+  y = dct_quantise(y, quant_table(kLuma, quality), dct);
+  c = dct_quantise(c, quant_table(kChroma, quality), dct);
+  c = F::interpolate(c, F::InterpolateFuncOptions()
+                            .size(std::vector<int64_t>{c.size(2) * 2, c.size(3) * 2})
+                            .mode(torch::kBilinear)
+                            .align_corners(false))
+          .slice(2, 0, H)
+          .slice(3, 0, W);
+  auto Y = y.select(1, 0), cb = c.select(1, 0) - 128.0, cr = c.select(1, 1) - 128.0;
+  auto rgb = torch::stack({Y + 1.402 * cr, Y - 0.344136 * cb - 0.714136 * cr, Y + 1.772 * cb}, 3);
+  return torch::round(rgb).clamp_(0, 255).to(torch::kUInt8).contiguous();
 }
 
 }  // namespace taptr

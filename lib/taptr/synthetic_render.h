@@ -16,7 +16,15 @@ struct RenderedScene {
   torch::Tensor visible_layer;  // uint8 [T, H, W]: nearest layer covering the pixel by more than half
 };
 
-// `rng` draws the pixel noise only.
+// `rng` draws the pixel noise only. With scene.motion_exposure > 0 the
+// layers are rendered at 3 sub-frame times and averaged (visible_layer stays
+// that of the frame time); with scene.jpeg_quality > 0 the frames go
+// through jpeg_artefacts.
 RenderedScene render_scene(const Scene& scene, SynthRng& rng);
+
+// JPEG-like compression of uint8 [T, H, W, 3] RGB frames, LibTorch only:
+// YCbCr, chroma 4:2:0, each 8x8 block's DCT quantised with the standard
+// tables scaled to `quality` (1-100, as libjpeg), and back. Deterministic.
+torch::Tensor jpeg_artefacts(const torch::Tensor& video, double quality);
 
 }  // namespace taptr

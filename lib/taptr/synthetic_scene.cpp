@@ -104,10 +104,10 @@ void object_lighting(SceneLayer& obj, const SceneLayer& bg, int64_t T, SynthRng&
 // The background: a plane seen by a camera whose homography (plane ->
 // image) varies smoothly: drift plus wobble in translation, rotation, zoom
 // and a mild perspective tilt.
-SceneLayer make_background(const SyntheticVideoOptions& o, SynthRng& rng) {
+SceneLayer make_background(const SyntheticVideoOptions& o, SynthRng& rng, bool force_still) {
   const int64_t T = o.frames, H = o.height, W = o.width;
   const double size = static_cast<double>(std::min(H, W)), ms = o.motion_scale;
-  const bool still = rng.chance(0.15);
+  const bool still = rng.chance(o.still_camera_fraction) || force_still;
   const double m = still ? 0.0 : ms;
   const double vx = 0.008 * size * m * rng.normal(), vy = 0.008 * size * m * rng.normal();
   const double omega = 0.004 * m * rng.normal(), zeta = 0.004 * m * rng.normal();
@@ -221,7 +221,7 @@ class Outline {
 
 // An object: a shape cut from a texture, moved by a smooth affine motion
 // (drift plus wobble in position, rotation, scale and squash).
-SceneLayer make_object(const SyntheticVideoOptions& o, SynthRng& rng, const SceneLayer& bg) {
+SceneLayer make_object(const SyntheticVideoOptions& o, SynthRng& rng, const SceneLayer& bg, bool crossing) {
   const int64_t T = o.frames, H = o.height, W = o.width;
   const double size = static_cast<double>(std::min(H, W)), ms = o.motion_scale;
   const double radius = rng.log_uniform(0.08, 0.28) * size;  // image pixels at scale 1
@@ -247,7 +247,21 @@ SceneLayer make_object(const SyntheticVideoOptions& o, SynthRng& rng, const Scen
   // Path of the centre: inside the view, or crossing its border (entering or leaving).
   double ax, ay, bx, by;  // centre at the first and the last frame, before wobble
   const double cap = 0.04 * size * ms * std::max<int64_t>(T - 1, 1);
-  if (rng.chance(0.35) && ms > 0) {
+  if (crossing) {
+    // From beyond one border, across the view, to beyond the opposite one
+    // (fully outside at both ends of the clip, the crossing reversed at random).
+    const bool horizontal = rng.chance(0.5);
+    const double out = radius * 1.6 + 2;
+    const double a0 = rng.uniform(0.15, 0.85), a1 = std::clamp(a0 + rng.uniform(-0.3, 0.3), 0.1, 0.9);
+    if (horizontal) ax = -out, bx = W - 1 + out, ay = a0 * (H - 1), by = a1 * (H - 1);
+    else ay = -out, by = H - 1 + out, ax = a0 * (W - 1), bx = a1 * (W - 1);
+    if (rng.chance(0.5)) std::swap(ax, bx), std::swap(ay, by);
+    // The whole crossing takes 1-2.5 clip lengths; the clip sees a part of it.
+    const double span = rng.uniform(1.0, 2.5), f0 = rng.uniform(0.0, 1.0 - 1.0 / span), f1 = f0 + 1.0 / span;
+    const double sx = ax, sy = ay;
+    ax = sx + (bx - sx) * f0, ay = sy + (by - sy) * f0;
+    bx = sx + (bx - sx) * f1, by = sy + (by - sy) * f1;
+  } else if (rng.chance(0.35) && ms > 0) {
     const int side = static_cast<int>(rng.integer(0, 3));
     const double out = radius * rng.uniform(0.3, 1.1);
     const double along = rng.uniform(0.1, 0.9);
@@ -300,21 +314,30 @@ Scene make_scene(const SyntheticVideoOptions& o, SynthRng& rng) {
   scene.frames = o.frames;
   scene.height = o.height;
   scene.width = o.width;
+  // Drawn only when asked for, so that the other clips stay as they were.
+  scene.crossing = o.crossing_clip_fraction > 0 && o.frames > 1 && rng.chance(o.crossing_clip_fraction);
   SynthRng bg_rng = rng.split();
-  SceneLayer bg = make_background(o, bg_rng);
+  SceneLayer bg = make_background(o, bg_rng, scene.crossing);
   if (o.photometric) scene_lighting(bg, o.frames, bg_rng);
   else flat_lighting(bg, o.frames);
-  const int64_t objects = rng.integer(o.min_objects, o.max_objects);
+  int64_t objects = rng.integer(o.min_objects, o.max_objects);
+  // Crossing clips: 1-3 objects that cross the view over the still background
+  // (the others as usual, so at most max_objects in all).
+  const int64_t crossers = scene.crossing ? std::min<int64_t>(rng.integer(1, 3), o.max_objects) : 0;
+  if (scene.crossing) objects = std::max(objects, crossers);
   scene.layers.reserve(static_cast<size_t>(objects + 1));
   scene.layers.push_back(std::move(bg));
   for (int64_t j = 0; j < objects; ++j) {
     SynthRng obj_rng = rng.split();
-    scene.layers.push_back(make_object(o, obj_rng, scene.layers[0]));
+    // The crossing objects are the nearest ones, so they pass over everything.
+    scene.layers.push_back(make_object(o, obj_rng, scene.layers[0], j >= objects - crossers));
   }
   if (o.photometric) {
     scene.blur_sigma = rng.chance(0.3) ? rng.uniform(0.3, 1.0) : 0.0;
     scene.noise_sigma = rng.chance(0.8) ? rng.uniform(0.5, 3.0) : 0.0;
   }
+  if (o.motion_blur && o.frames > 1) scene.motion_exposure = rng.uniform(0.2, 1.0);
+  if (o.jpeg_artefacts) scene.jpeg_quality = rng.uniform(30, 95);
   return scene;
 }
 

@@ -63,6 +63,9 @@ struct Scene {
   std::vector<SceneLayer> layers;  // [0] background, then the objects from far to near
   double blur_sigma = 0;           // Gaussian blur of the frames, pixels (0: none)
   double noise_sigma = 0;          // pixel noise, grey levels of 255 (0: none)
+  double motion_exposure = 0;      // motion blur: the shutter is open this share of a frame interval (0: none)
+  double jpeg_quality = 0;         // JPEG-like artefacts at this quality, 1-100 (0: none)
+  bool crossing = false;           // a still camera with objects crossing the view
 };
 
 // Draws a scene; options must be valid (validate_synthetic_options).

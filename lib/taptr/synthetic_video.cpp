@@ -97,6 +97,58 @@ Placed place_point(const Scene& s, int64_t t, bool on_object, SynthRng& rng) {
   throw Error("synthetic video: found no visible surface point in frame " + std::to_string(t));
 }
 
+// Occluded as the ground truth says: outside the image, or covered by the
+// nearer layers by half or more.
+bool occluded_at(const Scene& s, const Placed& p, int64_t t) {
+  double x, y;
+  s.layers[p.layer].forward[static_cast<size_t>(t)].apply(p.u, p.v, x, y);
+  return !inside(s, x, y) || nearer_coverage(s, p.layer, t, x, y) >= kHidden;
+}
+
+// A point whose first visible frame is t > 0: clearly visible at t, hidden
+// or outside at every frame before. Searched by drawing a frame and a point
+// visible there (on an object with probability `object_fraction`), cheapest
+// test first; false when `budget` draws found none.
+bool place_first_visible(const Scene& s, double object_fraction, SynthRng& rng, int64_t& budget, Placed& out, int64_t& tq) {
+  const int64_t T = s.frames;
+  while (budget > 0) {
+    --budget;
+    const int64_t t = rng.integer(1, T - 1);
+    const bool on_object = s.layers.size() > 1 && rng.chance(object_fraction);
+    // One try of the placement (not its 10000-try search for a visible point).
+    Placed p{0, 0, 0};
+    bool found = false;
+    if (on_object) {
+      const auto candidates = objects_in_view(s, t);
+      if (!candidates.empty()) {
+        const size_t k = candidates[static_cast<size_t>(rng.integer(0, static_cast<int64_t>(candidates.size()) - 1))];
+        const auto& l = s.layers[k];
+        const double u = rng.uniform(0, l.texture.size(2) - 1), v = rng.uniform(0, l.texture.size(1) - 1);
+        double x, y;
+        l.forward[static_cast<size_t>(t)].apply(u, v, x, y);
+        if (l.texture_alpha(u, v) >= kSolid && inside(s, x, y) && nearer_coverage(s, k, t, x, y) < kClear) p = {k, u, v}, found = true;
+      }
+    } else {
+      const double x = rng.uniform(0, s.width - 1), y = rng.uniform(0, s.height - 1);
+      const int64_t k = visible_surface(s, t, x, y);
+      if (k >= 0) {
+        double u, v;
+        s.layers[static_cast<size_t>(k)].inverse[static_cast<size_t>(t)].apply(x, y, u, v);
+        p = {static_cast<size_t>(k), u, v};
+        found = true;
+      }
+    }
+    if (!found || !occluded_at(s, p, t - 1)) continue;
+    bool hidden_before = true;
+    for (int64_t b = t - 2; b >= 0 && hidden_before; --b) hidden_before = occluded_at(s, p, b);
+    if (!hidden_before) continue;
+    out = p;
+    tq = t;
+    return true;
+  }
+  return false;
+}
+
 std::string number(double v) {
   char buf[64];
   std::snprintf(buf, sizeof buf, "%.9g", v);
@@ -125,7 +177,16 @@ void validate_synthetic_options(const SyntheticVideoOptions& o) {
   check_range("motion_scale", o.motion_scale, 0, 10);
   check_range("texture_bank_fraction", o.texture_bank_fraction, 0, 1);
   check_range("object_point_fraction", o.object_point_fraction, 0, 1);
+  check_range("still_camera_fraction", o.still_camera_fraction, 0, 1);
+  check_range("crossing_clip_fraction", o.crossing_clip_fraction, 0, 1);
+  check_range("first_visible_query_fraction", o.first_visible_query_fraction, 0, 1);
   if (o.textures) validate_texture_bank(*o.textures, o.textures->source.empty() ? "texture bank" : o.textures->source);
+}
+
+void enable_real_effects(SyntheticVideoOptions& o) {
+  o.motion_blur = true;
+  o.jpeg_artefacts = true;
+  o.crossing_clip_fraction = 0.3;
 }
 
 uint64_t synthetic_clip_seed(uint64_t base_seed, uint64_t index) {
@@ -148,6 +209,20 @@ SyntheticVideo generate_synthetic_video(const SyntheticVideoOptions& options, ui
   const int64_t late = T > 1 ? std::llround(N * options.late_start_fraction) : 0;
   for (int64_t n = 0; n < late; ++n) qframe[static_cast<size_t>(n)] = point_rng.integer(1, T - 1);
   for (int64_t n = N - 1; n > 0; --n) std::swap(qframe[static_cast<size_t>(n)], qframe[static_cast<size_t>(point_rng.integer(0, n))]);
+  // The first-visible share (random points, from a stream of their own,
+  // drawn only when asked for so that the other clips stay as they were):
+  // each queried at its first visible frame, after 0 where the clip allows.
+  std::vector<char> first_visible(static_cast<size_t>(N), 0);
+  SynthRng first_rng(0);
+  int64_t first_budget = 0, first_later = 0;
+  if (options.first_visible_query_fraction > 0) {
+    first_rng = point_rng.split();
+    const int64_t nf = std::llround(N * options.first_visible_query_fraction);
+    for (int64_t n = 0; n < nf; ++n) first_visible[static_cast<size_t>(n)] = 1;
+    for (int64_t n = N - 1; n > 0; --n)
+      std::swap(first_visible[static_cast<size_t>(n)], first_visible[static_cast<size_t>(first_rng.integer(0, n))]);
+    first_budget = T > 1 ? 400 * nf : 0;  // draws in all; the rest at frame 0 when spent
+  }
 
   SyntheticVideo out;
   out.queries = torch::empty({N, 3}, torch::kFloat32);
@@ -159,9 +234,20 @@ SyntheticVideo generate_synthetic_video(const SyntheticVideoOptions& options, ui
   bool* oc = out.occluded.data_ptr<bool>();
   int64_t* pl = out.point_layer.data_ptr<int64_t>();
   for (int64_t n = 0; n < N; ++n) {
-    const int64_t tq = qframe[static_cast<size_t>(n)];
-    const bool on_object = scene.layers.size() > 1 && point_rng.chance(options.object_point_fraction);
-    const Placed p = place_point(scene, tq, on_object, point_rng);
+    int64_t tq = qframe[static_cast<size_t>(n)];
+    Placed p{0, 0, 0};
+    if (first_visible[static_cast<size_t>(n)]) {
+      if (place_first_visible(scene, options.object_point_fraction, first_rng, first_budget, p, tq)) {
+        ++first_later;
+      } else {  // frame 0 is the first visible frame of any point visible there
+        tq = 0;
+        const bool on_object = scene.layers.size() > 1 && first_rng.chance(options.object_point_fraction);
+        p = place_point(scene, 0, on_object, first_rng);
+      }
+    } else {
+      const bool on_object = scene.layers.size() > 1 && point_rng.chance(options.object_point_fraction);
+      p = place_point(scene, tq, on_object, point_rng);
+    }
     const SceneLayer& layer = scene.layers[p.layer];
     for (int64_t t = 0; t < T; ++t) {
       double x, y;
@@ -199,6 +285,16 @@ SyntheticVideo generate_synthetic_video(const SyntheticVideoOptions& options, ui
   m["synthetic.photometric"] = options.photometric ? "1" : "0";
   m["synthetic.textures"] = options.textures ? "bank " + options.textures->source : "procedural";
   m["synthetic.layers_from_bank"] = std::to_string(from_bank);
+  // The real-footage options, only where used (older clips have none of these keys).
+  if (options.texture_bank_fraction != 0.5) m["synthetic.texture_bank_fraction"] = number(options.texture_bank_fraction);
+  if (options.still_camera_fraction != 0.15) m["synthetic.still_camera_fraction"] = number(options.still_camera_fraction);
+  if (scene.motion_exposure > 0) m["synthetic.motion_exposure"] = number(scene.motion_exposure);
+  if (scene.jpeg_quality > 0) m["synthetic.jpeg_quality"] = number(scene.jpeg_quality);
+  if (options.crossing_clip_fraction > 0) m["synthetic.crossing"] = scene.crossing ? "1" : "0";
+  if (options.first_visible_query_fraction > 0) {
+    m["synthetic.first_visible_query_fraction"] = number(options.first_visible_query_fraction);
+    m["synthetic.first_visible_later"] = std::to_string(first_later);
+  }
   return out;
 }
 

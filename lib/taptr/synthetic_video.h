@@ -29,7 +29,22 @@ struct SyntheticVideoOptions {
   double texture_bank_fraction = 0.5;     // with a bank: share of layers textured from it
   double object_point_fraction = 0.4;     // share of points placed on objects (when one is visible)
   bool photometric = true;                // lighting changes, blur, noise (off: exact texture colours)
+  double still_camera_fraction = 0.15;    // share of clips whose camera does not move
+
+  // Effects of real footage; all off by default (the clips are then the
+  // same as before these options existed). See docs/synthetic-data.md.
+  bool motion_blur = false;          // average the layers rendered at 3 sub-frame times (exposure 0.2-1 frame per clip)
+  bool jpeg_artefacts = false;       // 8x8 block DCT quantisation, 4:2:0 chroma (quality 30-95 per clip)
+  double crossing_clip_fraction = 0; // share of clips with a still camera and 1-3 objects crossing the view
+  // Share of points queried at their first visible frame t > 0 (hidden or
+  // outside at every frame before t: emerging from behind a nearer layer or
+  // entering the view); where a clip has none left, at frame 0.
+  double first_visible_query_fraction = 0;
 };
+
+// Turns on the effects of real footage: motion blur, JPEG artefacts and
+// crossing_clip_fraction 0.3 (what `taptr-train --real-effects` uses).
+void enable_real_effects(SyntheticVideoOptions& options);
 
 struct SyntheticVideo {
   torch::Tensor video;     // uint8 [T, H, W, 3] RGB

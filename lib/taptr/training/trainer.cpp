@@ -128,6 +128,9 @@ Json TrainOptions::to_json() const {
   j["val_long_frames"] = val_long_frames;
   j["checkpoint_every"] = checkpoint_every;
   j["texture_bank"] = texture_bank;
+  j["texture_fraction"] = texture_fraction;
+  j["real_effects"] = real_effects;
+  j["first_visible_queries"] = first_visible_queries;
   j["augmentation"] = augmentation.to_json();
   return j;
 }
@@ -155,6 +158,9 @@ TrainOptions TrainOptions::from_json(const Json& j) {
   if (j.contains("val_long_frames")) o.val_long_frames = j.at("val_long_frames").as_int();
   o.checkpoint_every = j.at("checkpoint_every").as_int();
   o.texture_bank = j.at("texture_bank").as_string();
+  if (j.contains("texture_fraction")) o.texture_fraction = j.at("texture_fraction").as_number();
+  if (j.contains("real_effects")) o.real_effects = j.at("real_effects").as_bool();
+  if (j.contains("first_visible_queries")) o.first_visible_queries = j.at("first_visible_queries").as_number();
   if (j.contains("augmentation")) o.augmentation = AugmentationOptions::from_json(j.at("augmentation"));
   else o.augmentation = AugmentationOptions::from_json(Json::object());
   return o;
@@ -303,6 +309,9 @@ StepStats Trainer::train_step() {
     vo.points = options_.points;
     vo.motion_scale = options_.motion_scale;
     vo.textures = textures_.get();
+    vo.texture_bank_fraction = options_.texture_fraction;
+    vo.first_visible_query_fraction = options_.first_visible_queries;
+    if (options_.real_effects) enable_real_effects(vo);
     SyntheticVideo clip = generate_synthetic_video(vo, stream_seed(options_.seed, step_, c, 1));
     auto gen = at::make_generator<at::CPUGeneratorImpl>(stream_seed(options_.seed, step_, c, 2));
     augment_training_clip(clip, options_.augmentation, gen);

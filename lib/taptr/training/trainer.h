@@ -46,6 +46,9 @@ struct TrainOptions {
   int64_t val_long_frames = 240;
   int64_t checkpoint_every = 100;     // steps
   std::string texture_bank;           // optional real-photo textures
+  double texture_fraction = 0.5;      // with a bank: share of layers textured from it
+  bool real_effects = false;          // motion blur, JPEG artefacts, crossing occluders (enable_real_effects)
+  double first_visible_queries = 0;   // share of points queried at their first visible frame
   AugmentationOptions augmentation;
 
   Json to_json() const;
