@@ -23,6 +23,11 @@ if [ "${TAPTR_TRAINING_TEXTURES:-0}" = 1 ]; then
   # Never the evaluation's packages (tools/evaluation-photo-packages.txt) nor opencv-doc's images.
   packages="$packages mate-backgrounds plasma-workspace-wallpapers palapeli-data tuxpaint-data tuxpaint-stamps-default"
 fi
+# Photographs of the independent evaluation set (tools/make-independent-set, docs/evaluation.md;
+# the packages of tools/evaluation-photo-packages.txt): only when asked for, no test needs them.
+if [ "${TAPTR_EVALUATION_PHOTOS:-0}" = 1 ]; then
+  packages="$packages lomiri-wallpapers python3-skimage"
+fi
 
 missing=""
 for p in $packages; do

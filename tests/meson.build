@@ -86,6 +86,11 @@ test('tapvid-to-clips', python3,
           taptr_eval.full_path()],
   timeout : 120, depends : taptr_eval)
 
+test('independent-set', python3,
+  args : [files('test-independent-set.py'), meson.project_source_root(), meson.project_build_root(),
+          meson.current_build_dir() / 'scratch' / 'independent-set'],
+  timeout : 120, depends : [taptr_eval, taptr_track])
+
 test_synthetic_video = executable('test_synthetic_video', 'test_synthetic_video.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
 synth_env = test_env

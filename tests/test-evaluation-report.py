@@ -58,14 +58,34 @@ def run_report(src, args):
                           capture_output=True, text=True, timeout=900)
 
 
+def noise_photos(tmp):
+    """Smooth random images standing in for the reserved photographs (not installed in CI)."""
+    import numpy as np
+    from PIL import Image
+    out = []
+    for i, size in enumerate((640, 480, 400)):
+        rng = np.random.default_rng(40 + i)
+        small = rng.integers(0, 256, size=(size // 8, size // 8, 3), dtype=np.uint8)
+        p = tmp / f"photo-{i}.png"
+        Image.fromarray(small).resize((size, size), Image.BICUBIC).save(p)
+        out.append(p)
+    return out
+
+
 def test_quick_run(src, build, tmp):
     doc, work = tmp / "benchmarks.md", tmp / "work"
+    photos = []
+    for p in noise_photos(tmp):
+        photos += ["--independent-photo", str(p)]
     r = run_report(src, ["--quick", "--long-clips", "2", "--bench-frames", "8", "--threads", "1",
-                         "--bench-threads", "1", "--build", str(build), "--out-doc", str(doc), "--work", str(work)])
+                         "--bench-threads", "1", "--build", str(build), "--out-doc", str(doc), "--work", str(work)]
+                   + photos)
     if not check(r.returncode == 0, f"--quick run failed ({r.returncode}): {r.stderr[-2000:]}"):
         return
     text = doc.read_text()
-    for section in ("## Accuracy and speed", "### Against the baselines, clip by clip",
+    for section in ("## Headline: the independent 48-frame set", "## Query groups: independent set",
+                    "## Query groups: independent-long set", "### Training generator's sets (not evidence of transfer)",
+                    "## Accuracy and speed", "### Against the baselines, clip by clip",
                     "### Streaming speed (taptr-bench)", "## Reading the numbers"):
         check(section in text, f"page lacks '{section}'")
     for png in ("accuracy-vs-speed.png", "accuracy-vs-length.png", "tracks-strip.png"):
@@ -84,6 +104,27 @@ def test_quick_run(src, build, tmp):
             continue
         m = scored(set_name, run_id)["mean"]["average_jaccard"]
         check(f"{m:.1f}" == aj, f"{set_name} {run_id}: page AJ {aj}, taptr-eval {m:.1f}")
+
+    # The independent sets' rows and the headline's group cells against the JSON means.
+    irows = re.findall(r"^\| (independent|independent-long) \| (\w+) \| (final|refined|baseline) \| ([\d.]+|nan) \| ",
+                       text, re.M)
+    check(len(irows) == 10, f"independent rows: {irows}")
+    for set_name, method, mode, aj in irows:
+        run_id = method if mode == "baseline" else f"{method}-{mode}"
+        m = scored(set_name, run_id)["mean"]["average_jaccard"]
+        check(f"{m:.1f}" == aj, f"{set_name} {run_id}: page AJ {aj}, taptr-eval {m:.1f}")
+    head = text.split("## Headline: the independent 48-frame set")[1].split("\n## ")[0]
+    hrows = re.findall(r"^\| (\w+) \| (final|refined|baseline) \| \*\*([\d.]+|nan)\*\* / [^|]+ \| ([^|]+) \| ([^|]+) \|",
+                       head, re.M)
+    check(len(hrows) == 5, f"headline rows: {hrows}")
+    for method, mode, aj, g0, later in hrows:
+        run_id = method if mode == "baseline" else f"{method}-{mode}"
+        for g, cell in (("frame 0", g0), ("later", later)):
+            path = work / "groups" / "independent" / f"group-{g}" / f"{run_id}.json"
+            if check(path.is_file(), f"no group scores {path}"):
+                with open(path) as f:
+                    m = json.load(f)["mean"]["average_jaccard"]
+                check(cell.strip().startswith(f"{m:.1f} /"), f"headline {run_id} {g}: {cell} against {m:.1f}")
 
     # The clip-by-clip table against the per-clip JSON entries.
     prow = re.findall(r"^\| (first|long) \| (\w+) \| (final|refined) \| (lk|dis) \| ([+−±][\d.]+)(?: ± ([\d.]+))?[^|]* \| (\d+) of (\d+) \|",
@@ -105,7 +146,8 @@ def test_quick_run(src, build, tmp):
 def test_bad_options(src, build, tmp):
     for args, words in ((["--gaps", "0"], "--gaps"), (["--long-clips", "0"], "--long-clips"),
                         (["--model", "x=" + str(tmp / "missing.safetensors")], "model file not found"),
-                        (["--build", str(tmp / "nowhere")], "tool not found")):
+                        (["--build", str(tmp / "nowhere")], "tool not found"),
+                        (["--sets", "first,bogus"], "--sets")):
         out = tmp / "refused.md"
         r = run_report(src, args + ["--quick", "--out-doc", str(out), "--work", str(tmp / "refused")])
         lines = r.stderr.strip().splitlines()
