@@ -7,8 +7,9 @@
 set -eu
 cd "$(dirname "$0")"
 
-# Core library and tools.
-packages="g++ pkg-config cmake meson ninja-build check libtorch-dev libopenblas0-pthread python3-torch python3-numpy
+# Core library and tools (libgloo-dev: the headers of c10d's Gloo process group, for
+# data-parallel training).
+packages="g++ pkg-config cmake meson ninja-build check libtorch-dev libgloo-dev libopenblas0-pthread python3-torch python3-numpy
   python3-pil python3-matplotlib"
 # GStreamer plugin, point metadata (with GObject introspection), overlay and baselines (OpenCV),
 # pipelines (encoders, RTP, decoders) and the evaluation videos of opencv-doc.

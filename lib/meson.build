@@ -58,8 +58,35 @@ model_dir_args = [
   '-DTAPTR_INSTALLED_MODEL_DIR="' + get_option('prefix') / get_option('datadir') / 'gst-taptr' / 'models' + '"',
   '-DTAPTR_SOURCE_MODEL_DIR="' + meson.project_source_root() / 'models' + '"',
 ]
+# Data-parallel training needs the headers of c10d's Gloo process group
+# (Debian: libgloo-dev; LibTorch itself carries the library), and for CUDA
+# tensors NCCL's. Without them taptr-train runs one process only.
+data_parallel_args = []
+if cxx.has_header('gloo/config.h', dependencies : torch_dep)
+  data_parallel_args += ['-DTAPTR_HAVE_GLOO', '-DUSE_C10D_GLOO']
+  if cxx.find_library('torch_cuda', dirs : [torch_libdir], required : false).found() and \
+     cxx.has_header('nccl.h', dependencies : torch_dep)
+    data_parallel_args += ['-DTAPTR_HAVE_NCCL', '-DUSE_C10D_NCCL']
+  endif
+else
+  warning('No gloo/config.h (Debian: libgloo-dev): taptr-train will run one process only')
+endif
+data_parallel_available = data_parallel_args.length() > 0
+# To quiet c10d's own log lines where LibTorch logs through glog (Debian).
+glog_dep = dependency('libglog', required : false)
+if glog_dep.found()
+  data_parallel_args += '-DTAPTR_HAVE_GLOG'
+endif
+# Only this file sees the defines (they change no other code).
+data_parallel_lib = static_library('taptr-data-parallel', 'taptr/training/data_parallel.cpp',
+  include_directories : libtaptr_inc,
+  cpp_args : data_parallel_args,
+  dependencies : [torch_dep, glog_dep],
+  pic : true)
+
 libtaptr = library('taptr', libtaptr_sources,
   include_directories : libtaptr_inc,
+  link_whole : data_parallel_lib,
   cpp_args : model_dir_args,
   dependencies : [torch_dep, openmp_dep],
   install : true)

@@ -100,3 +100,7 @@ test('synthetic-video', test_synthetic_video, env : synth_env, timeout : 300, de
 test_synthetic_real_effects = executable('test_synthetic_real_effects', 'test_synthetic_real_effects.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
 test('synthetic-real-effects', test_synthetic_real_effects, env : test_env, timeout : 300)
+
+test_data_parallel = executable('test_data_parallel', 'test_data_parallel.cpp',
+  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+test('data-parallel', test_data_parallel, env : training_env, timeout : 900, is_parallel : false, depends : taptr_train)

@@ -4,7 +4,7 @@ taptr_bench = executable('taptr-bench', 'taptr-bench.cpp',
   dependencies : libtaptr_dep, install : true)
 taptr_eval = executable('taptr-eval', 'taptr-eval.cpp',
   dependencies : libtaptr_dep, install : true)
-taptr_train = executable('taptr-train', 'taptr-train.cpp',
+taptr_train = executable('taptr-train', 'taptr-train.cpp', 'rank_launcher.cpp',
   dependencies : libtaptr_dep, install : true)
 taptr_cost_volume_check = executable('taptr-cost-volume-check', 'taptr-cost-volume-check.cpp',
   dependencies : libtaptr_dep, install : true)

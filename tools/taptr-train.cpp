@@ -3,7 +3,10 @@
 //   taptr-train --out DIR [--config NAME|FILE.json] [--steps N] [--export MODEL]
 //
 // DIR holds the checkpoint; running the same command again resumes it.
+// Data parallel: --nproc N on one machine, or one command per rank with the
+// torchrun environment (RANK, WORLD_SIZE, MASTER_ADDR, MASTER_PORT).
 #include <algorithm>
+#include <cctype>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -15,6 +18,7 @@
 #include <vector>
 
 #include "cli_common.h"
+#include "rank_launcher.h"
 #include "taptr/error.h"
 #include "taptr/model_file.h"
 #include "taptr/offline_tracker.h"
@@ -73,7 +77,13 @@ const char* kUsage =
     "                       artefacts, 30 % with a still camera and objects crossing the view\n"
     "  --first-visible-queries F  share of points queried at their first visible frame\n"
     "                       (emerging from behind an occluder or entering the view; default 0)\n"
-    "  --threads N          CPU threads (default all cores)\n"
+    "  --threads N          CPU threads (default all cores), per rank\n"
+    "  --nproc N            run N data-parallel ranks on this machine (default 1); each\n"
+    "                       trains on its own --accumulate clips of every step\n"
+    "  --dist-timeout S     seconds a rank waits for the others (rendezvous, every\n"
+    "                       exchange; default 900); a rank that dies is noticed at once\n"
+    "  Several machines: one command per rank, with RANK, WORLD_SIZE, MASTER_ADDR,\n"
+    "  MASTER_PORT (and LOCAL_RANK) set as torchrun sets them; rank 0 writes DIR.\n"
     "  --device D           cpu | cuda | cuda:N (default cpu)\n"
     "  --max-minutes M      stop (with a checkpoint) after M minutes of training\n"
     "  --export MODEL       write the EMA weights as a model file when done\n"
@@ -110,18 +120,31 @@ int main(int argc, char** argv) {
     bool drops_given = false, frames_given = false, points_given = false, paste_given = false, blur_given = false,
          panning_given = false,
          matching_given = false, long_clips_given = false, long_frames_given = false;
+    int nproc = 1;
+    double dist_timeout = 900;
+    std::vector<std::string> launch_args{argv[0]};  // the command line of each local rank
     std::vector<std::string> kept_on_resume;  // options a checkpoint's own values override
     for (int i = 1; i < argc; ++i) {
       const std::string f = argv[i];
-      auto value = [&] { return taptr_cli::flag_value(argc, argv, i); };
+      auto value = [&] {
+        std::string v = taptr_cli::flag_value(argc, argv, i);
+        if (f != "--nproc") launch_args.push_back(v);
+        return v;
+      };
       static const char* kResumable[] = {"--out",      "--steps",       "--lr-drops",          "--frames",
                                          "--points",   "--input-size",  "--matching-loss",     "--textures",
                                          "--threads",  "--device",      "--max-minutes",       "--export",
                                          "--val-long-clips",            "--val-long-frames",           "--validate-only",
                                          "--paste-probability",         "--blur-probability",
-                                         "--panning-probability",       "--official-augmentation", "--help", "-h"};
+                                         "--panning-probability",       "--official-augmentation", "--nproc",
+                                         "--dist-timeout",              "--help", "-h"};
       if (f.rfind("--", 0) == 0 && std::find(std::begin(kResumable), std::end(kResumable), f) == std::end(kResumable))
         kept_on_resume.push_back(f);
+      if (f == "--nproc") {
+        nproc = static_cast<int>(taptr_cli::parse_int(f, value(), 1, 256));
+        continue;
+      }
+      launch_args.push_back(f);
       if (f == "--help" || f == "-h") {
         std::cout << kUsage;
         return 0;
@@ -175,6 +198,7 @@ int main(int argc, char** argv) {
       else if (f == "--max-minutes") max_minutes = taptr_cli::parse_number(f, value(), 0, 1e6);
       else if (f == "--export") export_path = value();
       else if (f == "--validate-only") validate_only = true;
+      else if (f == "--dist-timeout") dist_timeout = taptr_cli::parse_number(f, value(), 1, 1e6);
       else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
     }
     if (out_dir.empty()) throw taptr::Error("--out DIR is required (see --help)");
@@ -203,12 +227,30 @@ int main(int argc, char** argv) {
     } else {
       o.lr_drop_steps = {o.steps * 8 / 10, o.steps * 95 / 100};
     }
+    if (nproc > 1) {
+      if (std::getenv("RANK") != nullptr || std::getenv("WORLD_SIZE") != nullptr)
+        throw taptr::Error("--nproc launches its own ranks: unset RANK and WORLD_SIZE, or drop --nproc");
+      if (validate_only) throw taptr::Error("--validate-only runs in one process: drop --nproc");
+      if (!taptr::data_parallel_available())
+        throw taptr::Error("--nproc: this build has no data-parallel training (install libgloo-dev and reconfigure)");
+      return taptr_cli::run_local_ranks(nproc, launch_args, dist_timeout + 10, "taptr-train");
+    }
+    const auto env = taptr::DistributedEnvironment::from_environment();
+    const bool root = env.rank == 0;
+    if (env.distributed() && validate_only) throw taptr::Error("--validate-only runs in one process (unset WORLD_SIZE)");
     taptr_cli::set_threads(threads);
     auto device = taptr::parse_device(device_name);
+    // One GPU per rank of a machine, as torchrun does it.
+    if (env.distributed() && device.is_cuda() && device_name.find(':') == std::string::npos)
+      device = torch::Device(torch::kCUDA, static_cast<c10::DeviceIndex>(env.local_rank));
+    std::shared_ptr<taptr::DataParallelGroup> group;
+    if (env.distributed())
+      group = std::make_shared<taptr::DataParallelGroup>(
+          env, device, std::chrono::milliseconds(static_cast<int64_t>(1000 * dist_timeout)));
 
     if (validate_only && !std::ifstream(out_dir + "/trainer.json").good())
       throw taptr::Error("--validate-only needs a checkpoint in " + out_dir);
-    taptr::Trainer trainer(o, out_dir, device);
+    taptr::Trainer trainer(o, out_dir, device, group);
     // A resumed run keeps its options, except the length and, when given,
     // the schedule, the clip size, the input size, the matching-loss weight
     // and the augmentation.
@@ -230,7 +272,11 @@ int main(int argc, char** argv) {
       trainer.set_long_validation(long_clips_given ? o.val_long_clips : kept.val_long_clips,
                                   long_frames_given ? o.val_long_frames : kept.val_long_frames);
     }
-    if (trainer.resumed() && !kept_on_resume.empty()) {
+    if (root && trainer.resumed() && trainer.checkpoint_world_size() != env.world_size)
+      std::fprintf(stderr, "taptr-train: note: the checkpoint was written by %lld ranks, this run has %d: the clips of "
+                   "the steps from here on differ from those of a run that kept %lld\n",
+                   (long long)trainer.checkpoint_world_size(), env.world_size, (long long)trainer.checkpoint_world_size());
+    if (root && trainer.resumed() && !kept_on_resume.empty()) {
       std::string list;
       for (const auto& f : kept_on_resume) list += (list.empty() ? "" : ", ") + f;
       std::fprintf(stderr, "taptr-train: note: resuming keeps the checkpoint's values of %s\n", list.c_str());
@@ -248,16 +294,19 @@ int main(int argc, char** argv) {
       }
       return 0;
     }
+    if (root)
     std::fprintf(stderr, "taptr-train: %s %s at step %lld of %lld, %s (hidden %d, %d/%d enc/dec layers), input %dx%d, "
-                 "%lld frames x %lld points x %lld clips per step, matching loss %g, paste %g, blur %g, panning %g, %d threads, %s\n",
+                 "%lld frames x %lld points x %lld clips per step, matching loss %g, paste %g, blur %g, panning %g, %d threads, %s%s\n",
                  trainer.resumed() ? "resuming" : "new run in", out_dir.c_str(), (long long)trainer.step(),
                  (long long)opt.steps, opt.config.backbone.c_str(), opt.config.hidden_dim, opt.config.enc_layers,
                  opt.config.dec_layers, opt.config.input_height, opt.config.input_width, (long long)opt.frames,
                  (long long)opt.points, (long long)opt.accumulate, opt.matching_loss, opt.augmentation.paste_probability,
-                 opt.augmentation.blur_probability, opt.augmentation.panning_probability, torch::get_num_threads(), device_name.c_str());
+                 opt.augmentation.blur_probability, opt.augmentation.panning_probability, torch::get_num_threads(), device_name.c_str(),
+                 env.distributed() ? (", " + std::to_string(env.world_size) + " ranks (x" + std::to_string(opt.accumulate) +
+                                      " clips each)").c_str() : "");
 
     const std::string log_path = out_dir + "/train-log.csv";
-    if (trainer.resumed()) {
+    if (root && trainer.resumed()) {
       const int64_t dropped = taptr::trim_training_log(log_path, trainer.step());
       if (taptr::extend_training_log_header(log_path))
         std::fprintf(stderr, "taptr-train: added the long-validation columns to %s\n", log_path.c_str());
@@ -265,7 +314,7 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, "taptr-train: dropped %lld log lines after the checkpoint's step %lld\n",
                      (long long)dropped, (long long)trainer.step());
     }
-    const bool new_log = !std::ifstream(log_path).good();
+    const bool new_log = root && !std::ifstream(log_path).good();
     auto t_start = std::chrono::steady_clock::now();
     const int64_t first = trainer.step();
     double smoothed = -1;
@@ -277,13 +326,39 @@ int main(int argc, char** argv) {
       if (new_log) log << taptr::kTrainingLogHeader << '\n';
     };
     while (trainer.step() < opt.steps) {
-      auto s = trainer.train_step();
+      taptr::StepStats s;
+      try {
+        s = trainer.train_step();
+      } catch (const taptr::Error&) {
+        throw;
+      } catch (const std::exception& e) {
+        if (!group) throw;
+        // A lost rank or a timed-out exchange: the weights are still those
+        // of the last completed step, so rank 0 keeps them.
+        const std::string lost = group->describe_lost_ranks(trainer.step() + 1);
+        group->report_abort();
+        std::string saved;
+        if (root) {
+          std::fprintf(stderr, "\n");  // after the progress line
+          trainer.save_checkpoint();
+          saved = "; checkpoint of step " + std::to_string(trainer.step()) + " saved, rerun the command to resume";
+        }
+        throw taptr::Error("rank " + std::to_string(env.rank) + ": the exchange of step " +
+                           std::to_string(trainer.step() + 1) + " failed: " + lost + saved + " (" +
+                           taptr_cli::one_line(e.what()) + ")");
+      }
+      const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+      bool stop_for_time = max_minutes > 0 && elapsed > 60 * max_minutes;
+      if (group) stop_for_time = group->broadcast_flag(stop_for_time);  // rank 0's clock decides
+      if (!root) {
+        if (stop_for_time) break;
+        continue;
+      }
       open_log();
       if (s.skipped)
         std::fprintf(stderr, "\nstep %lld: %s, weights not updated\n", (long long)s.step, s.skip_reason.c_str());
       else
         smoothed = smoothed < 0 ? s.loss : 0.98 * smoothed + 0.02 * s.loss;
-      const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
       const double per_step = elapsed / static_cast<double>(s.step - first);
       const double eta = per_step * static_cast<double>(opt.steps - s.step);
       std::string val;
@@ -312,7 +387,6 @@ int main(int argc, char** argv) {
       std::fprintf(stderr, "\r[%.*s%*s] %lld/%lld loss %.4f (avg %.4f) %.2f s/step ETA %s   ", filled,
                    "##############################", width - filled, "", (long long)s.step, (long long)opt.steps,
                    s.loss, smoothed, per_step, format_duration(eta).c_str());
-      const bool stop_for_time = max_minutes > 0 && elapsed > 60 * max_minutes;
       if (s.step % opt.checkpoint_every == 0 || s.step == opt.steps || stop_for_time) {
         log.flush();
         trainer.save_checkpoint();
@@ -323,15 +397,33 @@ int main(int argc, char** argv) {
         break;
       }
     }
+    const double train_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+    const int64_t steps_done = trainer.step() - first;
+    if (!root) return 0;
     std::fprintf(stderr, "\n");
     if (trainer.step() == first) trainer.save_checkpoint();
     if (!export_path.empty()) {
       trainer.export_model(export_path);
       std::printf("wrote %s (EMA weights at step %lld)\n", export_path.c_str(), (long long)trainer.step());
     }
+    // The throughput of the run, as the last line (tools/train-throughput).
+    std::printf("steps=%lld steps_per_s=%.4f world_size=%d threads=%d\n", (long long)steps_done,
+                train_seconds > 0 ? static_cast<double>(steps_done) / train_seconds : 0.0, env.world_size,
+                torch::get_num_threads());
     return 0;
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "taptr-train: %s\n", taptr_cli::one_line(e.what()).c_str());
+    // Ranks other than 0 say who they are (a local run shows all of them).
+    const char* rank = std::getenv("RANK");
+    std::string who = rank != nullptr && std::string(rank) != "0" && std::getenv("WORLD_SIZE") != nullptr
+                                ? std::string("rank ") + rank + ": "
+                                : "";
+    std::string msg = taptr_cli::one_line(e.what());
+    // A message that starts by naming this rank needs no prefix.
+    const std::string self = who.substr(0, who.size() > 2 ? who.size() - 2 : 0);  // "rank N"
+    if (!who.empty() && msg.compare(0, self.size(), self) == 0 &&
+        (msg.size() == self.size() || !std::isdigit(static_cast<unsigned char>(msg[self.size()]))))
+      who.clear();
+    std::fprintf(stderr, "taptr-train: %s%s\n", who.c_str(), msg.c_str());
     return 1;
   }
 }

@@ -5,7 +5,9 @@
 #include <chrono>
 #include <cmath>
 #include <fstream>
+#include <map>
 #include <set>
+#include <type_traits>
 #include <sstream>
 
 #include <sys/stat.h>
@@ -166,8 +168,80 @@ TrainOptions TrainOptions::from_json(const Json& j) {
   return o;
 }
 
-Trainer::Trainer(const TrainOptions& options, const std::string& directory, torch::Device device)
-    : options_(options), dir_(directory), device_(device) {
+namespace {
+
+// The options as every rank must give them: the texture bank may sit at
+// another path on each host.
+std::string comparable_options(const TrainOptions& o) {
+  Json j = o.to_json();
+  j["texture_bank"] = "";
+  return j.dump();
+}
+
+void flatten_json(const Json& j, const std::string& prefix, std::map<std::string, std::string>& out) {
+  if (j.is_object()) {
+    for (const auto& kv : j.as_object()) flatten_json(kv.second, prefix.empty() ? kv.first : prefix + "." + kv.first, out);
+  } else {
+    out[prefix] = j.dump();
+  }
+}
+
+// The first option that differs, for the message of a mismatch.
+std::string describe_option_difference(const std::string& root_text, const std::string& own_text) {
+  std::map<std::string, std::string> a, b;
+  try {
+    flatten_json(Json::parse(root_text), "", a);
+    flatten_json(Json::parse(own_text), "", b);
+  } catch (const std::exception&) {
+    return "";
+  }
+  for (const auto& kv : a) {
+    auto it = b.find(kv.first);
+    const std::string other = it == b.end() ? "(absent)" : it->second;
+    if (other != kv.second) return kv.first + " is " + other + " there, " + kv.second + " on rank 0";
+  }
+  for (const auto& kv : b)
+    if (!a.count(kv.first)) return kv.first + " is " + kv.second + " there, absent on rank 0";
+  return "";
+}
+
+template <typename Key>
+Key optimizer_state_key(const torch::Tensor& p);
+template <>
+[[maybe_unused]] std::string optimizer_state_key<std::string>(const torch::Tensor& p) {
+  return c10::guts::to_string(p.unsafeGetTensorImpl());
+}
+template <>
+[[maybe_unused]] void* optimizer_state_key<void*>(const torch::Tensor& p) {
+  return p.unsafeGetTensorImpl();
+}
+
+}  // namespace
+
+Trainer::Trainer(const TrainOptions& options, const std::string& directory, torch::Device device,
+                 std::shared_ptr<DataParallelGroup> group)
+    : options_(options), dir_(directory), device_(device), group_(std::move(group)) {
+  if (group_) group_->require_same("training options", comparable_options(options), describe_option_difference);
+  if (group_ && !group_->is_root()) receive_from_root();
+  else load_from_directory(options);
+  if (group_) {
+    if (group_->is_root()) share_with_followers();
+    std::vector<torch::Tensor> state = state_tensors(model_);
+    for (auto& t : state_tensors(ema_)) state.push_back(t);
+    group_->broadcast(state);
+    check_ranks_identical();
+  }
+  if (!options_.texture_bank.empty()) textures_ = std::make_unique<TextureBank>(load_texture_bank(options_.texture_bank));
+  if (!resumed_) check_long_validation(options_.config, options_.val_long_clips, options_.val_long_frames);
+  // Only rank 0 validates.
+  if (!group_ || group_->is_root()) {
+    validation_ = make_validation_set(options_.val_clips, 24, kValidationSeed, textures_.get());
+    validation_long_ = make_validation_set(options_.val_long_clips, options_.val_long_frames, kLongValidationSeed,
+                                           textures_.get());
+  }
+}
+
+void Trainer::load_from_directory(const TrainOptions& options) {
   const std::string state_path = dir_ + "/trainer.json";
   if (file_exists(state_path)) {
     Json state = Json::parse(read_text(state_path));
@@ -176,6 +250,7 @@ Trainer::Trainer(const TrainOptions& options, const std::string& directory, torc
     // The same texture bank may live elsewhere on another machine.
     if (!options.texture_bank.empty()) options_.texture_bank = options.texture_bank;
     step_ = state.at("step").as_int();
+    if (state.contains("world_size")) checkpoint_world_size_ = state.at("world_size").as_int();
     // The files of a checkpoint are replaced one by one (trainer.json last):
     // an interruption in between leaves weights of a later step.
     for (const char* name : {"model.safetensors", "ema.safetensors"}) {
@@ -216,11 +291,68 @@ Trainer::Trainer(const TrainOptions& options, const std::string& directory, torc
   ema_->eval();
   build_optimizer();
   if (resumed_) torch::load(*optimizer_, dir_ + "/optimizer.pt");
-  if (!options_.texture_bank.empty()) textures_ = std::make_unique<TextureBank>(load_texture_bank(options_.texture_bank));
-  if (!resumed_) check_long_validation(options_.config, options_.val_long_clips, options_.val_long_frames);
-  validation_ = make_validation_set(options_.val_clips, 24, kValidationSeed, textures_.get());
-  validation_long_ = make_validation_set(options_.val_long_clips, options_.val_long_frames, kLongValidationSeed,
-                                         textures_.get());
+}
+
+// Rank 0's state: options, step and, for a resumed run, the optimizer
+// state (the weights follow by broadcast).
+void Trainer::share_with_followers() {
+  Json state = Json::object();
+  state["options"] = options_.to_json();
+  state["step"] = step_;
+  state["resumed"] = resumed_;
+  state["checkpoint_world_size"] = checkpoint_world_size_;
+  group_->share_from_root("trainer-state", state.dump());
+  if (resumed_) {
+    std::ostringstream bytes;
+    torch::save(*optimizer_, bytes);
+    group_->share_from_root("optimizer-state", bytes.str());
+  }
+}
+
+void Trainer::receive_from_root() {
+  const std::string own_bank = options_.texture_bank;
+  Json state = Json::parse(group_->share_from_root("trainer-state", ""));
+  options_ = TrainOptions::from_json(state.at("options"));
+  if (!own_bank.empty()) options_.texture_bank = own_bank;
+  step_ = state.at("step").as_int();
+  resumed_ = state.at("resumed").as_bool();
+  checkpoint_world_size_ = state.at("checkpoint_world_size").as_int();
+  model_ = TaptrModel(options_.config);
+  ema_ = TaptrModel(options_.config);
+  model_->to(device_);
+  ema_->to(device_);
+  model_->train();
+  ema_->eval();
+  build_optimizer();
+  if (resumed_) {
+    std::istringstream bytes(group_->share_from_root("optimizer-state", ""));
+    torch::load(*optimizer_, bytes);
+  }
+}
+
+std::vector<torch::Tensor> Trainer::optimizer_tensors() {
+  using Key = std::decay_t<decltype(optimizer_->state())>::key_type;
+  std::vector<torch::Tensor> out;
+  auto& state = optimizer_->state();
+  for (auto& group : optimizer_->param_groups()) {
+    for (auto& p : group.params()) {
+      auto it = state.find(optimizer_state_key<Key>(p));
+      if (it == state.end()) continue;
+      auto& s = static_cast<torch::optim::AdamWParamState&>(*it->second);
+      out.push_back(s.exp_avg());
+      out.push_back(s.exp_avg_sq());
+      out.push_back(torch::tensor({s.step()}, torch::kInt64));
+    }
+  }
+  return out;
+}
+
+void Trainer::check_ranks_identical() {
+  if (!group_) return;
+  std::vector<torch::Tensor> weights = state_tensors(model_);
+  for (auto& t : state_tensors(ema_)) weights.push_back(t);
+  group_->require_identical("weights", weights);
+  group_->require_identical("optimizer state", optimizer_tensors());
 }
 
 Trainer::~Trainer() = default;
@@ -301,7 +433,8 @@ StepStats Trainer::train_step() {
   StepStats stats;
   optimizer_->zero_grad();
   const int64_t H = options_.config.input_height, W = options_.config.input_width;
-  for (int64_t c = 0; c < options_.accumulate; ++c) {
+  const int64_t first_clip = static_cast<int64_t>(rank()) * options_.accumulate;
+  for (int64_t c = first_clip; c < first_clip + options_.accumulate; ++c) {
     SyntheticVideoOptions vo;
     vo.frames = options_.frames;
     vo.height = H;
@@ -350,6 +483,7 @@ StepStats Trainer::train_step() {
     }
     (loss.total / static_cast<double>(options_.accumulate)).backward();
   }
+  if (group_) average_gradients(stats);
   if (!stats.skipped) {
     stats.grad_norm = torch::nn::utils::clip_grad_norm_(trainable_, options_.clip_norm);
     stats.skipped = !std::isfinite(stats.grad_norm);
@@ -378,6 +512,40 @@ StepStats Trainer::train_step() {
   return stats;
 }
 
+// Every rank takes part whether its own clips went well or not: a skip on
+// one rank skips the step on all, and the statistics are means over all.
+void Trainer::average_gradients(StepStats& stats) {
+  group_->report_progress(step_ + 1);
+  auto summary = torch::tensor({stats.skipped ? 1.0 : 0.0, stats.loss, stats.location, stats.visibility, stats.matching},
+                               torch::kFloat64);
+  group_->allreduce_sum(summary);
+  const bool skipped_here = stats.skipped;
+  stats.skipped = summary[0].item<double>() > 0;
+  if (stats.skipped) {
+    if (!skipped_here) stats.skip_reason = "a non-finite loss or sampling location on another rank";
+    return;
+  }
+  const double w = static_cast<double>(group_->world_size());
+  stats.loss = summary[1].item<double>() / w;
+  stats.location = summary[2].item<double>() / w;
+  stats.visibility = summary[3].item<double>() / w;
+  stats.matching = summary[4].item<double>() / w;
+  // A tensor without a gradient on some rank gets zeros there; one without
+  // a gradient on every rank stays without (the optimizer skips it).
+  auto defined = torch::zeros({static_cast<int64_t>(trainable_.size())}, torch::kFloat64);
+  for (size_t i = 0; i < trainable_.size(); ++i)
+    if (trainable_[i].grad().defined()) defined[static_cast<int64_t>(i)] = 1.0;
+  group_->allreduce_sum(defined);
+  std::vector<torch::Tensor> grads;
+  for (size_t i = 0; i < trainable_.size(); ++i) {
+    if (defined[static_cast<int64_t>(i)].item<double>() == 0) continue;
+    auto& t = trainable_[i];
+    if (!t.grad().defined()) t.mutable_grad() = torch::zeros_like(t);
+    grads.push_back(t.mutable_grad());
+  }
+  group_->allreduce_mean(grads);
+}
+
 Trainer::Validation Trainer::validate() { return validate_on(validation_); }
 
 Trainer::Validation Trainer::validate_long() { return validate_on(validation_long_); }
@@ -396,6 +564,7 @@ Trainer::Validation Trainer::validate_on(const std::vector<SyntheticVideo>& clip
 }
 
 void Trainer::save_checkpoint() {
+  if (group_ && !group_->is_root()) return;
   make_directory(dir_);
   std::map<std::string, std::string> meta = {{"taptr.training_step", std::to_string(step_)}};
   save_model_file(dir_ + "/model.safetensors", model_, meta);
@@ -406,10 +575,12 @@ void Trainer::save_checkpoint() {
   Json state = Json::object();
   state["options"] = options_.to_json();
   state["step"] = step_;
+  state["world_size"] = static_cast<int64_t>(world_size());
   write_text_atomic(dir_ + "/trainer.json", state.dump());
 }
 
 void Trainer::export_model(const std::string& path) {
+  if (group_ && !group_->is_root()) return;
   save_model_file(path, ema_, {{"taptr.training_step", std::to_string(step_)}});
 }
 

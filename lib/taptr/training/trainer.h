@@ -5,9 +5,16 @@
 // (the EMA weights are the model that is shipped and validated).
 //
 // Checkpoints (a directory): model.safetensors, ema.safetensors,
-// optimizer.pt, trainer.json (options and step). Every random number of a
-// step is drawn from generators seeded by (seed, step), so a run resumed
-// from a checkpoint takes the same steps as one that never stopped.
+// optimizer.pt, trainer.json (options, step, world size). Every random
+// number of a step is drawn from generators seeded by (seed, step, clip),
+// so a run resumed from a checkpoint takes the same steps as one that never
+// stopped.
+//
+// Data parallel (a DataParallelGroup of W ranks): rank r trains on the
+// clips r*accumulate .. (r+1)*accumulate-1 of each step and the gradients
+// are averaged over the ranks before clipping, so W ranks x accumulate K
+// take the steps of 1 rank x accumulate W*K. Rank 0 alone reads and writes
+// the checkpoint directory; the others receive the run's state from it.
 #pragma once
 
 #include <torch/torch.h>
@@ -20,6 +27,7 @@
 #include "taptr/json.h"
 #include "taptr/model/taptr_model.h"
 #include "taptr/synthetic_video.h"
+#include "taptr/training/data_parallel.h"
 #include "taptr/training/training_augmentation.h"
 
 namespace taptr {
@@ -70,10 +78,19 @@ class Trainer {
   // A new run in an empty (or absent) directory, or resumes the checkpoint
   // found there (its options win, except `steps`, which may be extended,
   // and a non-empty `texture_bank` path).
-  Trainer(const TrainOptions& options, const std::string& directory, torch::Device device = torch::kCPU);
+  // With a group, every rank passes the same options (checked) and rank 0's
+  // checkpoint is the run's; weights, EMA and optimizer state are broadcast
+  // from rank 0 and compared by checksum.
+  Trainer(const TrainOptions& options, const std::string& directory, torch::Device device = torch::kCPU,
+          std::shared_ptr<DataParallelGroup> group = nullptr);
   ~Trainer();
 
   bool resumed() const { return resumed_; }
+  // The world size the checkpoint was written with (1 for a new run or a
+  // checkpoint from before data parallelism).
+  int64_t checkpoint_world_size() const { return checkpoint_world_size_; }
+  int world_size() const { return group_ ? group_->world_size() : 1; }
+  int rank() const { return group_ ? group_->rank() : 0; }
   int64_t step() const { return step_; }
   const TrainOptions& options() const { return options_; }
 
@@ -98,6 +115,9 @@ class Trainer {
   // still counts, so the data stay those of the step number); five such
   // steps in a row throw.
   StepStats train_step();
+  // Fails on every rank unless all ranks hold the same weights, EMA weights
+  // and optimizer state (a no-op without a group).
+  void check_ranks_identical();
   // Mean 'first'-mode AJ / delta_avg / OA (x100) of the EMA model on the
   // fixed validation clips.
   struct Validation {
@@ -108,6 +128,7 @@ class Trainer {
   // windows, which 24-frame clips (five windows) do not show.
   bool has_long_validation() const { return !validation_long_.empty(); }
   Validation validate_long();
+  // Rank 0 writes; the other ranks do nothing.
   void save_checkpoint();
   // Writes the EMA weights as a model file.
   void export_model(const std::string& path);
@@ -117,6 +138,11 @@ class Trainer {
 
  private:
   void build_optimizer();
+  void load_from_directory(const TrainOptions& options);
+  void receive_from_root();
+  void share_with_followers();
+  std::vector<torch::Tensor> optimizer_tensors();
+  void average_gradients(StepStats& stats);
   void update_ema();
   double current_lr_scale() const;
 
@@ -124,6 +150,8 @@ class Trainer {
   std::string dir_;
   torch::Device device_;
   bool resumed_ = false;
+  int64_t checkpoint_world_size_ = 1;
+  std::shared_ptr<DataParallelGroup> group_;
   int64_t step_ = 0;
   // Steps skipped in a row (StepStats::skipped); train_step throws at
   // kMaxSkippedSteps.
