@@ -30,19 +30,21 @@
  * pure passthrough (no inference, nothing held, no meta).
  *
  * Frames are converted (scaled and colour-converted in one pass) to RGB at
- * the model's input size, and with #GstTaptr:refine on frames larger than
- * that, also to gray at their own size; the points are reported in pixels of
- * each frame.
+ * the model's input size, and with #GstTaptr:refine (the default) on frames
+ * larger than that, also to gray at their own size; the points are reported
+ * in pixels of each frame.
  *
  * ## Example launch lines
  * |[
  * gst-launch-1.0 filesrc location=in.mp4 ! decodebin ! videoconvert ! \
  *     taptr grid-size=8 tracks-location=tracks.csv ! fakesink
- * ]| Tracks an 8×8 grid of points and writes their tracks to tracks.csv.
+ * ]| Tracks an 8×8 grid of points and writes their tracks to tracks.csv
+ * (refined to sub-pixel precision, #GstTaptr:refine, the default).
  * |[
  * gst-launch-1.0 filesrc location=in.mp4 ! decodebin ! videoconvert ! \
- *     taptr grid-size=8 refine=true tracks-location=tracks.csv ! fakesink
- * ]| The same with the sub-pixel refinement of the positions (#GstTaptr:refine).
+ *     taptr grid-size=8 refine=false tracks-location=tracks.csv ! fakesink
+ * ]| The same with the plain TAPTR output: the model's own positions, as the
+ * official code computes them (#GstTaptr:refine off).
  * |[
  * gst-launch-1.0 v4l2src ! videoconvert ! taptr points="320,240;100,80" \
  *     latency-mode=low-latency ! taptroverlay ! videoconvert ! autovideosink
@@ -96,7 +98,7 @@ GST_DEBUG_CATEGORY_STATIC(gst_taptr_debug);
 #define DEFAULT_LATENCY_MODE GST_TAPTR_LATENCY_MODE_FINAL
 #define DEFAULT_VISIBILITY_THRESHOLD 0.5
 #define DEFAULT_POST_MESSAGES FALSE
-#define DEFAULT_REFINE FALSE
+#define DEFAULT_REFINE TRUE
 
 enum {
   PROP_0,
@@ -1439,14 +1441,21 @@ static void gst_taptr_class_init(GstTaptrClass* klass) {
    * position and kept only where it ends within 5 pixels of it (of the model
    * input) and matches its template (docs/online-tracker.md). The model
    * keeps tracks through occlusion and fast motion; the alignment adds
-   * precision. An addition to TAPTR, so off by default: off, the points are
-   * the model's own output.
+   * precision. On by default, because it is measurably more accurate: on
+   * the independent evaluation set the shipped model scores AJ 46.2 refined
+   * against 41.2 plain (48 frames) and 38.3 against 33.9 (240 frames), and
+   * on real footage (a still camera) the background points' median spread
+   * is 0.14 px refined against 1.35 px plain (docs/online-tracker.md). The
+   * refinement is an addition to TAPTR: refine=false gives the plain TAPTR
+   * output, the model's own positions as the official code computes them.
+   * Visibilities are the model's either way.
    */
   g_object_class_install_property(
       gobject_class, PROP_REFINE,
       g_param_spec_boolean("refine", "Sub-pixel refinement",
                            "Refine each visible point's position by aligning a small patch (Lucas-Kanade) from "
-                           "the model's position; kept where trustworthy. Off: the model's own output",
+                           "the model's position; kept where trustworthy. On by default; off: the plain TAPTR output "
+                           "(the model's own positions, as the official code computes them)",
                            DEFAULT_REFINE, conf));
   /**
    * GstTaptr:visibility-threshold:

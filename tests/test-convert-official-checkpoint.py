@@ -146,10 +146,11 @@ def save(obj, path):
 
 
 def track_with_converted(taptr_track, model, data, tmp):
-    """The converted file is a working model: taptr-track reproduces the official clip-a tracks."""
+    """The converted file is a working model: taptr-track reproduces the official clip-a tracks
+    (with --no-refine: the plain TAPTR output, without the sub-pixel refinement that is on by default)."""
     clip = os.path.join(data, "clip-a.safetensors")
     out = os.path.join(tmp, "clip-a.tracks.safetensors")
-    p = subprocess.run([taptr_track, "--model", model, "--clip", clip, "--out", out],
+    p = subprocess.run([taptr_track, "--model", model, "--clip", clip, "--out", out, "--no-refine"],
                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, universal_newlines=True)
     if not check(p.returncode == 0, "taptr-track with the converted model failed: " + p.stdout):
         return

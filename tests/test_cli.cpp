@@ -73,8 +73,8 @@ static void check_clip_a(const std::string& extra) {
 }
 
 START_TEST(test_clip_a_matches_reference) {
-  check_clip_a("");           // the online tracker with the clip's length known
-  check_clip_a("--offline");  // the reference path
+  check_clip_a("--no-refine");  // the online tracker with the clip's length known, plain TAPTR
+  check_clip_a("--offline");    // the reference path: the model alone, without any flag
 }
 END_TEST
 
@@ -146,34 +146,56 @@ START_TEST(test_bidirectional) {
 }
 END_TEST
 
-// --refine: the same occlusion flags, positions moved by at most the
-// refinement's limit (5 px of the model input, which is clip-a's 128x128),
-// recorded in the metadata; not with the reference path.
+// The refinement is the default: no flag and --refine give the same
+// tracks, --no-refine the plain TAPTR output, with the same occlusion flags
+// and positions moved by at most the refinement's limit (5 px of the model
+// input, which is clip-a's 128x128); recorded in the metadata; not with the
+// reference path, which is the model alone without any flag.
 START_TEST(test_refine) {
   const std::string dir = taptr_test::scratch_dir("cli-refine");
   const std::string m = "--model '" + model_path() + "' --clip '" + taptr_test::fixture("clip-a.safetensors") + "' ";
-  ck_assert_int_eq(run(m + "--out '" + dir + "/plain.safetensors'", dir).status, 0);
+  Run p = run(m + "--out '" + dir + "/plain.safetensors' --no-refine", dir);
+  ck_assert_msg(p.status == 0, "--no-refine failed: %s", p.err.c_str());
+  Run d = run(m + "--out '" + dir + "/default.safetensors'", dir);
+  ck_assert_msg(d.status == 0, "no flag failed: %s", d.err.c_str());
   Run r = run(m + "--out '" + dir + "/refined.safetensors' --refine", dir);
   ck_assert_msg(r.status == 0, "--refine failed: %s", r.err.c_str());
   auto plain = read_safetensors(dir + "/plain.safetensors");
+  auto by_default = read_safetensors(dir + "/default.safetensors");
   auto refined = read_safetensors(dir + "/refined.safetensors");
+  ck_assert_msg(torch::equal(by_default.tensors.at("tracks"), refined.tensors.at("tracks")),
+                "the default differs from --refine");
+  ck_assert_msg(!torch::equal(by_default.tensors.at("tracks"), plain.tensors.at("tracks")),
+                "the default is the plain output: the refinement is not on by default");
   ck_assert(torch::equal(plain.tensors.at("occluded"), refined.tensors.at("occluded")));
   ck_assert(torch::equal(plain.tensors.at("visibility"), refined.tensors.at("visibility")));
   const auto moved = (plain.tensors.at("tracks") - refined.tensors.at("tracks")).abs().max().item<double>();
   ck_assert_msg(std::isfinite(moved) && moved <= 5.0 + 1e-3, "refinement moved a point by %g px", moved);
   ck_assert(refined.metadata.count("taptr.subpixel_refinement") == 1);
+  ck_assert(by_default.metadata.count("taptr.subpixel_refinement") == 1);
   ck_assert(plain.metadata.count("taptr.subpixel_refinement") == 0);
+  // --offline without a flag: the model alone (check_clip_a compares it with
+  // the reference), and nothing recorded.
+  Run o = run(m + "--out '" + dir + "/offline.safetensors' --offline", dir);
+  ck_assert_msg(o.status == 0, "--offline failed: %s", o.err.c_str());
+  auto offline = read_safetensors(dir + "/offline.safetensors");
+  ck_assert(offline.metadata.count("taptr.subpixel_refinement") == 0);
+  ck_assert_msg(torch::allclose(offline.tensors.at("tracks"), plain.tensors.at("tracks"), 0, 1e-2),
+                "--offline differs from --no-refine");
   expect_failure(m + "--refine --offline", dir + "/x.safetensors", dir, "--refine applies to the online tracker");
-  expect_failure(m + "--refine-at input", dir + "/x.safetensors", dir, "--refine-at needs --refine");
+  expect_failure(m + "--offline --refine-at input", dir + "/x.safetensors", dir, "not --offline");
+  expect_failure(m + "--no-refine --refine-at frame", dir + "/x.safetensors", dir, "--refine-at applies to the refinement");
+  expect_failure(m + "--refine --no-refine", dir + "/x.safetensors", dir, "cannot be combined");
   expect_failure(m + "--refine --refine-at model", dir + "/x.safetensors", dir, "expected frame or input");
+  expect_failure(m + "--refine-at model", dir + "/x.safetensors", dir, "expected frame or input");
 
   // Frames twice the model input: a second alignment at the frame's size
   // (the default), within the same limit from the model's position, now of
   // 10 frame pixels; --refine-at input leaves it out.
   const std::string half = m + "--input-size 64x64 --out '" + dir;
-  ck_assert_int_eq(run(half + "/plain64.safetensors'", dir).status, 0);
-  ck_assert_int_eq(run(half + "/frame64.safetensors' --refine", dir).status, 0);
-  ck_assert_int_eq(run(half + "/input64.safetensors' --refine --refine-at input", dir).status, 0);
+  ck_assert_int_eq(run(half + "/plain64.safetensors' --no-refine", dir).status, 0);
+  ck_assert_int_eq(run(half + "/frame64.safetensors'", dir).status, 0);
+  ck_assert_int_eq(run(half + "/input64.safetensors' --refine-at input", dir).status, 0);
   auto plain64 = read_safetensors(dir + "/plain64.safetensors");
   auto frame64 = read_safetensors(dir + "/frame64.safetensors");
   auto input64 = read_safetensors(dir + "/input64.safetensors");
@@ -192,6 +214,7 @@ START_TEST(test_help) {
   const std::string dir = taptr_test::scratch_dir("cli-help");
   Run r = run("--help", dir);
   ck_assert_int_eq(r.status, 0);
+  ck_assert_msg(r.out.find("--no-refine") != std::string::npos, "--help does not list --no-refine");
 }
 END_TEST
 

@@ -3,7 +3,11 @@
 //   taptr-track --model MODEL.safetensors --clip IN.safetensors --out OUT.safetensors
 //               [--device cpu|cuda|cuda:N] [--threads N] [--input-size HxW|native] [--official-hw-swap]
 //               [--offline | --bidirectional] [--mode final|low-latency] [--live]
-//               [--refine [--refine-at frame|input]] (see --help)
+//               [--refine | --no-refine] [--refine-at frame|input] (see --help)
+//
+// The online tracker refines the model's positions to sub-pixel precision by
+// default (docs/online-tracker.md#sub-pixel-refinement); --no-refine gives the
+// plain TAPTR output. --offline, the reference path, is the model alone.
 #include <chrono>
 #include <cstdio>
 #include <iostream>
@@ -24,7 +28,7 @@ const char* kUsage =
     "                   [--device cpu|cuda|cuda:N] [--threads N] [--input-size HxW|native]\n"
     "                   [--official-hw-swap] [--offline | --bidirectional]\n"
     "                   [--mode final|low-latency] [--live [--content-gap N]]\n"
-    "                   [--refine [--refine-at frame|input]]\n"
+    "                   [--refine | --no-refine] [--refine-at frame|input]\n"
     "\n"
     "Tracks every query point of a TAP clip through the clip's video with a TAPTR model.\n"
     "\n"
@@ -50,11 +54,15 @@ const char* kUsage =
     "                      (each frame from the first window containing it; docs/online-tracker.md)\n"
     "  --live              treat the clip as a live stream of unknown length (the last window is\n"
     "                      padded; content copied forward after every --content-gap-th window, default 10)\n"
-    "  --refine            sub-pixel refinement of the model's positions: a Lucas-Kanade alignment of\n"
-    "                      a small patch from the model's position, kept where it is trustworthy\n"
-    "                      (online tracker only; docs/online-tracker.md). Default: the model's output\n"
-    "  --refine-at S       where --refine aligns: frame (default: at the model input, then again at the\n"
-    "                      clip's own size when its frames are larger) or input (the model input only)\n"
+    "  --refine            sub-pixel refinement of the model's positions, the default of the online\n"
+    "                      tracker: a Lucas-Kanade alignment of a small patch from the model's position,\n"
+    "                      kept where it is trustworthy (docs/online-tracker.md); the flag is accepted\n"
+    "                      and changes nothing. Not with --offline, which is the model alone\n"
+    "  --no-refine         the plain TAPTR output: the model's own positions, as the official code\n"
+    "                      computes them (visibilities are the same either way)\n"
+    "  --refine-at S       where the refinement aligns: frame (default: at the model input, then again\n"
+    "                      at the clip's own size when its frames are larger) or input (the model input\n"
+    "                      only); not with --no-refine or --offline\n"
     "  --help              this text\n"
     "\n"
     "A summary (frames, points, time, points/s) goes to stderr. On bad input the exit status is 1\n"
@@ -68,7 +76,8 @@ struct Args {
   bool bidirectional = false;
   bool low_latency = false;
   bool live = false;
-  bool refine = false;
+  bool refine = false;     // --refine given
+  bool no_refine = false;  // --no-refine given
   std::string refine_at;
   int64_t content_gap = taptr::kLiveContentPaddingGap;
 };
@@ -93,6 +102,7 @@ Args parse_args(int argc, char** argv) {
     else if (f == "--mode") a.low_latency = taptr::parse_emit_mode(value()) == taptr::EmitMode::LowLatency;
     else if (f == "--live") a.live = true;
     else if (f == "--refine") a.refine = true;
+    else if (f == "--no-refine") a.no_refine = true;
     else if (f == "--refine-at") a.refine_at = value();
     else if (f == "--content-gap") a.content_gap = taptr_cli::parse_int(f, value(), 1, 1000000);
     else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
@@ -102,10 +112,15 @@ Args parse_args(int argc, char** argv) {
   if (a.out.empty()) throw taptr::Error("--out is required (see --help)");
   if (a.offline && a.bidirectional) throw taptr::Error("--offline and --bidirectional cannot be combined");
   if (a.offline && (a.low_latency || a.live)) throw taptr::Error("--mode and --live apply to the online tracker, not --offline");
+  if (a.refine && a.no_refine) throw taptr::Error("--refine and --no-refine cannot be combined");
   if (a.offline && a.refine) throw taptr::Error("--refine applies to the online tracker, not --offline (the reference path)");
-  if (!a.refine_at.empty() && !a.refine) throw taptr::Error("--refine-at needs --refine");
+  if (!a.refine_at.empty() && a.no_refine) throw taptr::Error("--refine-at applies to the refinement, which --no-refine turns off");
+  if (!a.refine_at.empty() && a.offline)
+    throw taptr::Error("--refine-at applies to the online tracker's refinement, not --offline (the reference path)");
   if (!a.refine_at.empty() && a.refine_at != "frame" && a.refine_at != "input")
     throw taptr::Error("--refine-at \"" + a.refine_at + "\": expected frame or input");
+  // The refinement is the online tracker's default; --offline is the model alone.
+  a.refine = !a.no_refine && !a.offline;
   return a;
 }
 

@@ -396,11 +396,13 @@ GST_START_TEST (test_serialized_events_in_order)
 }
 GST_END_TEST;
 
-/* refine=TRUE leaves every buffer, its meta and the visibilities as they are
- * without it; only positions may move, and they stay finite and close. */
+/* refine is on by default: an element left at its default gives the same
+ * points as refine=TRUE. Against refine=FALSE (the plain TAPTR output) it
+ * leaves every buffer, its meta and the visibilities as they are; only
+ * positions move, and they stay finite and close. */
 GST_START_TEST (test_refine)
 {
-  GstBuffer *plain[12], *refined[12];
+  GstBuffer *plain[12], *refined[12], *by_default[12];
   gboolean def;
   guint i, run, k;
   /* At the model input, then frames twice its size: a second alignment on a
@@ -409,28 +411,42 @@ GST_START_TEST (test_refine)
   const gint input_sizes[2] = { 64, 32 };
 
   {
-    GstElement *e = make_taptr (NULL);
+    GstElement *e = gst_element_factory_make ("taptr", NULL);
+    GParamSpec *spec;
+
+    fail_unless (e != NULL);
+    def = FALSE;
     g_object_get (e, "refine", &def, NULL);
-    fail_unless (!def, "refine is on by default");
+    fail_unless (def, "refine is off by default");
+    spec = g_object_class_find_property (G_OBJECT_GET_CLASS (e), "refine");
+    fail_unless (spec != NULL && G_PARAM_SPEC_BOOLEAN (spec)->default_value, "refine's default value is FALSE");
     gst_object_unref (e);
   }
   for (k = 0; k < 2; k++) {
     const double limit = 5.0 * 64 / input_sizes[k];
     gboolean moved = FALSE;
-    for (run = 0; run < 2; run++) {
-      GstHarness *h = harness_for (make_taptr ("points", "20,20;40,30", "refine", run == 1,
-              "input-size", input_sizes[k], NULL), NULL);
+    /* run 0: refine=FALSE, 1: refine=TRUE, 2: refine left at its default */
+    for (run = 0; run < 3; run++) {
+      GstElement *e = make_taptr ("points", "20,20;40,30", "input-size", input_sizes[k], NULL);
+      GstHarness *h;
+
+      if (run < 2)
+        g_object_set (e, "refine", run == 1, NULL);
+      h = harness_for (e, NULL);
       push_frames (h, 0, 12);
       fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
       for (i = 0; i < 12; i++)
-        (run ? refined : plain)[i] = pull_checked (h, i, i, 2, 64, 64);
+        (run == 0 ? plain : run == 1 ? refined : by_default)[i] = pull_checked (h, i, i, 2, 64, 64);
       gst_harness_teardown (h);
     }
     for (i = 0; i < 12; i++) {
       guint id;
       for (id = 0; id < 2; id++) {
-        GstTaptrPoint a, b;
-        fail_unless (point_of (plain[i], id, &a) && point_of (refined[i], id, &b));
+        GstTaptrPoint a, b, d;
+        fail_unless (point_of (plain[i], id, &a) && point_of (refined[i], id, &b) && point_of (by_default[i], id, &d));
+        fail_unless (d.x == b.x && d.y == b.y && d.visibility == b.visibility,
+            "input %d, frame %u point %u: the default gives (%g, %g), refine=TRUE (%g, %g)", input_sizes[k], i, id,
+            d.x, d.y, b.x, b.y);
         fail_unless (a.visibility == b.visibility && a.visible == b.visible && a.status == b.status,
             "input %d, frame %u point %u: visibility changed by refine", input_sizes[k], i, id);
         fail_unless (isfinite (b.x) && isfinite (b.y) && hypot (b.x - a.x, b.y - a.y) <= limit + 1e-3,
@@ -440,13 +456,15 @@ GST_START_TEST (test_refine)
       }
       gst_buffer_unref (plain[i]);
       gst_buffer_unref (refined[i]);
+      gst_buffer_unref (by_default[i]);
     }
-    fail_unless (moved, "input %d: refine moved no point", input_sizes[k]);
+    fail_unless (moved, "input %d: refine moved no point (the default equals refine=FALSE)", input_sizes[k]);
   }
 
-  /* A caps change mid-stream with refine on: the gray copy follows the new size. */
+  /* A caps change mid-stream with refine on (the default): the gray copy
+   * follows the new size. */
   {
-    GstHarness *h = harness_for (make_taptr ("points", "20,20;40,30", "refine", TRUE, "input-size", 32, NULL), NULL);
+    GstHarness *h = harness_for (make_taptr ("points", "20,20;40,30", "input-size", 32, NULL), NULL);
     push_frames (h, 0, 6);
     gst_harness_set_src_caps_str (h, "video/x-raw,format=RGB,width=96,height=48,framerate=30/1");
     for (i = 6; i < 12; i++)
