@@ -392,6 +392,24 @@ START_TEST(test_deeper_decoder_from_a_trained_model) {
 }
 END_TEST
 
+START_TEST(test_warmup_raises_the_rates_linearly) {
+  const std::string root = taptr_test::scratch_dir("training-warmup");
+  taptr::TrainOptions o = tiny_run_options();
+  o.steps = 5;
+  o.warmup_steps = 3;
+  o.lr = 1e-3;
+  o.checkpoint_every = 1000;
+  taptr::Trainer t(o, root + "/run");
+  const double want[] = {0.25e-3, 0.5e-3, 0.75e-3, 1e-3, 1e-3};
+  for (double w : want) {
+    const auto s = t.train_step();
+    ck_assert_msg(std::fabs(s.lr - w) < 1e-12, "step %lld: rate %g, want %g", (long long)s.step, s.lr, w);
+  }
+  t.save_checkpoint();
+  ck_assert_int_eq(taptr::Json::parse(taptr_test::slurp(root + "/run/trainer.json")).at("options").at("warmup_steps").as_int(), 3);
+}
+END_TEST
+
 START_TEST(test_resume_takes_the_same_steps) {
   const std::string root = taptr_test::scratch_dir("training-resume");
   std::system(("rm -rf '" + root + "/a' '" + root + "/b'").c_str());
@@ -777,6 +795,7 @@ int main() {
   tcase_add_test(tc, test_default_model_cost_volume_matches);
   tcase_add_test(tc, test_every_trained_tensor_gets_a_gradient);
   tcase_add_test(tc, test_resume_takes_the_same_steps);
+  tcase_add_test(tc, test_warmup_raises_the_rates_linearly);
   tcase_add_test(tc, test_deeper_decoder_from_a_trained_model);
   tcase_add_test(tc, test_incomplete_checkpoint_and_log_trim);
   tcase_add_test(tc, test_non_finite_loss_skips_the_update);

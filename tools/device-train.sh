@@ -4,15 +4,17 @@
 # One training run on a GPU machine that has PyTorch but no GStreamer or
 # OpenCV (docs/training.md, "Training on a GPU"). Builds libtaptr and
 # taptr-train alone (-Dlib_only=true) against the LibTorch of the Python
-# torch package, resumes a copy of a checkpoint, trains for a fixed number of
+# torch package, resumes a copy of a checkpoint (or starts from the shipped
+# model with a fresh optimizer and a warm-up), trains for a fixed number of
 # minutes and leaves the checkpoint, its log and the exported EMA model in
 # OUT_DIR.
 #
 #   tools/device-train.sh OUT_DIR MINUTES [taptr-train options...]
 #
 # Environment:
-#   CHECKPOINT  checkpoint to resume (default models/training/taptr-default);
-#               none: a new run (give --config and the rest as options)
+#   CHECKPOINT  checkpoint directory to resume; default: none, a new run from
+#               the shipped model (--init default --warmup-steps 50, unless the
+#               options give --init or --config)
 #   TEXTURES    texture bank of the run (default textures.safetensors; it
 #               must travel with the tree, the GPU machine lacks the photos)
 #   DEVICE      cuda (default), cuda:N or cpu (a dry run)
@@ -27,7 +29,7 @@ fi
 out=$1
 minutes=$2
 shift 2
-checkpoint=${CHECKPOINT:-models/training/taptr-default}
+checkpoint=${CHECKPOINT:-none}
 textures=${TEXTURES:-textures.safetensors}
 device=${DEVICE:-cuda}
 build=${BUILD_DIR:-build-device}
@@ -52,11 +54,15 @@ if [ "$checkpoint" != none ] && [ ! -f "$out/trainer.json" ]; then
   cp -r "$checkpoint"/. "$out"/
 fi
 start=$(grep -o '"step": [0-9]*' "$out/trainer.json" 2>/dev/null | grep -o '[0-9]*$' || echo 0)
+init=()
+if [ ! -f "$out/trainer.json" ] && [[ " $* " != *" --init "* ]] && [[ " $* " != *" --config "* ]]; then
+  init=(--init default --warmup-steps 50)
+fi
 
 # --steps far ahead: the clock ends the run (with a checkpoint); a resumed
 # run keeps its schedule unless the options give --lr-drops.
 "$build/tools/taptr-train" --out "$out" --steps 100000000 --textures "$textures" --device "$device" \
-  --max-minutes "$minutes" "$@" 2>&1 | tr '\r' '\n' | grep -v '^\[' || true
+  --max-minutes "$minutes" "${init[@]}" "$@" 2>&1 | tr '\r' '\n' | grep -v '^\[' || true
 step=$(grep -o '"step": [0-9]*' "$out/trainer.json" | grep -o '[0-9]*$') || fail "the run left no checkpoint"
 [ "$step" -gt "$start" ] || fail "no step was trained (from step $start)"
 

@@ -59,6 +59,8 @@ const char* kUsage =
     "                       when resuming apply from then on\n"
     "  --official-augmentation  paste 0.5, blur 0.25, panning 1 (the official values)\n"
     "  --lr X               learning rate (default 2e-4); --backbone-lr X (default 1e-4)\n"
+    "  --warmup-steps N     the rates rise linearly over the first N steps of a new run\n"
+    "                       (default 0; for a run from --init with its fresh optimizer)\n"
     "  --lr-drops A,B,...   steps where the rates drop x0.1 (default 80% and 95% of --steps;\n"
     "                       given when resuming, it replaces the run's schedule)\n"
     "  --ema-decay X        (default 0.999)\n"
@@ -181,6 +183,7 @@ int main(int argc, char** argv) {
       else if (f == "--ema-decay") o.ema_decay = taptr_cli::parse_number(f, value(), 0, 1);
       else if (f == "--clip-norm") o.clip_norm = taptr_cli::parse_number(f, value(), 0, 1e6);
       else if (f == "--lr-drops") drops = value(), drops_given = true;
+      else if (f == "--warmup-steps") o.warmup_steps = taptr_cli::parse_int(f, value(), 0, 100000000);
       else if (f == "--seed") o.seed = taptr_cli::parse_int(f, value(), 0, 1LL << 40);
       else if (f == "--validate-every") o.validate_every = taptr_cli::parse_int(f, value(), 0, 100000000);
       else if (f == "--val-clips") o.val_clips = taptr_cli::parse_int(f, value(), 0, 1000);

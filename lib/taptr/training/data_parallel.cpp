@@ -178,8 +178,7 @@ namespace {
 // Runs a collective on flat tensors; CUDA tensors go through the CPU when
 // there is no NCCL group.
 template <typename Launch>
-void run_collective(c10d::ProcessGroupGloo& gloo, void* nccl, std::vector<torch::Tensor>& flat, Launch launch) {
-  (void)nccl;
+void run_collective(c10d::ProcessGroupGloo& gloo, std::vector<torch::Tensor>& flat, Launch launch) {
   std::vector<torch::Tensor> staged;
   for (auto& t : flat) staged.push_back(t.is_cuda() ? t.to(torch::kCPU) : t);
   std::vector<c10::intrusive_ptr<c10d::Work>> works;
@@ -203,7 +202,7 @@ void DataParallelGroup::allreduce_sum(torch::Tensor& t) {
     return;
   }
 #endif
-  run_collective(*impl_->gloo, nullptr, v, [](c10d::ProcessGroupGloo& g, std::vector<at::Tensor>& one) {
+  run_collective(*impl_->gloo, v, [](c10d::ProcessGroupGloo& g, std::vector<at::Tensor>& one) {
     return g.allreduce(one);
   });
   if (!t.is_same(v[0])) t.copy_(v[0]);
@@ -266,7 +265,7 @@ void DataParallelGroup::allreduce_mean(std::vector<torch::Tensor>& tensors, int6
   } else
 #endif
   {
-    run_collective(*impl_->gloo, nullptr, flat, [](c10d::ProcessGroupGloo& g, std::vector<at::Tensor>& one) {
+    run_collective(*impl_->gloo, flat, [](c10d::ProcessGroupGloo& g, std::vector<at::Tensor>& one) {
       return g.allreduce(one);
     });
   }
@@ -281,7 +280,7 @@ void DataParallelGroup::broadcast(std::vector<torch::Tensor>& tensors) {
   auto buckets = make_buckets(tensors, 16 << 20);
   std::vector<torch::Tensor> flat;
   for (auto& b : buckets) flat.push_back(b.flat);
-  run_collective(*impl_->gloo, nullptr, flat, [](c10d::ProcessGroupGloo& g, std::vector<at::Tensor>& one) {
+  run_collective(*impl_->gloo, flat, [](c10d::ProcessGroupGloo& g, std::vector<at::Tensor>& one) {
     return g.broadcast(one);
   });
   for (size_t i = 0; i < buckets.size(); ++i) {
@@ -292,7 +291,7 @@ void DataParallelGroup::broadcast(std::vector<torch::Tensor>& tensors) {
 
 bool DataParallelGroup::broadcast_flag(bool value) {
   std::vector<torch::Tensor> v{torch::tensor({value ? 1 : 0}, torch::kInt32)};
-  run_collective(*impl_->gloo, nullptr, v, [](c10d::ProcessGroupGloo& g, std::vector<at::Tensor>& one) {
+  run_collective(*impl_->gloo, v, [](c10d::ProcessGroupGloo& g, std::vector<at::Tensor>& one) {
     return g.broadcast(one);
   });
   return v[0].item<int>() != 0;

@@ -119,6 +119,7 @@ Json TrainOptions::to_json() const {
   Json drops = Json::array();
   for (auto s : lr_drop_steps) drops.push_back(s);
   j["lr_drop_steps"] = drops;
+  j["warmup_steps"] = warmup_steps;
   j["frames"] = frames;
   j["points"] = points;
   j["motion_scale"] = motion_scale;
@@ -149,6 +150,7 @@ TrainOptions TrainOptions::from_json(const Json& j) {
   o.clip_norm = j.at("clip_norm").as_number();
   o.ema_decay = j.at("ema_decay").as_number();
   for (const auto& s : j.at("lr_drop_steps").as_array()) o.lr_drop_steps.push_back(s.as_int());
+  if (j.contains("warmup_steps")) o.warmup_steps = j.at("warmup_steps").as_int();
   o.frames = j.at("frames").as_int();
   o.points = j.at("points").as_int();
   if (j.contains("motion_scale")) o.motion_scale = j.at("motion_scale").as_number();
@@ -411,6 +413,10 @@ void Trainer::build_optimizer() {
 
 double Trainer::current_lr_scale() const {
   double scale = 1;
+  // Adam's moment estimates start empty: small first steps keep a trained
+  // model from being thrown off by them.
+  if (options_.warmup_steps > 0 && step_ < options_.warmup_steps)
+    scale *= static_cast<double>(step_ + 1) / static_cast<double>(options_.warmup_steps + 1);
   for (auto s : options_.lr_drop_steps)
     if (step_ >= s) scale *= 0.1;
   return scale;

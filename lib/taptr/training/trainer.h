@@ -43,6 +43,8 @@ struct TrainOptions {
   double clip_norm = 0.1;             // max gradient norm
   double ema_decay = 0.999;
   std::vector<int64_t> lr_drop_steps; // the rates are multiplied by 0.1 at each
+  int64_t warmup_steps = 0;           // the rates rise linearly over the first steps of a new run
+                                      // (a run started from a model file with a fresh optimizer)
   int64_t frames = 24;                // training clip length
   int64_t points = 128;               // points per training clip
   double motion_scale = 1.0;          // of the synthetic camera and object motion
