@@ -104,3 +104,7 @@ test('synthetic-real-effects', test_synthetic_real_effects, env : test_env, time
 test_data_parallel = executable('test_data_parallel', 'test_data_parallel.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
 test('data-parallel', test_data_parallel, env : training_env, timeout : 900, is_parallel : false, depends : taptr_train)
+
+test_late_queries = executable('test_late_queries', 'test_late_queries.cpp',
+  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+test('late-queries', test_late_queries, env : test_env, timeout : 600, is_parallel : false)
