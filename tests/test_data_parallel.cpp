@@ -5,6 +5,7 @@
 // that says so, leaving a checkpoint that resumes.
 #include <torch/torch.h>
 
+#include <dirent.h>
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -105,21 +106,30 @@ int wait_for(const Background& b, double seconds) {
   return -1;
 }
 
-// The pid of the child of `parent` whose environment has RANK=<rank>.
+// The pid of the child of `parent` whose environment has RANK=<rank>
+// (from /proc: no process tools needed).
 pid_t rank_pid(pid_t parent, int rank) {
   const std::string want = "RANK=" + std::to_string(rank);
   for (int tries = 0; tries < 200; ++tries) {
-    std::FILE* p = ::popen(("pgrep -P " + std::to_string(parent)).c_str(), "r");
-    char line[64];
+    DIR* proc = ::opendir("/proc");
     pid_t found = -1;
-    while (p != nullptr && found < 0 && std::fgets(line, sizeof line, p) != nullptr) {
-      const pid_t pid = static_cast<pid_t>(std::atol(line));
+    while (proc != nullptr && found < 0) {
+      const dirent* e = ::readdir(proc);
+      if (e == nullptr) break;
+      const pid_t pid = static_cast<pid_t>(std::atol(e->d_name));
+      if (pid <= 0) continue;
+      // /proc/<pid>/stat: "pid (comm) state ppid ..."
+      const std::string stat = taptr_test::slurp("/proc/" + std::to_string(pid) + "/stat");
+      const auto close = stat.rfind(')');
+      if (close == std::string::npos) continue;
+      long ppid = -1;
+      if (std::sscanf(stat.c_str() + close + 1, " %*c %ld", &ppid) != 1 || ppid != parent) continue;
       std::stringstream env(taptr_test::slurp("/proc/" + std::to_string(pid) + "/environ"));
       std::string entry;
       while (std::getline(env, entry, '\0'))
         if (entry == want) found = pid;
     }
-    if (p != nullptr) ::pclose(p);
+    if (proc != nullptr) ::closedir(proc);
     if (found > 0) return found;
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
