@@ -70,30 +70,42 @@ struct Placed {
   double u, v;  // texture point
 };
 
+// One draw of a point on a random object in view at t (uniformly over its
+// surface), kept when it is clearly visible there.
+bool try_object_point(const Scene& s, int64_t t, const std::vector<size_t>& candidates, SynthRng& rng, Placed& out) {
+  const size_t k = candidates[static_cast<size_t>(rng.integer(0, static_cast<int64_t>(candidates.size()) - 1))];
+  const auto& l = s.layers[k];
+  const double u = rng.uniform(0, l.texture.size(2) - 1), v = rng.uniform(0, l.texture.size(1) - 1);
+  if (l.texture_alpha(u, v) < kSolid) return false;
+  double x, y;
+  l.forward[static_cast<size_t>(t)].apply(u, v, x, y);
+  if (!inside(s, x, y) || nearer_coverage(s, k, t, x, y) >= kClear) return false;
+  out = {k, u, v};
+  return true;
+}
+
+// One draw of an image position at t, kept when a surface is visible there.
+bool try_image_point(const Scene& s, int64_t t, SynthRng& rng, Placed& out) {
+  const double x = rng.uniform(0, s.width - 1), y = rng.uniform(0, s.height - 1);
+  const int64_t k = visible_surface(s, t, x, y);
+  if (k < 0) return false;
+  double u, v;
+  s.layers[static_cast<size_t>(k)].inverse[static_cast<size_t>(t)].apply(x, y, u, v);
+  out = {static_cast<size_t>(k), u, v};
+  return true;
+}
+
 // A surface point clearly visible at frame t: on an object (drawn uniformly
 // over its surface) when `on_object`, else uniformly over the image.
 Placed place_point(const Scene& s, int64_t t, bool on_object, SynthRng& rng) {
+  Placed p{0, 0, 0};
   if (on_object) {
     const auto candidates = objects_in_view(s, t);
-    for (int attempt = 0; attempt < 64 && !candidates.empty(); ++attempt) {
-      const size_t k = candidates[static_cast<size_t>(rng.integer(0, static_cast<int64_t>(candidates.size()) - 1))];
-      const auto& l = s.layers[k];
-      const double u = rng.uniform(0, l.texture.size(2) - 1), v = rng.uniform(0, l.texture.size(1) - 1);
-      if (l.texture_alpha(u, v) < kSolid) continue;
-      double x, y;
-      l.forward[static_cast<size_t>(t)].apply(u, v, x, y);
-      if (!inside(s, x, y) || nearer_coverage(s, k, t, x, y) >= kClear) continue;
-      return {k, u, v};
-    }
+    for (int attempt = 0; attempt < 64 && !candidates.empty(); ++attempt)
+      if (try_object_point(s, t, candidates, rng, p)) return p;
   }
-  for (int attempt = 0; attempt < 10000; ++attempt) {
-    const double x = rng.uniform(0, s.width - 1), y = rng.uniform(0, s.height - 1);
-    const int64_t k = visible_surface(s, t, x, y);
-    if (k < 0) continue;
-    double u, v;
-    s.layers[static_cast<size_t>(k)].inverse[static_cast<size_t>(t)].apply(x, y, u, v);
-    return {static_cast<size_t>(k), u, v};
-  }
+  for (int attempt = 0; attempt < 10000; ++attempt)
+    if (try_image_point(s, t, rng, p)) return p;
   throw Error("synthetic video: found no visible surface point in frame " + std::to_string(t));
 }
 
@@ -120,23 +132,9 @@ bool place_first_visible(const Scene& s, double object_fraction, SynthRng& rng, 
     bool found = false;
     if (on_object) {
       const auto candidates = objects_in_view(s, t);
-      if (!candidates.empty()) {
-        const size_t k = candidates[static_cast<size_t>(rng.integer(0, static_cast<int64_t>(candidates.size()) - 1))];
-        const auto& l = s.layers[k];
-        const double u = rng.uniform(0, l.texture.size(2) - 1), v = rng.uniform(0, l.texture.size(1) - 1);
-        double x, y;
-        l.forward[static_cast<size_t>(t)].apply(u, v, x, y);
-        if (l.texture_alpha(u, v) >= kSolid && inside(s, x, y) && nearer_coverage(s, k, t, x, y) < kClear) p = {k, u, v}, found = true;
-      }
+      found = !candidates.empty() && try_object_point(s, t, candidates, rng, p);
     } else {
-      const double x = rng.uniform(0, s.width - 1), y = rng.uniform(0, s.height - 1);
-      const int64_t k = visible_surface(s, t, x, y);
-      if (k >= 0) {
-        double u, v;
-        s.layers[static_cast<size_t>(k)].inverse[static_cast<size_t>(t)].apply(x, y, u, v);
-        p = {static_cast<size_t>(k), u, v};
-        found = true;
-      }
+      found = try_image_point(s, t, rng, p);
     }
     if (!found || !occluded_at(s, p, t - 1)) continue;
     bool hidden_before = true;

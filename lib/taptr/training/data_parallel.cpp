@@ -122,7 +122,7 @@ struct DataParallelGroup::Impl {
 
 DataParallelGroup::DataParallelGroup(const DistributedEnvironment& env, torch::Device device,
                                      std::chrono::milliseconds timeout)
-    : env_(env), device_(device), timeout_(timeout), impl_(std::make_unique<Impl>()) {
+    : env_(env), impl_(std::make_unique<Impl>()) {
   quiet_library_logging();
   const std::string where = env.master_addr + ":" + std::to_string(env.master_port);
   const double seconds = static_cast<double>(timeout.count()) / 1000.0;
@@ -395,7 +395,9 @@ struct DataParallelGroup::Impl {};
 
 DataParallelGroup::DataParallelGroup(const DistributedEnvironment& env, torch::Device device,
                                      std::chrono::milliseconds timeout)
-    : env_(env), device_(device), timeout_(timeout) {
+    : env_(env) {
+  (void)device;
+  (void)timeout;
   throw Error("this build of libtaptr has no data-parallel training (c10d's Gloo headers were not found at build "
               "time; on Debian install libgloo-dev and reconfigure)");
 }

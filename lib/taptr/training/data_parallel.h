@@ -79,8 +79,6 @@ class DataParallelGroup {
  private:
   struct Impl;
   DistributedEnvironment env_;
-  torch::Device device_;
-  std::chrono::milliseconds timeout_;
   std::unique_ptr<Impl> impl_;
 };
 
