@@ -3,6 +3,7 @@
 // against the config, dtypes, aliased heads, configs) and TAP clips. Every
 // error must be a taptr::Error (JsonError for the bare parser) whose message
 // names the file and, where there is one, the tensor, key or query row.
+#include <clocale>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -298,6 +299,25 @@ START_TEST(test_json_other_malformed) {
   expect_json_error("\"tab\tinside\"");
   expect_json_error(std::string("\"a\0b\"", 5));
   expect_has(expect_json_error(std::string(1000, '[')), {"nesting too deep"});  // not a stack overflow
+}
+END_TEST
+
+START_TEST(test_json_numbers_ignore_locale) {
+  // Numbers are read and written as in the "C" locale whatever LC_NUMERIC
+  // is: an application hosting the element may set one with a decimal
+  // comma, under which strtod read 0.6 as 0 and printf wrote 0,25.
+  bool comma = false;
+  for (const char* l : {"de_DE.UTF-8", "fr_FR.UTF-8", "nl_NL.UTF-8", "ru_RU.UTF-8", "it_IT.UTF-8"})
+    if (std::setlocale(LC_NUMERIC, l)) {
+      comma = true;
+      break;
+    }
+  const double x = Json::parse("[0.6]").as_array()[0].as_number();
+  const std::string text = Json(0.25).dump();
+  std::setlocale(LC_NUMERIC, "C");
+  if (!comma) std::fprintf(stderr, "test_json_numbers_ignore_locale: no locale with a decimal comma installed\n");
+  ck_assert(x == 0.6);
+  ck_assert_str_eq(text.c_str(), "0.25");
 }
 END_TEST
 
@@ -1096,6 +1116,35 @@ START_TEST(test_safetensors_element_count_overflow) {
   expect_corrupt("numel-overflow",
                  st_bytes(one_tensor("{\"dtype\": \"U8\", \"shape\": [4294967296, 4294967296], \"data_offsets\": [0, 0]}"), ""),
                  {"\"t\"", "implausible"});
+  // Empty, but with strides beyond 64 bits.
+  expect_corrupt("empty-huge-shape",
+                 st_bytes(one_tensor("{\"dtype\": \"F64\", \"shape\": [0, 1099511627776, 1099511627776], \"data_offsets\": [0, 0]}"), ""),
+                 {"\"t\"", "implausible"});
+}
+END_TEST
+
+START_TEST(test_safetensors_overlapping_tensors) {
+  // Tensors may not share bytes: a small file could otherwise name the same
+  // data over and over and make the reader allocate many times its size.
+  const std::string f32 = "{\"dtype\": \"F32\", \"shape\": [2], \"data_offsets\": [0, 8]}";
+  expect_corrupt("overlap-same",
+                 st_bytes("{\"a\": " + f32 + ", \"b\": " + f32 + "}", kEightBytes), {"\"b\"", "overlap", "\"a\""});
+  expect_corrupt("overlap-inside",
+                 st_bytes("{\"a\": " + f32 + ", \"b\": {\"dtype\": \"U8\", \"shape\": [2], \"data_offsets\": [3, 5]}}",
+                          kEightBytes),
+                 {"\"b\"", "overlap", "\"a\""});
+  expect_corrupt("overlap-before",
+                 st_bytes("{\"a\": {\"dtype\": \"U8\", \"shape\": [4], \"data_offsets\": [4, 8]}, "
+                          "\"b\": {\"dtype\": \"U8\", \"shape\": [5], \"data_offsets\": [0, 5]}}",
+                          kEightBytes),
+                 {"\"b\"", "overlap", "\"a\""});
+  // Adjacent ranges, and empty tensors anywhere, are fine.
+  const std::string path = taptr_test::scratch_dir("model-file/adjacent") + "/ok.safetensors";
+  write_bytes(path, st_bytes("{\"a\": {\"dtype\": \"U8\", \"shape\": [4], \"data_offsets\": [4, 8]}, "
+                             "\"b\": {\"dtype\": \"I32\", \"shape\": [1], \"data_offsets\": [0, 4]}, "
+                             "\"c\": {\"dtype\": \"F32\", \"shape\": [0], \"data_offsets\": [2, 2]}}",
+                             kEightBytes));
+  ck_assert_uint_eq(read_safetensors(path).tensors.size(), 3);
 }
 END_TEST
 
@@ -1148,6 +1197,7 @@ int main() {
   tcase_add_test(json, test_json_duplicate_key);
   tcase_add_test(json, test_json_bad_escape);
   tcase_add_test(json, test_json_other_malformed);
+  tcase_add_test(json, test_json_numbers_ignore_locale);
   suite_add_tcase(s, json);
 
   TCase* st = tcase_create("safetensors");
@@ -1167,6 +1217,7 @@ int main() {
   tcase_add_test(st, test_safetensors_mutations);
   tcase_add_test(st, test_safetensors_writer_atomic);
   tcase_add_test(st, test_safetensors_element_count_overflow);
+  tcase_add_test(st, test_safetensors_overlapping_tensors);
   tcase_add_test(st, test_safetensors_directory);
   tcase_add_test(st, test_safetensors_unsupported_dtype_on_write);
   suite_add_tcase(s, st);

@@ -1,8 +1,13 @@
 #include "taptr/json.h"
 
+#include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <system_error>
+
+#include <locale.h>
+#include <stdlib.h>
 
 namespace taptr {
 
@@ -19,6 +24,13 @@ const char* json_type_name(Json::Type t) {
 }
 
 namespace {
+
+// The "C" locale, for number text that does not depend on the process's
+// LC_NUMERIC (created once, never freed).
+locale_t c_locale() {
+  static const locale_t c = newlocale(LC_ALL_MASK, "C", static_cast<locale_t>(0));
+  return c;
+}
 
 class Parser {
  public:
@@ -186,7 +198,12 @@ class Parser {
       if (digits() == 0) fail("bad number");
     }
     std::string tok = s_.substr(start, pos_ - start);
-    const double d = std::strtod(tok.c_str(), nullptr);
+    // In the "C" locale whatever the process's is: plain strtod stops at the
+    // '.' under a locale with a decimal comma (de_DE, which an application
+    // hosting the GStreamer element may well set) and read 0.6 as 0.
+    char* end = nullptr;
+    const double d = strtod_l(tok.c_str(), &end, c_locale());
+    if (end != tok.c_str() + tok.size()) fail("bad number");
     if (!std::isfinite(d)) fail("number out of range");
     return Json(d);
   }
@@ -222,11 +239,16 @@ void dump_value(const Json& v, std::string& out) {
       double d = v.as_number();
       if (!std::isfinite(d)) throw JsonError("JSON cannot hold a non-finite number");
       char buf[32];
-      if (d == std::floor(d) && std::fabs(d) < 1e15)
+      if (d == std::floor(d) && std::fabs(d) < 1e15) {
         std::snprintf(buf, sizeof buf, "%lld", static_cast<long long>(d));
-      else
-        std::snprintf(buf, sizeof buf, "%.17g", d);
-      out += buf;
+        out += buf;
+      } else {
+        // As printf's %.17g in the "C" locale (snprintf would write "0,25"
+        // under a locale with a decimal comma: not JSON).
+        const auto r = std::to_chars(buf, buf + sizeof buf, d, std::chars_format::general, 17);
+        if (r.ec != std::errc()) throw JsonError("cannot format a number");
+        out.append(buf, r.ptr);
+      }
       break;
     }
     case Json::Type::String: dump_string(v.as_string(), out); break;

@@ -3,6 +3,8 @@
 #include <cstdio>
 #include <cstring>
 #include <fstream>
+#include <iterator>
+#include <utility>
 #include <vector>
 
 #include <sys/stat.h>
@@ -87,6 +89,11 @@ SafetensorsFile read_safetensors(const std::string& path) {
   }
 
   SafetensorsFile out;
+  // The byte ranges of the tensors read so far (begin -> end, name), to refuse
+  // tensors that share bytes: the format forbids it, and a small file could
+  // otherwise name the same data many times over and make the reader allocate
+  // far more memory than the file holds.
+  std::map<uint64_t, std::pair<uint64_t, const std::string*>> spans;
   for (const auto& kv : header.as_object()) {
     const std::string& name = kv.first;
     const Json& entry = kv.second;
@@ -107,12 +114,17 @@ SafetensorsFile read_safetensors(const std::string& path) {
       if (!dt) throw bad("unsupported dtype \"" + entry.at("dtype").as_string() + "\"");
       std::vector<int64_t> shape;
       uint64_t numel = 1;
+      // The product of the dimensions with 0 counted as 1: bounded too, as an
+      // empty tensor of [0, 2^40, 2^40] would overflow LibTorch's strides.
+      uint64_t extent = 1;
       for (const auto& d : entry.at("shape").as_array()) {
         int64_t v = d.as_int();
         if (v < 0 || v > (int64_t(1) << 40)) throw bad("bad dimension " + std::to_string(v));
         shape.push_back(v);
         // Check before multiplying so the product cannot wrap around.
-        if (v != 0 && numel > (uint64_t(1) << 40) / static_cast<uint64_t>(v)) throw bad("implausible number of elements");
+        const uint64_t factor = v == 0 ? 1 : static_cast<uint64_t>(v);
+        if (extent > (uint64_t(1) << 40) / factor) throw bad("implausible number of elements");
+        extent *= factor;
         numel *= static_cast<uint64_t>(v);
       }
       const auto& offs = entry.at("data_offsets").as_array();
@@ -125,6 +137,15 @@ SafetensorsFile read_safetensors(const std::string& path) {
       if (static_cast<uint64_t>(end - begin) != numel * dt->size)
         throw bad("data_offsets span " + std::to_string(end - begin) + " bytes, shape and dtype need " +
                   std::to_string(numel * dt->size));
+      if (end > begin) {
+        const uint64_t b = static_cast<uint64_t>(begin), e = static_cast<uint64_t>(end);
+        auto next = spans.lower_bound(b);
+        if (next != spans.end() && next->first < e)
+          throw bad("data_offsets overlap those of tensor \"" + *next->second.second + "\"");
+        if (next != spans.begin() && std::prev(next)->second.first > b)
+          throw bad("data_offsets overlap those of tensor \"" + *std::prev(next)->second.second + "\"");
+        spans.emplace(b, std::make_pair(e, &name));
+      }
       torch::Tensor t = torch::empty(shape, torch::TensorOptions().dtype(dt->type));
       if (numel > 0) std::memcpy(t.data_ptr(), data.data() + begin, static_cast<size_t>(end - begin));
       out.tensors[name] = t;
