@@ -77,6 +77,9 @@ if not get_option('lib_only')
   subdir('examples')
 endif
 subdir('tests')
+if get_option('fuzzing')
+  subdir('fuzz')
+endif
 if not get_option('lib_only')
   subdir('tests/gst')
 endif
