@@ -64,26 +64,21 @@
 
 #include <gst/video/video.h>
 
-#include <algorithm>
 #include <chrono>
-#include <cmath>
-#include <deque>
-#include <map>
 #include <memory>
-#include <set>
 #include <string>
 #include <vector>
 
 #include <torch/torch.h>
 
+#include "frame_converter.h"
 #include "gsttaptrmeta.h"
 #include "point_selection.h"
-#include "taptr/cpu_kernels.h"
+#include "taptr/error.h"
 #include "taptr/model_file.h"
 #include "taptr/offline_tracker.h"
 #include "taptr/online_tracker.h"
-#include "taptr/thread_count_tuner.h"
-#include "taptr/threads.h"
+#include "tracking_session.h"
 #include "tracks_csv_writer.h"
 
 GST_DEBUG_CATEGORY_STATIC(gst_taptr_debug);
@@ -139,41 +134,10 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-/* One point the element tracks. Positions are normalised, pixel / (size - 1),
- * so they map onto any frame size. */
-struct Point {
-  guint id = 0;
-  int64_t query_frame = 0;  // stream frame it is queried at
-  double qx = 0, qy = 0;    // query position, normalised
-  bool has_last = false;    // last tracked position (to go on after a caps change)
-  double last_x = 0, last_y = 0;
-  int64_t tracker_id = -1;  // id in the current tracking session, -1 = none
-};
-
-/* A point given before its frame size is known: pixels of the first frame. */
-struct InitialPoint {
-  guint id;
-  gsttaptr::QueryPoint query;
-};
-
-/* An edit from the application thread, applied by the streaming thread. */
-struct Edit {
-  enum Kind { Add, Remove, Clear } kind;
-  guint id = 0;
-  double x = 0, y = 0;
-  bool normalised = false;  // false: pixels of the first frame
-};
-
-/* A held buffer (with the geometry and times it arrived with) or a
- * serialized event queued behind held buffers. */
-struct Item {
-  GstBuffer* buffer = nullptr;
-  GstEvent* event = nullptr;
-  int64_t session_index = -1;  // frame index in the tracking session
-  guint64 frame = 0;           // frame index in the stream
-  int width = 0, height = 0;
-  GstClockTime running_time = GST_CLOCK_TIME_NONE, stream_time = GST_CLOCK_TIME_NONE;
-  bool ready = false;  // has its meta
+/* A held buffer with the times it arrived with (for the messages). */
+struct HeldBuffer {
+  GstBuffer* buffer;
+  GstClockTime running_time, stream_time;
 };
 
 /* Configuration copied from the properties at start. */
@@ -191,42 +155,14 @@ struct Config {
 /* Everything that is not a property. Streaming-thread state unless marked
  * "object lock". */
 struct GstTaptrState {
-  std::unique_ptr<taptr::OnlineTracker> tracker;
-  std::unique_ptr<taptr::ThreadCountTuner> thread_tuner;  // threads=0 on the CPU
-  int model_w = 0, model_h = 0;  // the model input size frames are converted to
-  int window = 0, stride = 0;
-
-  GstVideoInfo in_info;
-  bool have_info = false;
-  GstVideoConverter* converter = nullptr;
-  GstVideoInfo rgb_info;
-  GstBuffer* rgb_buffer = nullptr;
-  // refine=true on frames larger than the model input: each frame also in
-  // gray at its own size, for the refinement's second alignment.
+  // Object lock for the pointer (the action signals use it); the session
+  // is made at start and dropped at stop.
+  std::unique_ptr<gsttaptr::TrackingSession> session;
+  std::unique_ptr<gsttaptr::FrameConverter> converter;
   bool refine = false;
-  GstVideoConverter* gray_converter = nullptr;
-  GstVideoInfo gray_info;
-  GstBuffer* gray_buffer = nullptr;
   GstSegment segment;
-
-  std::deque<Item> queue;
-  guint64 frame = 0;  // stream index of the next input frame
-  bool session = false;
-  int64_t session_base = 0;  // stream index of the session's frame 0
-  std::map<guint, Point> points;
-  std::map<int64_t, guint> id_of_tracker_id;
-  std::vector<InitialPoint> initial_points;
-  std::vector<guint> grid_ids;
-  gsttaptr::Region grid_region;
-  bool grid_region_set = false;
-  bool initial_resolved = false;
   gsttaptr::TracksCsvWriter csv;
-
-  // Object lock: edits and ids from any thread, the current frame size.
-  std::vector<Edit> pending;
-  std::set<guint> known_ids;
-  guint next_id = 0;
-  int cur_w = 0, cur_h = 0;
+  int tuner_switches = 0;
 
   // Object lock: latency.
   GstClockTime frame_duration = 0;
@@ -276,7 +212,7 @@ GST_ELEMENT_REGISTER_DEFINE(taptr, "taptr", GST_RANK_NONE, GST_TYPE_TAPTR);
 /* ------------------------------------------------------------------------ */
 /* Latency */
 
-static GstClockTime own_latency_locked(GstTaptr* self) {
+static GstClockTime gst_taptr_own_latency_locked(GstTaptr* self) {
   GstTaptrState& s = *self->state;
   return static_cast<GstClockTime>(self->latency_frames) * s.frame_duration + s.processing_reported;
 }
@@ -284,7 +220,7 @@ static GstClockTime own_latency_locked(GstTaptr* self) {
 /* The processing time of the pushes that emit frames (they decode a window)
  * is part of the latency: a rolling average with 25 % headroom, re-announced
  * when the average leaves [reported / 2, reported]. */
-static void update_processing_estimate(GstTaptr* self, double seconds) {
+static void gst_taptr_update_processing_estimate(GstTaptr* self, double seconds) {
   GstTaptrState& s = *self->state;
   bool changed = false;
   GST_OBJECT_LOCK(self);
@@ -303,7 +239,7 @@ static void update_processing_estimate(GstTaptr* self, double seconds) {
 
 /* From the caps' frame rate, or (approximate: changes under 10 % are
  * ignored) from buffer durations when the rate is variable. */
-static void set_frame_duration(GstTaptr* self, GstClockTime duration, bool approximate) {
+static void gst_taptr_set_frame_duration(GstTaptr* self, GstClockTime duration, bool approximate) {
   GstTaptrState& s = *self->state;
   GST_OBJECT_LOCK(self);
   const GstClockTime old = s.frame_duration;
@@ -317,41 +253,8 @@ static void set_frame_duration(GstTaptr* self, GstClockTime duration, bool appro
 /* ------------------------------------------------------------------------ */
 /* Output */
 
-static GstFlowReturn push_ready(GstTaptr* self) {
-  GstTaptrState& s = *self->state;
-  while (!s.queue.empty() && (s.queue.front().event || s.queue.front().ready)) {
-    Item it = s.queue.front();
-    s.queue.pop_front();
-    if (it.event) {
-      gst_pad_push_event(self->srcpad, it.event);
-      continue;
-    }
-    const GstFlowReturn ret = gst_pad_push(self->srcpad, it.buffer);
-    if (ret != GST_FLOW_OK) {
-      GST_DEBUG_OBJECT(self, "push returned %s", gst_flow_get_name(ret));
-      return ret;
-    }
-  }
-  return GST_FLOW_OK;
-}
-
-static void drop_queue(GstTaptrState& s) {
-  for (Item& it : s.queue) {
-    if (it.buffer) gst_buffer_unref(it.buffer);
-    if (it.event) gst_event_unref(it.event);
-  }
-  s.queue.clear();
-}
-
-/* Writable buffer with a fresh points meta (replacing one from upstream). */
-static GstTaptrPointsMeta* attach_meta(Item& it) {
-  it.buffer = gst_buffer_make_writable(it.buffer);
-  while (GstTaptrPointsMeta* old = gst_buffer_get_taptr_points_meta(it.buffer))
-    gst_buffer_remove_meta(it.buffer, reinterpret_cast<GstMeta*>(old));
-  return gst_buffer_add_taptr_points_meta(it.buffer, it.width, it.height, it.frame);
-}
-
-static void post_points_message(GstTaptr* self, const Item& it, const std::vector<GstTaptrPoint>& points) {
+static void gst_taptr_post_points_message(GstTaptr* self, const gsttaptr::HeldItem& it, const HeldBuffer& held,
+                                          const std::vector<GstTaptrPoint>& points) {
   GValue array = G_VALUE_INIT;
   gst_value_array_init(&array, points.size());
   for (const GstTaptrPoint& p : points) {
@@ -366,371 +269,197 @@ static void post_points_message(GstTaptr* self, const Item& it, const std::vecto
     gst_value_array_append_and_take_value(&array, &v);
   }
   GstStructure* st = gst_structure_new(
-      "taptr-points", "frame", G_TYPE_UINT64, it.frame, "timestamp", G_TYPE_UINT64, GST_BUFFER_PTS(it.buffer),
-      "stream-time", G_TYPE_UINT64, it.stream_time, "running-time", G_TYPE_UINT64, it.running_time, "duration",
-      G_TYPE_UINT64, GST_BUFFER_DURATION(it.buffer), "width", G_TYPE_INT, it.width, "height", G_TYPE_INT, it.height,
-      nullptr);
+      "taptr-points", "frame", G_TYPE_UINT64, it.frame, "timestamp", G_TYPE_UINT64, GST_BUFFER_PTS(held.buffer),
+      "stream-time", G_TYPE_UINT64, held.stream_time, "running-time", G_TYPE_UINT64, held.running_time, "duration",
+      G_TYPE_UINT64, GST_BUFFER_DURATION(held.buffer), "width", G_TYPE_INT, it.width, "height", G_TYPE_INT,
+      it.height, nullptr);
   gst_structure_take_value(st, "points", &array);
   gst_element_post_message(GST_ELEMENT(self), gst_message_new_element(GST_OBJECT(self), st));
 }
 
-/* Attaches the points of each result to its held buffer, writes the CSV rows
- * and posts the messages. Throws on CSV write errors. */
-static void handle_results(GstTaptr* self, const std::vector<taptr::FrameResult>& results) {
+/* The frame's points as its meta (replacing one from upstream), CSV rows
+ * and a message. Throws on CSV write errors. */
+static void gst_taptr_attach_points(GstTaptr* self, const gsttaptr::HeldItem& it, HeldBuffer& held,
+                                    double threshold, bool post) {
   GstTaptrState& s = *self->state;
-  if (results.empty()) return;
+  held.buffer = gst_buffer_make_writable(held.buffer);
+  while (GstTaptrPointsMeta* old = gst_buffer_get_taptr_points_meta(held.buffer))
+    gst_buffer_remove_meta(held.buffer, reinterpret_cast<GstMeta*>(old));
+  GstTaptrPointsMeta* meta = gst_buffer_add_taptr_points_meta(held.buffer, it.width, it.height, it.frame);
+  std::vector<GstTaptrPoint> out;
+  const GstClockTime pts = GST_BUFFER_PTS(held.buffer);
+  for (const gsttaptr::FramePoint& fp : it.points) {
+    GstTaptrPoint p;
+    p.id = fp.id;
+    p.x = fp.x;
+    p.y = fp.y;
+    p.visibility = fp.visibility;
+    p.visible = fp.visibility > threshold;
+    p.status = fp.tracking ? GST_TAPTR_POINT_STATUS_TRACKING : GST_TAPTR_POINT_STATUS_NOT_STARTED;
+    gst_taptr_points_meta_add_point(meta, &p);
+    out.push_back(p);
+    if (s.csv.is_open() && fp.tracking)
+      s.csv.write_row(it.frame, GST_CLOCK_TIME_IS_VALID(pts) ? static_cast<int64_t>(pts) : -1, p.id, p.x, p.y,
+                      p.visible, p.visibility);
+  }
+  if (post) gst_taptr_post_points_message(self, it, held, out);
+}
+
+/* Releases what an item holds (dropped, not pushed). */
+static void gst_taptr_release(gsttaptr::HeldItem& it) {
+  if (it.is_frame) {
+    auto* held = static_cast<HeldBuffer*>(it.payload);
+    gst_buffer_unref(held->buffer);
+    delete held;
+  } else {
+    gst_event_unref(static_cast<GstEvent*>(it.payload));
+  }
+  it.payload = nullptr;
+}
+
+/* Pushes the items that are ready, in order. After a refused buffer the
+ * remaining buffers are dropped (downstream refused the stream) and events
+ * still go. */
+static GstFlowReturn gst_taptr_push_ready(GstTaptr* self) {
+  GstTaptrState& s = *self->state;
+  std::vector<gsttaptr::HeldItem> items = s.session->take_ready();
+  if (items.empty()) return GST_FLOW_OK;
   GST_OBJECT_LOCK(self);
   const double threshold = self->visibility_threshold;
   const bool post = self->post_messages;
   GST_OBJECT_UNLOCK(self);
-  const double mw = s.model_w - 1, mh = s.model_h - 1;
-  auto it = s.queue.begin();
-  for (const taptr::FrameResult& r : results) {
-    while (it != s.queue.end() && (it->event || it->session_index != r.index)) ++it;
-    if (it == s.queue.end()) {
-      GST_ERROR_OBJECT(self, "no held buffer for tracker frame %" G_GINT64_FORMAT, r.index);
-      it = s.queue.begin();
+  GstFlowReturn ret = GST_FLOW_OK;
+  std::string csv_error;
+  bool wrote = false;
+  for (gsttaptr::HeldItem& it : items) {
+    if (!it.is_frame) {
+      gst_pad_push_event(self->srcpad, static_cast<GstEvent*>(it.payload));
       continue;
     }
-    GstTaptrPointsMeta* meta = attach_meta(*it);
-    std::vector<GstTaptrPoint> out;
-    for (const taptr::PointResult& pr : r.points) {
-      auto id = s.id_of_tracker_id.find(pr.id);
-      if (id == s.id_of_tracker_id.end()) continue;
-      const double xn = pr.x / mw, yn = pr.y / mh;
-      GstTaptrPoint p;
-      p.id = id->second;
-      p.x = static_cast<gfloat>(xn * (it->width - 1));
-      p.y = static_cast<gfloat>(yn * (it->height - 1));
-      p.visibility = pr.visibility;
-      p.visible = pr.visibility > threshold;
-      p.status = pr.status == taptr::PointStatus::Tracking ? GST_TAPTR_POINT_STATUS_TRACKING
-                                                           : GST_TAPTR_POINT_STATUS_NOT_STARTED;
-      gst_taptr_points_meta_add_point(meta, &p);
-      out.push_back(p);
-      auto point = s.points.find(p.id);
-      if (point != s.points.end() && p.status == GST_TAPTR_POINT_STATUS_TRACKING) {
-        point->second.has_last = true;
-        point->second.last_x = std::clamp(xn, 0.0, 1.0);
-        point->second.last_y = std::clamp(yn, 0.0, 1.0);
-      }
-      if (s.csv.is_open() && p.status == GST_TAPTR_POINT_STATUS_TRACKING) {
-        const GstClockTime pts = GST_BUFFER_PTS(it->buffer);
-        s.csv.write_row(it->frame, GST_CLOCK_TIME_IS_VALID(pts) ? static_cast<int64_t>(pts) : -1, p.id, p.x, p.y,
-                        p.visible, p.visibility);
+    auto* held = static_cast<HeldBuffer*>(it.payload);
+    if (ret != GST_FLOW_OK) {
+      gst_taptr_release(it);
+      continue;
+    }
+    if (it.tracked) {
+      try {
+        gst_taptr_attach_points(self, it, *held, threshold, post);
+        wrote = true;
+      } catch (const std::exception& e) {
+        if (csv_error.empty()) csv_error = e.what();
       }
     }
-    it->ready = true;
-    if (post) post_points_message(self, *it, out);
+    GstBuffer* buffer = held->buffer;
+    delete held;
+    ret = gst_pad_push(self->srcpad, buffer);
+    if (ret != GST_FLOW_OK) GST_DEBUG_OBJECT(self, "push returned %s", gst_flow_get_name(ret));
   }
-  s.csv.flush();
+  if (wrote && csv_error.empty()) {
+    try {
+      s.csv.flush();
+    } catch (const std::exception& e) {
+      csv_error = e.what();
+    }
+  }
+  if (!csv_error.empty()) {
+    GST_ELEMENT_ERROR(self, RESOURCE, WRITE, ("%s", csv_error.c_str()), (nullptr));
+    return GST_FLOW_ERROR;
+  }
+  return ret;
+}
+
+static void gst_taptr_post_warnings(GstTaptr* self) {
+  for (const std::string& w : self->state->session->take_warnings())
+    GST_ELEMENT_WARNING(self, RESOURCE, SETTINGS, ("%s", w.c_str()), (nullptr));
+}
+
+/* An error of the tracker ends the stream; what was processed still leaves. */
+static GstFlowReturn gst_taptr_tracking_failed(GstTaptr* self, const std::exception& e) {
+  if (dynamic_cast<const taptr::Interrupted*>(&e)) return GST_FLOW_FLUSHING;
+  GST_ELEMENT_ERROR(self, STREAM, FAILED, ("Tracking failed: %s", e.what()), (nullptr));
+  gst_taptr_push_ready(self);
+  return GST_FLOW_ERROR;
+}
+
+/* A cut in the stream (end, gap, new segment, new size): decodes what is
+ * held and pushes it; tracking goes on from the last positions. */
+static GstFlowReturn gst_taptr_cut(GstTaptr* self) {
+  GstTaptrState& s = *self->state;
+  try {
+    c10::InferenceMode guard;
+    const auto t0 = Clock::now();
+    const bool was_tracking = s.session->tracking() && s.session->held() > 0;
+    s.session->cut();
+    if (was_tracking)
+      gst_taptr_update_processing_estimate(self, std::chrono::duration<double>(Clock::now() - t0).count());
+  } catch (const std::exception& e) {
+    return gst_taptr_tracking_failed(self, e);
+  }
+  return gst_taptr_push_ready(self);
 }
 
 /* ------------------------------------------------------------------------ */
-/* Tracking sessions: the tracker runs while there are points. */
+/* Frames */
 
-static double model_x(const GstTaptrState& s, double xn) { return std::clamp(xn, 0.0, 1.0) * (s.model_w - 1); }
-static double model_y(const GstTaptrState& s, double yn) { return std::clamp(yn, 0.0, 1.0) * (s.model_h - 1); }
-
-/* Adds a point to the tracker; false (and a warning) if the tracker refuses. */
-static bool track_point(GstTaptr* self, Point& p) {
+static GstFlowReturn gst_taptr_process(GstTaptr* self, GstBuffer* buffer) {
   GstTaptrState& s = *self->state;
-  const auto base = static_cast<int64_t>(s.session_base);
-  int64_t frame = p.query_frame - base;
-  double x = p.qx, y = p.qy;
-  if (frame < 0) {  // queried before this session: go on from where it was
-    frame = 0;
-    if (p.has_last) {
-      x = p.last_x;
-      y = p.last_y;
-    }
+  gsttaptr::TrackingSession& session = *s.session;
+  const bool tracked = session.prepare_frame();
+  gst_taptr_post_warnings(self);
+  if (!tracked) {
+    session.pass_frame(new HeldBuffer{buffer, GST_CLOCK_TIME_NONE, GST_CLOCK_TIME_NONE});
+    return gst_taptr_push_ready(self);
   }
-  try {
-    p.tracker_id = s.tracker->add_point(frame, model_x(s, x), model_y(s, y), s.model_w, s.model_h);
-    s.id_of_tracker_id[p.tracker_id] = p.id;
-    return true;
-  } catch (const std::exception& e) {
-    GST_ELEMENT_WARNING(self, STREAM, FAILED, ("Point %u is not tracked: %s", p.id, e.what()), (nullptr));
-    return false;
-  }
-}
-
-static void forget_point(GstTaptr* self, guint id) {
-  GST_OBJECT_LOCK(self);
-  self->state->known_ids.erase(id);
-  GST_OBJECT_UNLOCK(self);
-  self->state->points.erase(id);
-}
-
-static void start_session(GstTaptr* self) {
-  GstTaptrState& s = *self->state;
-  s.session = true;
-  s.session_base = static_cast<int64_t>(s.frame);
-  s.id_of_tracker_id.clear();
-  std::vector<guint> refused;
-  for (auto& [id, p] : s.points)
-    if (!track_point(self, p)) refused.push_back(id);
-  for (guint id : refused) forget_point(self, id);
-  GST_DEBUG_OBJECT(self, "tracking %zu points from frame %" G_GUINT64_FORMAT, s.points.size(), s.frame);
-}
-
-/* Ends the session. drain: decode what the tracker holds (EOS, caps
- * change); otherwise (no points left) the held buffers leave with no points. */
-static void end_session(GstTaptr* self, bool drain) {
-  GstTaptrState& s = *self->state;
-  if (!s.session) return;
-  s.session = false;
-  std::vector<taptr::FrameResult> results;
-  if (drain) {
-    const auto t0 = Clock::now();
-    results = s.tracker->finish();
-    if (!results.empty()) update_processing_estimate(self, std::chrono::duration<double>(Clock::now() - t0).count());
-  } else {
-    s.tracker->reset();
-  }
-  try {
-    handle_results(self, results);
-  } catch (...) {
-    s.id_of_tracker_id.clear();
-    throw;
-  }
-  GST_OBJECT_LOCK(self);
-  const bool post = self->post_messages;
-  GST_OBJECT_UNLOCK(self);
-  for (Item& it : s.queue) {
-    if (it.buffer && !it.ready) {
-      attach_meta(it);
-      it.ready = true;
-      if (post) post_points_message(self, it, {});
-    }
-  }
-  for (auto& [id, p] : s.points) p.tracker_id = -1;
-  s.id_of_tracker_id.clear();
-}
-
-/* Decodes and pushes everything held. */
-static GstFlowReturn drain(GstTaptr* self) {
-  GstTaptrState& s = *self->state;
-  GstFlowReturn ret = GST_FLOW_OK;
-  try {
-    c10::InferenceMode guard;
-    end_session(self, true);
-  } catch (const std::exception& e) {
-    GST_ELEMENT_ERROR(self, STREAM, FAILED, ("Tracking failed: %s", e.what()), (nullptr));
-    ret = GST_FLOW_ERROR;
-    // Nothing may be left behind: the rest leaves without points.
-    for (Item& it : s.queue)
-      if (it.buffer && !it.ready) it.ready = true;
-  }
-  const GstFlowReturn pushed = push_ready(self);
-  return ret != GST_FLOW_OK ? ret : pushed;
-}
-
-/* Points from the properties, once the first frame's size is known. */
-static void resolve_initial_points(GstTaptr* self) {
-  GstTaptrState& s = *self->state;
-  if (s.initial_resolved) return;
-  s.initial_resolved = true;
-  const int w = GST_VIDEO_INFO_WIDTH(&s.in_info), h = GST_VIDEO_INFO_HEIGHT(&s.in_info);
-  auto add = [&](guint id, const gsttaptr::QueryPoint& q) {
-    if (q.x > w - 1 || q.y > h - 1) {
-      GST_ELEMENT_WARNING(self, RESOURCE, SETTINGS, ("Point %u (%g, %g) is outside the %dx%d frame; ignored", id, q.x, q.y, w, h),
-                          ("x must be in [0, %d], y in [0, %d]", w - 1, h - 1));
-      forget_point(self, id);
-      return;
-    }
-    Point p;
-    p.id = id;
-    p.query_frame = q.frame;
-    p.qx = q.x / (w - 1);
-    p.qy = q.y / (h - 1);
-    s.points[id] = p;
-  };
-  for (const InitialPoint& ip : s.initial_points) add(ip.id, ip.query);
-  if (!s.grid_ids.empty()) {
-    gsttaptr::Region region{0, 0, static_cast<double>(w), static_cast<double>(h)};
-    if (s.grid_region_set && !gsttaptr::clip_region(s.grid_region, w, h, &region)) {
-      GST_ELEMENT_WARNING(self, RESOURCE, SETTINGS, ("The grid region is outside the %dx%d frame; no grid", w, h), (nullptr));
-      for (guint id : s.grid_ids) forget_point(self, id);
-    } else {
-      const auto grid = gsttaptr::grid_points(static_cast<int>(std::lround(std::sqrt(s.grid_ids.size()))), region);
-      for (size_t i = 0; i < grid.size() && i < s.grid_ids.size(); ++i) add(s.grid_ids[i], grid[i]);
-    }
-  }
-  s.initial_points.clear();
-  s.grid_ids.clear();
-}
-
-static void apply_edits(GstTaptr* self) {
-  GstTaptrState& s = *self->state;
-  GST_OBJECT_LOCK(self);
-  std::vector<Edit> edits;
-  edits.swap(s.pending);
-  GST_OBJECT_UNLOCK(self);
-  const int w = GST_VIDEO_INFO_WIDTH(&s.in_info), h = GST_VIDEO_INFO_HEIGHT(&s.in_info);
-  for (const Edit& e : edits) {
-    switch (e.kind) {
-      case Edit::Add: {
-        Point p;
-        p.id = e.id;
-        p.query_frame = static_cast<int64_t>(s.frame);
-        if (e.normalised) {
-          p.qx = e.x;
-          p.qy = e.y;
-        } else if (e.x > w - 1 || e.y > h - 1) {
-          GST_ELEMENT_WARNING(self, RESOURCE, SETTINGS,
-                              ("Point %u (%g, %g) is outside the %dx%d frame; ignored", e.id, e.x, e.y, w, h), (nullptr));
-          forget_point(self, e.id);
-          break;
-        } else {
-          p.qx = e.x / (w - 1);
-          p.qy = e.y / (h - 1);
-        }
-        auto& stored = s.points[p.id] = p;
-        if (s.session && !track_point(self, stored)) forget_point(self, p.id);
-        GST_DEBUG_OBJECT(self, "point %u added at frame %" G_GUINT64_FORMAT, e.id, s.frame);
-        break;
-      }
-      case Edit::Remove: {
-        auto p = s.points.find(e.id);
-        if (p == s.points.end()) break;
-        if (s.session && p->second.tracker_id >= 0) {
-          s.tracker->remove_point(p->second.tracker_id);
-          s.id_of_tracker_id.erase(p->second.tracker_id);
-        }
-        s.points.erase(p);
-        GST_DEBUG_OBJECT(self, "point %u removed", e.id);
-        break;
-      }
-      case Edit::Clear:
-        if (s.session) s.tracker->clear_points();
-        s.points.clear();
-        s.id_of_tracker_id.clear();
-        GST_DEBUG_OBJECT(self, "points cleared");
-        break;
-    }
-  }
-}
-
-/* A buffer through `converter` into `out_buffer` (described by out_info), as
- * uint8 [height, width, channels]. */
-static torch::Tensor convert_with(GstTaptr* self, GstBuffer* buffer, GstVideoConverter* converter,
-                                  const GstVideoInfo& out_info, GstBuffer* out_buffer, int64_t channels) {
-  GstTaptrState& s = *self->state;
-  GstVideoFrame in, out;
-  if (!gst_video_frame_map(&in, &s.in_info, buffer, GST_MAP_READ))
-    throw std::runtime_error("cannot map a buffer of " + std::to_string(gst_buffer_get_size(buffer)) +
-                             " bytes as a " + std::to_string(GST_VIDEO_INFO_WIDTH(&s.in_info)) + "x" +
-                             std::to_string(GST_VIDEO_INFO_HEIGHT(&s.in_info)) + " " +
-                             GST_VIDEO_INFO_NAME(&s.in_info) + " frame (" + std::to_string(GST_VIDEO_INFO_SIZE(&s.in_info)) +
-                             " bytes)");
-  GstVideoInfo info = out_info;
-  if (!gst_video_frame_map(&out, &info, out_buffer, GST_MAP_WRITE)) {
-    gst_video_frame_unmap(&in);
-    throw std::runtime_error("cannot map the conversion buffer");
-  }
-  gst_video_converter_frame(converter, &in, &out);
-  auto* data = static_cast<uint8_t*>(GST_VIDEO_FRAME_PLANE_DATA(&out, 0));
-  const int64_t stride = GST_VIDEO_FRAME_PLANE_STRIDE(&out, 0);
-  const int64_t h = GST_VIDEO_INFO_HEIGHT(&info), w = GST_VIDEO_INFO_WIDTH(&info);
-  torch::Tensor t = torch::from_blob(data, {h, w, channels}, {stride, channels, 1}, torch::kUInt8).clone();
-  gst_video_frame_unmap(&out);
-  gst_video_frame_unmap(&in);
-  return t;
-}
-
-/* The frame as the tracker wants it: RGB at the model input size. */
-static torch::Tensor convert_frame(GstTaptr* self, GstBuffer* buffer) {
-  GstTaptrState& s = *self->state;
-  return convert_with(self, buffer, s.converter, s.rgb_info, s.rgb_buffer, 3);
-}
-
-/* The refinement's detail image: gray at the frame's own size. */
-static torch::Tensor convert_gray(GstTaptr* self, GstBuffer* buffer) {
-  GstTaptrState& s = *self->state;
-  return convert_with(self, buffer, s.gray_converter, s.gray_info, s.gray_buffer, 1).squeeze(2);
-}
-
-static void free_gray_conversion(GstTaptrState& s) {
-  if (s.gray_converter) gst_video_converter_free(s.gray_converter);
-  s.gray_converter = nullptr;
-  if (s.gray_buffer) gst_buffer_unref(s.gray_buffer);
-  s.gray_buffer = nullptr;
-}
-
-static GstFlowReturn process(GstTaptr* self, GstBuffer* buffer) {
-  GstTaptrState& s = *self->state;
-  resolve_initial_points(self);
-  apply_edits(self);
-
-  if (s.points.empty()) {
-    if (s.session) end_session(self, false);
-    GstFlowReturn ret = push_ready(self);
-    if (ret != GST_FLOW_OK) {
-      gst_buffer_unref(buffer);
-      return ret;
-    }
-    s.frame++;
-    return gst_pad_push(self->srcpad, buffer);
-  }
-  if (!s.session) start_session(self);
-
   torch::Tensor rgb, detail;
   try {
-    rgb = convert_frame(self, buffer);
-    if (s.gray_converter) detail = convert_gray(self, buffer);
+    rgb = s.converter->rgb(buffer);
+    if (s.converter->has_gray()) detail = s.converter->gray(buffer);
   } catch (...) {
     gst_buffer_unref(buffer);
     throw;
   }
-  Item it;
-  it.buffer = buffer;
-  it.frame = s.frame;
-  it.session_index = static_cast<int64_t>(s.frame) - s.session_base;
-  it.width = GST_VIDEO_INFO_WIDTH(&s.in_info);
-  it.height = GST_VIDEO_INFO_HEIGHT(&s.in_info);
+  auto* held = new HeldBuffer{buffer, GST_CLOCK_TIME_NONE, GST_CLOCK_TIME_NONE};
   const GstClockTime pts = GST_BUFFER_PTS(buffer);
   if (s.segment.format == GST_FORMAT_TIME && GST_CLOCK_TIME_IS_VALID(pts)) {
-    it.running_time = gst_segment_to_running_time(&s.segment, GST_FORMAT_TIME, pts);
-    it.stream_time = gst_segment_to_stream_time(&s.segment, GST_FORMAT_TIME, pts);
+    held->running_time = gst_segment_to_running_time(&s.segment, GST_FORMAT_TIME, pts);
+    held->stream_time = gst_segment_to_stream_time(&s.segment, GST_FORMAT_TIME, pts);
   }
-  s.queue.push_back(it);
-  s.frame++;
-  if (GST_VIDEO_INFO_FPS_N(&s.in_info) <= 0 && GST_BUFFER_DURATION_IS_VALID(buffer))
-    set_frame_duration(self, GST_BUFFER_DURATION(buffer), true);
+  if (GST_VIDEO_INFO_FPS_N(&s.converter->input()) <= 0 && GST_BUFFER_DURATION_IS_VALID(buffer))
+    gst_taptr_set_frame_duration(self, GST_BUFFER_DURATION(buffer), true);
 
-  if (s.thread_tuner) s.thread_tuner->before_frame();
   const auto t0 = Clock::now();
-  const auto results = s.tracker->push(rgb, GST_CLOCK_TIME_IS_VALID(pts) ? static_cast<int64_t>(pts) : -1, detail);
-  const double took_s = std::chrono::duration<double>(Clock::now() - t0).count();
-  if (s.thread_tuner) {
-    const int switches = s.thread_tuner->switches();
-    s.thread_tuner->after_frame(took_s);
-    const int now = s.thread_tuner->threads();
-    if (s.thread_tuner->switches() != switches)
-      GST_INFO_OBJECT(self, "threads: %d -> %d, measured faster", now == 1 ? s.thread_tuner->max_threads() : 1, now);
+  const size_t finished = session.push_frame(held, rgb, detail, GST_CLOCK_TIME_IS_VALID(pts) ? static_cast<int64_t>(pts) : -1);
+  if (finished > 0) gst_taptr_update_processing_estimate(self, std::chrono::duration<double>(Clock::now() - t0).count());
+  if (const taptr::ThreadCountTuner* tuner = session.thread_tuner()) {
+    if (tuner->switches() != s.tuner_switches) {
+      s.tuner_switches = tuner->switches();
+      GST_INFO_OBJECT(self, "threads: now %d, measured faster", tuner->threads());
+    }
   }
-  if (!results.empty()) update_processing_estimate(self, took_s);
-  handle_results(self, results);
-  return push_ready(self);
+  return gst_taptr_push_ready(self);
 }
 
 static GstFlowReturn gst_taptr_chain(GstPad* pad, GstObject* parent, GstBuffer* buffer) {
   GstTaptr* self = GST_TAPTR(parent);
   GstTaptrState& s = *self->state;
-  if (!s.have_info || !s.tracker) {
+  if (!s.session || !s.converter->configured()) {
     gst_buffer_unref(buffer);
     GST_ELEMENT_ERROR(self, CORE, NEGOTIATION, ("Received a buffer before the caps"), (nullptr));
     return GST_FLOW_NOT_NEGOTIATED;
   }
+  if (GST_BUFFER_IS_DISCONT(buffer)) {
+    GST_DEBUG_OBJECT(self, "discontinuity: %zu items held", s.session->held());
+    const GstFlowReturn ret = gst_taptr_cut(self);
+    if (ret != GST_FLOW_OK) {
+      gst_buffer_unref(buffer);
+      return ret;
+    }
+  }
   try {
     c10::InferenceMode guard;
-    return process(self, buffer);
+    return gst_taptr_process(self, buffer);
   } catch (const std::exception& e) {
-    GST_ELEMENT_ERROR(self, STREAM, FAILED, ("Tracking failed: %s", e.what()), (nullptr));
-    // What was already processed still leaves, in order.
-    push_ready(self);
-    return GST_FLOW_ERROR;
+    return gst_taptr_tracking_failed(self, e);
   }
 }
 
@@ -738,150 +467,115 @@ static GstFlowReturn gst_taptr_chain(GstPad* pad, GstObject* parent, GstBuffer* 
 /* Events and queries */
 
 /* Serialized events keep their place behind held buffers. */
-static gboolean queue_or_push_event(GstTaptr* self, GstEvent* event) {
+static gboolean gst_taptr_queue_event(GstTaptr* self, GstEvent* event) {
   GstTaptrState& s = *self->state;
-  if (s.queue.empty()) return gst_pad_push_event(self->srcpad, event);
-  Item it;
-  it.event = event;
-  s.queue.push_back(it);
-  return TRUE;
+  if (!s.session || s.session->held() == 0) return gst_pad_push_event(self->srcpad, event);
+  s.session->push_event(event);
+  return gst_taptr_push_ready(self) != GST_FLOW_ERROR;
 }
 
-static gboolean set_caps(GstTaptr* self, GstCaps* caps) {
+static gboolean gst_taptr_set_caps(GstTaptr* self, GstCaps* caps) {
   GstTaptrState& s = *self->state;
   GstVideoInfo info;
   if (!gst_video_info_from_caps(&info, caps)) {
     GST_ELEMENT_ERROR(self, CORE, NEGOTIATION, ("Invalid video caps"), ("%" GST_PTR_FORMAT, caps));
     return FALSE;
   }
-  if (s.have_info && gst_video_info_is_equal(&info, &s.in_info)) return TRUE;
-  GstStructure* config = gst_structure_new(
-      "GstVideoConverter", GST_VIDEO_CONVERTER_OPT_RESAMPLER_METHOD, GST_TYPE_VIDEO_RESAMPLER_METHOD,
-      GST_VIDEO_RESAMPLER_METHOD_LINEAR, GST_VIDEO_CONVERTER_OPT_DITHER_METHOD, GST_TYPE_VIDEO_DITHER_METHOD,
-      GST_VIDEO_DITHER_NONE, nullptr);
-  // The converter only scales and converts: frame rate and interlacing pass as they are.
-  GST_VIDEO_INFO_FPS_N(&s.rgb_info) = GST_VIDEO_INFO_FPS_N(&info);
-  GST_VIDEO_INFO_FPS_D(&s.rgb_info) = GST_VIDEO_INFO_FPS_D(&info);
-  GST_VIDEO_INFO_INTERLACE_MODE(&s.rgb_info) = GST_VIDEO_INFO_INTERLACE_MODE(&info);
-  GstStructure* gray_config = gst_structure_copy(config);
-  GstVideoConverter* converter = gst_video_converter_new(&info, &s.rgb_info, config);
-  if (!converter) {
-    gst_structure_free(gray_config);
-    GST_ELEMENT_ERROR(self, CORE, NEGOTIATION, ("Cannot convert %s to RGB", GST_VIDEO_INFO_NAME(&info)),
-                      ("%" GST_PTR_FORMAT, caps));
+  if (s.converter->configured() && gst_video_info_is_equal(&info, &s.converter->input())) return TRUE;
+  // Another size is a cut: the held frames leave with the caps they came with.
+  s.session->set_frame_size(GST_VIDEO_INFO_WIDTH(&info), GST_VIDEO_INFO_HEIGHT(&info));
+  gst_taptr_push_ready(self);
+  try {
+    s.converter->configure(info, s.refine);
+  } catch (const std::exception& e) {
+    GST_ELEMENT_ERROR(self, CORE, NEGOTIATION, ("%s", e.what()), ("%" GST_PTR_FORMAT, caps));
     return FALSE;
   }
-  if (s.converter) gst_video_converter_free(s.converter);
-  s.converter = converter;
-  free_gray_conversion(s);
-  if (s.refine && (GST_VIDEO_INFO_WIDTH(&info) > s.model_w || GST_VIDEO_INFO_HEIGHT(&info) > s.model_h)) {
-    gst_video_info_set_format(&s.gray_info, GST_VIDEO_FORMAT_GRAY8, GST_VIDEO_INFO_WIDTH(&info),
-                              GST_VIDEO_INFO_HEIGHT(&info));
-    GST_VIDEO_INFO_FPS_N(&s.gray_info) = GST_VIDEO_INFO_FPS_N(&info);
-    GST_VIDEO_INFO_FPS_D(&s.gray_info) = GST_VIDEO_INFO_FPS_D(&info);
-    GST_VIDEO_INFO_INTERLACE_MODE(&s.gray_info) = GST_VIDEO_INFO_INTERLACE_MODE(&info);
-    s.gray_converter = gst_video_converter_new(&info, &s.gray_info, gray_config);
-    gray_config = nullptr;
-    if (s.gray_converter)
-      s.gray_buffer = gst_buffer_new_allocate(nullptr, GST_VIDEO_INFO_SIZE(&s.gray_info), nullptr);
-    else
-      GST_WARNING_OBJECT(self, "cannot convert %s to GRAY8: the refinement works at the model input only",
-                         GST_VIDEO_INFO_NAME(&info));
-  }
-  if (gray_config) gst_structure_free(gray_config);
-  s.in_info = info;
-  s.have_info = true;
-  GST_OBJECT_LOCK(self);
-  s.cur_w = GST_VIDEO_INFO_WIDTH(&info);
-  s.cur_h = GST_VIDEO_INFO_HEIGHT(&info);
-  GST_OBJECT_UNLOCK(self);
+  if (s.converter->wants_gray() && !s.converter->has_gray())
+    GST_WARNING_OBJECT(self, "cannot convert %s to GRAY8: the refinement works at the model input only",
+                       GST_VIDEO_INFO_NAME(&info));
   if (GST_VIDEO_INFO_FPS_N(&info) > 0)
-    set_frame_duration(self, gst_util_uint64_scale_int(GST_SECOND, GST_VIDEO_INFO_FPS_D(&info), GST_VIDEO_INFO_FPS_N(&info)),
-                       false);
+    gst_taptr_set_frame_duration(
+        self, gst_util_uint64_scale_int(GST_SECOND, GST_VIDEO_INFO_FPS_D(&info), GST_VIDEO_INFO_FPS_N(&info)), false);
   GST_DEBUG_OBJECT(self, "caps %" GST_PTR_FORMAT, caps);
   return TRUE;
-}
-
-/* After a flush: tracking starts again as at the start of the stream. */
-static void reset_stream(GstTaptr* self) {
-  GstTaptrState& s = *self->state;
-  drop_queue(s);
-  if (s.tracker) s.tracker->reset();
-  s.session = false;
-  s.id_of_tracker_id.clear();
-  for (auto& [id, p] : s.points) {
-    p.tracker_id = -1;
-    p.has_last = false;
-  }
-  s.frame = 0;
-  gst_segment_init(&s.segment, GST_FORMAT_UNDEFINED);
 }
 
 static gboolean gst_taptr_sink_event(GstPad* pad, GstObject* parent, GstEvent* event) {
   GstTaptr* self = GST_TAPTR(parent);
   GstTaptrState& s = *self->state;
   GST_LOG_OBJECT(self, "event %" GST_PTR_FORMAT, event);
+  if (!s.session) return gst_pad_event_default(pad, parent, event);
   switch (GST_EVENT_TYPE(event)) {
     case GST_EVENT_CAPS: {
       GstCaps* caps;
       gst_event_parse_caps(event, &caps);
-      GstVideoInfo info;
-      if (s.have_info && gst_video_info_from_caps(&info, caps) && !gst_video_info_is_equal(&info, &s.in_info)) {
-        GST_DEBUG_OBJECT(self, "caps change: draining %zu held items", s.queue.size());
-        drain(self);  // held buffers leave with the caps they came with
-      }
-      if (!set_caps(self, caps)) {
+      if (!gst_taptr_set_caps(self, caps)) {
         gst_event_unref(event);
         return FALSE;
       }
-      return queue_or_push_event(self, event);
+      return gst_taptr_queue_event(self, event);
     }
     case GST_EVENT_EOS:
-      drain(self);
+    case GST_EVENT_STREAM_START:
+      gst_taptr_cut(self);
+      return gst_taptr_queue_event(self, event);
+    case GST_EVENT_SEGMENT:
+      // A new segment without a flush is a cut too (an edit, a gap).
+      gst_taptr_cut(self);
+      gst_event_copy_segment(event, &s.segment);
+      return gst_taptr_queue_event(self, event);
+    case GST_EVENT_FLUSH_START:
+      // The window decode in progress stops at its next stage.
+      s.session->interrupt();
       return gst_pad_push_event(self->srcpad, event);
     case GST_EVENT_FLUSH_STOP:
-      reset_stream(self);
+      for (gsttaptr::HeldItem& it : s.session->flush()) gst_taptr_release(it);
+      gst_segment_init(&s.segment, GST_FORMAT_UNDEFINED);
       return gst_pad_push_event(self->srcpad, event);
-    case GST_EVENT_SEGMENT:
-      gst_event_copy_segment(event, &s.segment);
-      return queue_or_push_event(self, event);
     default:
-      if (GST_EVENT_IS_SERIALIZED(event)) return queue_or_push_event(self, event);
+      if (GST_EVENT_IS_SERIALIZED(event)) return gst_taptr_queue_event(self, event);
       return gst_pad_event_default(pad, parent, event);
   }
 }
 
+/* Held buffers do not go back to upstream's pool for up to a window: each
+ * pool proposal asks for that many more, and a proposal whose maximum cannot
+ * hold them is dropped (its pool would run dry) rather than changed. */
+static gboolean gst_taptr_propose_allocation(GstTaptr* self, GstQuery* query) {
+  GstTaptrState& s = *self->state;
+  const gboolean answered = gst_pad_peer_query(self->srcpad, query);
+  const guint extra = static_cast<guint>(s.session ? s.session->config().sliding_window_size : 8) + 1;
+  for (guint i = gst_query_get_n_allocation_pools(query); i > 0; --i) {
+    GstBufferPool* pool = nullptr;
+    guint size, min, max;
+    gst_query_parse_nth_allocation_pool(query, i - 1, &pool, &size, &min, &max);
+    if (max != 0 && max < min + extra) {
+      GST_DEBUG_OBJECT(self, "dropping a pool proposal of at most %u buffers", max);
+      gst_query_remove_nth_allocation_pool(query, i - 1);
+    } else {
+      gst_query_set_nth_allocation_pool(query, i - 1, pool, size, min + extra, max);
+    }
+    if (pool) gst_object_unref(pool);
+  }
+  if (gst_query_get_n_allocation_pools(query) == 0) {
+    GstCaps* caps = nullptr;
+    gst_query_parse_allocation(query, &caps, nullptr);
+    GstVideoInfo info;
+    if (!caps || !gst_video_info_from_caps(&info, caps)) return answered;
+    gst_query_add_allocation_pool(query, nullptr, GST_VIDEO_INFO_SIZE(&info), extra, 0);
+  }
+  return TRUE;
+}
+
 static gboolean gst_taptr_sink_query(GstPad* pad, GstObject* parent, GstQuery* query) {
   GstTaptr* self = GST_TAPTR(parent);
-  GstTaptrState& s = *self->state;
   switch (GST_QUERY_TYPE(query)) {
-    case GST_QUERY_ALLOCATION: {
-      // Held buffers are not returned to upstream's pool for up to a window:
-      // ask for that many more.
-      gst_pad_peer_query(self->srcpad, query);
-      const guint extra = static_cast<guint>(s.window > 0 ? s.window : 8) + 1;
-      const guint n = gst_query_get_n_allocation_pools(query);
-      for (guint i = 0; i < n; ++i) {
-        GstBufferPool* pool = nullptr;
-        guint size, min, max;
-        gst_query_parse_nth_allocation_pool(query, i, &pool, &size, &min, &max);
-        min += extra;
-        if (max != 0 && max < min) max = min;
-        gst_query_set_nth_allocation_pool(query, i, pool, size, min, max);
-        if (pool) gst_object_unref(pool);
-      }
-      if (n == 0) {
-        GstCaps* caps = nullptr;
-        gst_query_parse_allocation(query, &caps, nullptr);
-        GstVideoInfo info;
-        if (caps && gst_video_info_from_caps(&info, caps))
-          gst_query_add_allocation_pool(query, nullptr, GST_VIDEO_INFO_SIZE(&info), extra, 0);
-      }
-      return TRUE;
-    }
+    case GST_QUERY_ALLOCATION:
+      return gst_taptr_propose_allocation(self, query);
     case GST_QUERY_DRAIN:
       // Upstream wants its buffers back (e.g. to reconfigure its pool).
-      drain(self);
+      if (self->state->session) gst_taptr_cut(self);
       return gst_pad_query_default(pad, parent, query);
     default:
       return gst_pad_query_default(pad, parent, query);
@@ -896,7 +590,7 @@ static gboolean gst_taptr_src_query(GstPad* pad, GstObject* parent, GstQuery* qu
     GstClockTime min, max;
     gst_query_parse_latency(query, &live, &min, &max);
     GST_OBJECT_LOCK(self);
-    const GstClockTime own = own_latency_locked(self);
+    const GstClockTime own = gst_taptr_own_latency_locked(self);
     GST_OBJECT_UNLOCK(self);
     min += own;
     if (GST_CLOCK_TIME_IS_VALID(max)) max += own;
@@ -911,8 +605,7 @@ static gboolean gst_taptr_src_query(GstPad* pad, GstObject* parent, GstQuery* qu
 /* ------------------------------------------------------------------------ */
 /* Start and stop */
 
-static bool start(GstTaptr* self) {
-  GstTaptrState& s = *self->state;
+static Config gst_taptr_read_config(GstTaptr* self) {
   Config c;
   GST_OBJECT_LOCK(self);
   c.model = self->model;
@@ -927,25 +620,37 @@ static bool start(GstTaptr* self) {
   c.refine = self->refine;
   c.tracks_location = self->tracks_location ? self->tracks_location : "";
   GST_OBJECT_UNLOCK(self);
+  return c;
+}
+
+static bool gst_taptr_start(GstTaptr* self) {
+  GstTaptrState& s = *self->state;
+  const Config c = gst_taptr_read_config(self);
 
   taptr::OnlineOptions options;
   if (c.input_size > 0) options.input_height = options.input_width = c.input_size;
   options.mode = c.latency_mode == GST_TAPTR_LATENCY_MODE_LOW_LATENCY ? taptr::EmitMode::LowLatency : taptr::EmitMode::Final;
   options.subpixel_refinement = c.refine;
-  s.refine = c.refine;
   try {
-    const std::string device = c.device == "auto" ? (torch::cuda::is_available() ? "cuda" : "cpu") : c.device;
-    options.device = taptr::parse_device(device);
+    options.device = taptr::parse_device(c.device);
   } catch (const std::exception& e) {
     GST_ELEMENT_ERROR(self, RESOURCE, SETTINGS, ("Cannot use device \"%s\": %s", c.device.c_str(), e.what()), (nullptr));
     return false;
   }
-  // Before the first tensor work in the process (see taptr/cpu_kernels.h).
-  taptr::prefer_avx512_kernels();
-  taptr::set_cpu_threads(c.threads);
+  gsttaptr::ConfiguredPoints points;
+  try {
+    points.listed = gsttaptr::parse_points(c.points);
+    points.grid_size = c.grid_size;
+    points.grid_region_set = gsttaptr::parse_region(c.grid_region, &points.grid_region);
+    if (!c.query_file.empty()) points.from_file = gsttaptr::read_query_file(c.query_file);
+  } catch (const std::exception& e) {
+    GST_ELEMENT_ERROR(self, RESOURCE, SETTINGS, ("Bad point selection: %s", e.what()), (nullptr));
+    return false;
+  }
+  std::unique_ptr<taptr::OnlineTracker> tracker;
   try {
     auto t0 = Clock::now();
-    s.tracker = std::make_unique<taptr::OnlineTracker>(taptr::load_model_spec(c.model), options);
+    tracker = std::make_unique<taptr::OnlineTracker>(taptr::load_model_spec(c.model), options);
     GST_INFO_OBJECT(self, "model \"%s\" loaded in %.2f s", c.model.c_str(),
                     std::chrono::duration<double>(Clock::now() - t0).count());
   } catch (const std::exception& e) {
@@ -953,90 +658,52 @@ static bool start(GstTaptr* self) {
                       (nullptr));
     return false;
   }
-  const taptr::ModelConfig& mc = s.tracker->config();
-  s.thread_tuner.reset();
-  if (c.threads == 0 && options.device.is_cpu())
-    s.thread_tuner = std::make_unique<taptr::ThreadCountTuner>(0, mc.sliding_window_stride);
-  s.model_w = c.input_size > 0 ? static_cast<int>(c.input_size) : mc.input_width;
-  s.model_h = c.input_size > 0 ? static_cast<int>(c.input_size) : mc.input_height;
-  s.window = mc.sliding_window_size;
-  s.stride = mc.sliding_window_stride;
-  gst_video_info_set_format(&s.rgb_info, GST_VIDEO_FORMAT_RGB, s.model_w, s.model_h);
-  s.rgb_buffer = gst_buffer_new_allocate(nullptr, GST_VIDEO_INFO_SIZE(&s.rgb_info), nullptr);
-
-  // Points from the properties; the grid is laid out on the first frame.
-  std::vector<gsttaptr::QueryPoint> listed, from_file;
-  try {
-    listed = gsttaptr::parse_points(c.points);
-    s.grid_region_set = gsttaptr::parse_region(c.grid_region, &s.grid_region);
-    if (!c.query_file.empty()) from_file = gsttaptr::read_query_file(c.query_file);
-  } catch (const std::exception& e) {
-    GST_ELEMENT_ERROR(self, RESOURCE, SETTINGS, ("Bad point selection: %s", e.what()), (nullptr));
-    s.tracker.reset();
-    return false;
-  }
+  const taptr::ModelConfig& mc = tracker->config();
+  const int model_w = c.input_size > 0 ? static_cast<int>(c.input_size) : mc.input_width;
+  const int model_h = c.input_size > 0 ? static_cast<int>(c.input_size) : mc.input_height;
+  const int window = mc.sliding_window_size, stride = mc.sliding_window_stride;
+  const int latency = static_cast<int>(tracker->latency_frames());
   if (!c.tracks_location.empty()) {
     try {
       s.csv.open(c.tracks_location);
     } catch (const std::exception& e) {
       GST_ELEMENT_ERROR(self, RESOURCE, OPEN_WRITE, ("%s", e.what()), (nullptr));
-      s.tracker.reset();
       return false;
     }
   }
-  GST_OBJECT_LOCK(self);
-  for (const auto& q : listed) {
-    s.initial_points.push_back({s.next_id, q});
-    s.known_ids.insert(s.next_id++);
-  }
-  for (guint i = 0; i < c.grid_size * c.grid_size; ++i) {
-    s.grid_ids.push_back(s.next_id);
-    s.known_ids.insert(s.next_id++);
-  }
-  for (const auto& q : from_file) {
-    s.initial_points.push_back({s.next_id, q});
-    s.known_ids.insert(s.next_id++);
-  }
-  self->window_size = s.window;
-  self->stride = s.stride;
-  self->latency_frames = static_cast<gint>(s.tracker->latency_frames());
-  GST_OBJECT_UNLOCK(self);
-  s.initial_resolved = false;
-  s.frame = 0;
-  s.session = false;
+  s.converter = std::make_unique<gsttaptr::FrameConverter>(model_w, model_h);
+  s.refine = c.refine;
+  s.tuner_switches = 0;
   gst_segment_init(&s.segment, GST_FORMAT_UNDEFINED);
+  auto session = std::make_unique<gsttaptr::TrackingSession>(std::move(tracker), model_w, model_h, points, c.threads,
+                                                              options.device.is_cpu());
+  GST_OBJECT_LOCK(self);
+  s.session = std::move(session);
+  self->window_size = window;
+  self->stride = stride;
+  self->latency_frames = latency;
+  GST_OBJECT_UNLOCK(self);
   GST_INFO_OBJECT(self, "window %d, stride %d, latency %d frames, input %dx%d, %zu listed points, %u grid points, %zu from file",
-                  s.window, s.stride, self->latency_frames, s.model_w, s.model_h, listed.size(),
-                  c.grid_size * c.grid_size, from_file.size());
+                  window, stride, latency, model_w, model_h, points.listed.size(), c.grid_size * c.grid_size,
+                  points.from_file.size());
   return true;
 }
 
-static void stop(GstTaptr* self) {
+static void gst_taptr_stop(GstTaptr* self) {
   GstTaptrState& s = *self->state;
-  drop_queue(s);
-  s.tracker.reset();
-  s.thread_tuner.reset();
-  if (s.converter) gst_video_converter_free(s.converter);
-  s.converter = nullptr;
-  if (s.rgb_buffer) gst_buffer_unref(s.rgb_buffer);
-  s.rgb_buffer = nullptr;
-  free_gray_conversion(s);
-  s.have_info = false;
-  s.session = false;
-  s.points.clear();
-  s.id_of_tracker_id.clear();
-  s.initial_points.clear();
-  s.grid_ids.clear();
+  GST_OBJECT_LOCK(self);
+  std::unique_ptr<gsttaptr::TrackingSession> session = std::move(s.session);
+  GST_OBJECT_UNLOCK(self);
+  if (session)
+    for (gsttaptr::HeldItem& it : session->take_all()) gst_taptr_release(it);
+  session.reset();
+  s.converter.reset();
   try {
     s.csv.close();
   } catch (const std::exception& e) {
     GST_ELEMENT_WARNING(self, RESOURCE, WRITE, ("%s", e.what()), (nullptr));
   }
   GST_OBJECT_LOCK(self);
-  s.pending.clear();
-  s.known_ids.clear();
-  s.next_id = 0;
-  s.cur_w = s.cur_h = 0;
   s.frame_duration = 0;
   s.processing_ema_s = -1;
   s.processing_reported = 0;
@@ -1045,12 +712,12 @@ static void stop(GstTaptr* self) {
 
 static GstStateChangeReturn gst_taptr_change_state(GstElement* element, GstStateChange transition) {
   GstTaptr* self = GST_TAPTR(element);
-  if (transition == GST_STATE_CHANGE_READY_TO_PAUSED && !start(self)) {
-    stop(self);
+  if (transition == GST_STATE_CHANGE_READY_TO_PAUSED && !gst_taptr_start(self)) {
+    gst_taptr_stop(self);
     return GST_STATE_CHANGE_FAILURE;
   }
   const GstStateChangeReturn ret = GST_ELEMENT_CLASS(parent_class)->change_state(element, transition);
-  if (transition == GST_STATE_CHANGE_PAUSED_TO_READY) stop(self);
+  if (transition == GST_STATE_CHANGE_PAUSED_TO_READY) gst_taptr_stop(self);
   return ret;
 }
 
@@ -1058,75 +725,43 @@ static GstStateChangeReturn gst_taptr_change_state(GstElement* element, GstState
 /* Action signals */
 
 static gint gst_taptr_add_point(GstTaptr* self, gdouble x, gdouble y) {
-  GstTaptrState& s = *self->state;
-  if (!std::isfinite(x) || !std::isfinite(y) || x < 0 || y < 0) {
-    GST_WARNING_OBJECT(self, "add-point: (%g, %g) is not a position in the frame", x, y);
-    return -1;
-  }
+  std::string why = "the element is not started (PAUSED or PLAYING): use the points property before";
+  gint64 id = -1;
   GST_OBJECT_LOCK(self);
-  const int w = s.cur_w, h = s.cur_h;
-  if (w > 0 && (x > w - 1 || y > h - 1)) {
-    GST_OBJECT_UNLOCK(self);
-    GST_WARNING_OBJECT(self, "add-point: (%g, %g) is outside the %dx%d frame", x, y, w, h);
-    return -1;
-  }
-  if (s.next_id > static_cast<guint>(G_MAXINT)) {
-    GST_OBJECT_UNLOCK(self);
-    GST_WARNING_OBJECT(self, "add-point: no ids left");
-    return -1;
-  }
-  Edit e{Edit::Add};
-  e.id = s.next_id++;
-  e.normalised = w > 0;
-  e.x = w > 0 ? x / (w - 1) : x;
-  e.y = w > 0 ? y / (h - 1) : y;
-  s.pending.push_back(e);
-  s.known_ids.insert(e.id);
+  if (self->state->session) id = self->state->session->add_point(x, y, &why);
   GST_OBJECT_UNLOCK(self);
-  GST_DEBUG_OBJECT(self, "add-point (%g, %g) -> %u", x, y, e.id);
-  return static_cast<gint>(e.id);
+  if (id < 0 || id > G_MAXINT) {
+    GST_WARNING_OBJECT(self, "add-point (%g, %g): %s", x, y, id < 0 ? why.c_str() : "no ids left");
+    return -1;
+  }
+  GST_DEBUG_OBJECT(self, "add-point (%g, %g) -> %" G_GINT64_FORMAT, x, y, id);
+  return static_cast<gint>(id);
 }
 
 static gboolean gst_taptr_remove_point(GstTaptr* self, guint id) {
-  GstTaptrState& s = *self->state;
   GST_OBJECT_LOCK(self);
-  const bool known = s.known_ids.erase(id) > 0;
-  if (known) {
-    Edit e{Edit::Remove};
-    e.id = id;
-    s.pending.push_back(e);
-  }
+  const bool known = self->state->session && self->state->session->remove_point(id);
   GST_OBJECT_UNLOCK(self);
   if (!known) GST_WARNING_OBJECT(self, "remove-point: no point with id %u", id);
   return known;
 }
 
 static void gst_taptr_clear_points(GstTaptr* self) {
-  GstTaptrState& s = *self->state;
   GST_OBJECT_LOCK(self);
-  s.known_ids.clear();
-  // Points from the properties not laid out yet go too.
-  s.pending.push_back(Edit{Edit::Clear});
+  if (self->state->session) self->state->session->clear_points();
   GST_OBJECT_UNLOCK(self);
 }
 
 /* ------------------------------------------------------------------------ */
 /* Properties */
 
-static bool valid_device(const char* d) {
-  if (!d) return false;
-  const std::string s = d;
-  if (s == "cpu" || s == "cuda" || s == "auto") return true;
-  return s.rfind("cuda:", 0) == 0 && s.size() > 5 && s.find_first_not_of("0123456789", 5) == std::string::npos;
-}
-
 /* Configuration read at start: changes while running apply at the next start. */
-static void note_if_running(GstTaptr* self, const char* name) {
+static void gst_taptr_note_if_running(GstTaptr* self, const char* name) {
   if (GST_STATE(self) > GST_STATE_READY)
     GST_INFO_OBJECT(self, "%s changed while running: it applies at the next start (READY to PAUSED)", name);
 }
 
-static void replace_string(gchar** field, const gchar* value) {
+static void gst_taptr_replace_string(gchar** field, const gchar* value) {
   g_free(*field);
   *field = g_strdup(value);
 }
@@ -1141,23 +776,23 @@ static void gst_taptr_set_property(GObject* object, guint prop_id, const GValue*
         g_warning("taptr: model must be a file or \"default\"; keeping \"%s\"", self->model);
         break;
       }
-      replace_string(&self->model, v);
-      note_if_running(self, "model");
+      gst_taptr_replace_string(&self->model, v);
+      gst_taptr_note_if_running(self, "model");
       break;
     }
     case PROP_DEVICE: {
       const gchar* v = g_value_get_string(value);
-      if (!valid_device(v)) {
+      if (!v || !taptr::is_device_name(v)) {
         g_warning("taptr: device \"%s\" is not cpu, cuda, cuda:N or auto; keeping \"%s\"", v ? v : "(null)", self->device);
         break;
       }
-      replace_string(&self->device, v);
-      note_if_running(self, "device");
+      gst_taptr_replace_string(&self->device, v);
+      gst_taptr_note_if_running(self, "device");
       break;
     }
     case PROP_THREADS:
       self->threads = g_value_get_int(value);
-      note_if_running(self, "threads");
+      gst_taptr_note_if_running(self, "threads");
       break;
     case PROP_INPUT_SIZE: {
       const guint v = g_value_get_uint(value);
@@ -1166,15 +801,15 @@ static void gst_taptr_set_property(GObject* object, guint prop_id, const GValue*
         break;
       }
       self->input_size = v;
-      note_if_running(self, "input-size");
+      gst_taptr_note_if_running(self, "input-size");
       break;
     }
     case PROP_POINTS: {
       const gchar* v = g_value_get_string(value);
       try {
         gsttaptr::parse_points(v ? v : "");
-        replace_string(&self->points, v);
-        note_if_running(self, "points");
+        gst_taptr_replace_string(&self->points, v);
+        gst_taptr_note_if_running(self, "points");
       } catch (const std::exception& e) {
         g_warning("taptr: points: %s; keeping \"%s\"", e.what(), self->points ? self->points : "");
       }
@@ -1182,38 +817,38 @@ static void gst_taptr_set_property(GObject* object, guint prop_id, const GValue*
     }
     case PROP_GRID_SIZE:
       self->grid_size = g_value_get_uint(value);
-      note_if_running(self, "grid-size");
+      gst_taptr_note_if_running(self, "grid-size");
       break;
     case PROP_GRID_REGION: {
       const gchar* v = g_value_get_string(value);
       gsttaptr::Region r;
       try {
         gsttaptr::parse_region(v ? v : "", &r);
-        replace_string(&self->grid_region, v);
-        note_if_running(self, "grid-region");
+        gst_taptr_replace_string(&self->grid_region, v);
+        gst_taptr_note_if_running(self, "grid-region");
       } catch (const std::exception& e) {
         g_warning("taptr: grid-region: %s; keeping \"%s\"", e.what(), self->grid_region ? self->grid_region : "");
       }
       break;
     }
     case PROP_QUERY_FILE:
-      replace_string(&self->query_file, g_value_get_string(value));
-      note_if_running(self, "query-file");
+      gst_taptr_replace_string(&self->query_file, g_value_get_string(value));
+      gst_taptr_note_if_running(self, "query-file");
       break;
     case PROP_LATENCY_MODE:
       self->latency_mode = static_cast<GstTaptrLatencyMode>(g_value_get_enum(value));
-      note_if_running(self, "latency-mode");
+      gst_taptr_note_if_running(self, "latency-mode");
       break;
     case PROP_REFINE:
       self->refine = g_value_get_boolean(value);
-      note_if_running(self, "refine");
+      gst_taptr_note_if_running(self, "refine");
       break;
     case PROP_VISIBILITY_THRESHOLD:
       self->visibility_threshold = g_value_get_double(value);
       break;
     case PROP_TRACKS_LOCATION:
-      replace_string(&self->tracks_location, g_value_get_string(value));
-      note_if_running(self, "tracks-location");
+      gst_taptr_replace_string(&self->tracks_location, g_value_get_string(value));
+      gst_taptr_note_if_running(self, "tracks-location");
       break;
     case PROP_POST_MESSAGES:
       self->post_messages = g_value_get_boolean(value);
@@ -1255,7 +890,7 @@ static void gst_taptr_get_property(GObject* object, guint prop_id, GValue* value
 
 static void gst_taptr_finalize(GObject* object) {
   GstTaptr* self = GST_TAPTR(object);
-  stop(self);
+  gst_taptr_stop(self);
   delete self->state;
   g_free(self->model);
   g_free(self->device);
@@ -1268,9 +903,6 @@ static void gst_taptr_finalize(GObject* object) {
 
 static void gst_taptr_init(GstTaptr* self) {
   self->state = new GstTaptrState();
-  gst_video_info_init(&self->state->in_info);
-  gst_video_info_init(&self->state->rgb_info);
-  gst_video_info_init(&self->state->gray_info);
   gst_segment_init(&self->state->segment, GST_FORMAT_UNDEFINED);
 
   self->sinkpad = gst_pad_new_from_static_template(&sink_template, "sink");

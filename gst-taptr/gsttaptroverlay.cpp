@@ -266,34 +266,40 @@ static void gst_taptr_overlay_get_property(GObject* object, guint prop_id, GValu
 static gboolean gst_taptr_overlay_start(GstBaseTransform* trans) {
   GstTaptrOverlay* self = GST_TAPTR_OVERLAY(trans);
 
-  GST_OBJECT_LOCK(self);
-  gchar* path = g_strdup(self->fill_image);
-  GST_OBJECT_UNLOCK(self);
-
+  /* set_property() loads the image only once started: one set while this
+   * loads is loaded next, until the loaded one is the property's. */
   cv::Mat texture;
-  if (path) {
-    texture = load_texture(path);
-    if (texture.empty()) {
-      const gboolean exists = g_file_test(path, G_FILE_TEST_IS_REGULAR);
-      GST_ELEMENT_ERROR(self, RESOURCE, OPEN_READ, ("Could not read the fill image \"%s\".", path),
-                        ("%s (fill-image)", exists ? "OpenCV could not decode the file" : "no such file"));
-      g_free(path);
-      return FALSE;
+  for (;;) {
+    GST_OBJECT_LOCK(self);
+    gchar* path = g_strdup(self->fill_image);
+    GST_OBJECT_UNLOCK(self);
+    texture = cv::Mat();
+    if (path) {
+      texture = load_texture(path);
+      if (texture.empty()) {
+        const gboolean exists = g_file_test(path, G_FILE_TEST_IS_REGULAR);
+        GST_ELEMENT_ERROR(self, RESOURCE, OPEN_READ, ("Could not read the fill image \"%s\".", path),
+                          ("%s (fill-image)", exists ? "OpenCV could not decode the file" : "no such file"));
+        g_free(path);
+        return FALSE;
+      }
+      GST_INFO_OBJECT(self, "fill image %s: %dx%d", path, texture.cols, texture.rows);
     }
-    GST_INFO_OBJECT(self, "fill image %s: %dx%d", path, texture.cols, texture.rows);
+    GST_OBJECT_LOCK(self);
+    const gboolean current = g_strcmp0(path, self->fill_image) == 0;
+    if (current) {
+      self->renderer->reset();
+      self->renderer->set_texture(texture);
+      self->width = self->height = 0;
+      self->have_frame_index = FALSE;
+      delete self->pending_texture;
+      self->pending_texture = nullptr;
+      self->started = TRUE;
+    }
+    GST_OBJECT_UNLOCK(self);
+    g_free(path);
+    if (current) return TRUE;
   }
-  g_free(path);
-
-  self->renderer->reset();
-  self->renderer->set_texture(texture);
-  self->width = self->height = 0;
-  self->have_frame_index = FALSE;
-  GST_OBJECT_LOCK(self);
-  delete self->pending_texture;
-  self->pending_texture = nullptr;
-  self->started = TRUE;
-  GST_OBJECT_UNLOCK(self);
-  return TRUE;
 }
 
 static gboolean gst_taptr_overlay_stop(GstBaseTransform* trans) {

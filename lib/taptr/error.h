@@ -19,4 +19,11 @@ class NonFiniteError : public Error {
   using Error::Error;
 };
 
+// An online tracker's interrupt flag was raised (a flush in a pipeline):
+// the work in progress stopped between two stages.
+class Interrupted : public Error {
+ public:
+  using Error::Error;
+};
+
 }  // namespace taptr

@@ -175,23 +175,27 @@ ClipTracks track_clip(TaptrModel& model, const torch::Tensor& video, const torch
   return out;
 }
 
+bool is_device_name(const std::string& name) {
+  if (name == "cpu" || name == "cuda" || name == "auto") return true;
+  return name.rfind("cuda:", 0) == 0 && name.size() > 5 && name.size() < 9 &&
+         name.find_first_not_of("0123456789", 5) == std::string::npos;
+}
+
 torch::Device parse_device(const std::string& name) {
+  if (!is_device_name(name)) throw Error("device \"" + name + "\": expected cpu, cuda, cuda:N or auto");
   if (name == "cpu") return torch::kCPU;
-  if (name == "cuda" || name.rfind("cuda:", 0) == 0) {
+  if (name == "auto") return torch::cuda::is_available() ? torch::Device(torch::kCUDA, 0) : torch::Device(torch::kCPU);
+  {
     if (!torch::cuda::is_available())
       throw Error("device \"" + name + "\": this LibTorch has no CUDA or no CUDA device is present");
     int64_t index = 0;
     if (name.size() > 5) {
-      const std::string num = name.substr(5);
-      if (num.empty() || num.find_first_not_of("0123456789") != std::string::npos)
-        throw Error("device \"" + name + "\": expected cuda:N");
-      index = std::stoll(num);
+      index = std::stoll(name.substr(5));
       if (index >= static_cast<int64_t>(torch::cuda::device_count()))
         throw Error("device \"" + name + "\": only " + std::to_string(torch::cuda::device_count()) + " CUDA devices");
     }
     return torch::Device(torch::kCUDA, static_cast<c10::DeviceIndex>(index));
   }
-  throw Error("device \"" + name + "\": expected cpu, cuda or cuda:N");
 }
 
 }  // namespace taptr

@@ -76,7 +76,11 @@ struct ClipTracks {
 ClipTracks track_clip(TaptrModel& model, const torch::Tensor& video, const torch::Tensor& queries,
                       const ClipOptions& options = {});
 
-// "cpu", "cuda", "cuda:N"; throws taptr::Error when CUDA is asked for but absent.
+// "cpu", "cuda", "cuda:N", or "auto" (CUDA when this LibTorch has it and a
+// device is present, else the CPU); throws taptr::Error for other names and
+// when CUDA is asked for but absent.
 torch::Device parse_device(const std::string& name);
+// Whether parse_device() knows the name (without asking for the device).
+bool is_device_name(const std::string& name);
 
 }  // namespace taptr

@@ -48,9 +48,10 @@ struct OnlineTracker::Frame {
 struct OnlineTracker::Edit {
   enum Kind { Add, Remove, Clear } kind;
   int64_t id = -1;
-  int64_t frame = -1;
+  int64_t frame = -1;  // from index_base_
   double x = 0, y = 0;
   int64_t width = 0, height = 0;
+  bool normalised = false;  // x, y are fractions of the frame (a point queried again after a cut)
 };
 
 namespace {
@@ -89,6 +90,7 @@ void OnlineTracker::reset() {
   points_.clear();
   edits_.clear();
   pending_points_ = 0;
+  index_base_ = 0;
   next_index_ = 0;
   next_head_ = 0;
   last_decoded_tail_ = -1;
@@ -99,6 +101,11 @@ void OnlineTracker::reset() {
   carry_content_ = torch::zeros({0, C_}, opts);
   refinement_.reset();
   frame_size_refinement_.reset();
+  last_position_.clear();
+}
+
+void OnlineTracker::check_interrupt() const {
+  if (interrupt_ && interrupt_->load()) throw Interrupted("interrupted");
 }
 
 int64_t OnlineTracker::latency_frames() const { return options_.mode == EmitMode::Final ? S_ - 1 : K_ - 1; }
@@ -113,24 +120,40 @@ OnlineTracker::Frame* OnlineTracker::held(int64_t index) {
   return nullptr;
 }
 
-void OnlineTracker::check_query(double x, double y, int64_t width, int64_t height) const {
+std::string query_point_problem(double x, double y, int64_t width, int64_t height) {
   std::ostringstream o;
   o << "point (" << x << ", " << y << ")";
-  if (!std::isfinite(x) || !std::isfinite(y)) throw Error(o.str() + ": coordinates must be finite numbers");
+  if (!std::isfinite(x) || !std::isfinite(y)) return o.str() + ": coordinates must be finite numbers";
   if (x < 0 || y < 0 || x > width - 1 || y > height - 1)
-    throw Error(o.str() + " is outside the " + std::to_string(width) + "x" + std::to_string(height) +
-                " frame (x in [0, " + std::to_string(width - 1) + "], y in [0, " + std::to_string(height - 1) + "])");
+    return o.str() + " is outside the " + std::to_string(width) + "x" + std::to_string(height) + " frame (x in [0, " +
+           std::to_string(width - 1) + "], y in [0, " + std::to_string(height - 1) + "])";
+  return "";
+}
+
+void OnlineTracker::check_query(double x, double y, int64_t width, int64_t height) const {
+  const std::string problem = query_point_problem(x, y, width, height);
+  if (!problem.empty()) throw Error(problem);
 }
 
 int64_t OnlineTracker::add_point(int64_t frame_index, double x, double y, int64_t width, int64_t height) {
+  const int64_t id = next_id_;
+  add_point_with_id(id, frame_index, x, y, width, height);
+  return id;
+}
+
+void OnlineTracker::add_point_with_id(int64_t id, int64_t frame_index, double x, double y, int64_t width,
+                                      int64_t height) {
+  if (id < 0) throw Error("point id " + std::to_string(id) + " is negative");
+  if (has_point(id)) throw Error("point id " + std::to_string(id) + " is already in use");
   if (pending_points_ >= kMaxPoints)
     throw Error("too many points: at most " + std::to_string(kMaxPoints) +
                 " (spatial self-attention memory grows with the square of the number of points)");
   const int64_t oldest = frames_.empty() ? next_index_ : frames_.front()->index;
-  if (frame_index < oldest)
+  const int64_t frame = frame_index - index_base_;
+  if (frame < oldest)
     throw Error("cannot add a point at frame " + std::to_string(frame_index) + ": frames before " +
-                std::to_string(oldest) + " are no longer held");
-  if (const Frame* f = held(frame_index)) {
+                std::to_string(oldest + index_base_) + " are no longer held");
+  if (const Frame* f = held(frame)) {
     width = f->width;
     height = f->height;
   } else if (width < 2 || height < 2) {
@@ -138,14 +161,13 @@ int64_t OnlineTracker::add_point(int64_t frame_index, double x, double y, int64_
                 ", which has not been pushed yet, needs that frame's width and height");
   }
   check_query(x, y, width, height);
-  Edit e{Edit::Add, next_id_++, frame_index, x, y, width, height};
-  edits_.push_back(e);
+  edits_.push_back(Edit{Edit::Add, id, frame, x, y, width, height});
   ++pending_points_;
-  return e.id;
+  next_id_ = std::max(next_id_, id + 1);
 }
 
-void OnlineTracker::remove_point(int64_t id) {
-  // Known = active, or added and not yet applied, and not already removed.
+bool OnlineTracker::has_point(int64_t id) const {
+  // Known = active, or added and not yet applied, and not removed since.
   bool known = false;
   for (const auto& p : points_) known = known || p->id == id;
   for (const auto& e : edits_) {
@@ -153,7 +175,11 @@ void OnlineTracker::remove_point(int64_t id) {
     if (e.kind == Edit::Remove && e.id == id) known = false;
     if (e.kind == Edit::Clear) known = false;
   }
-  if (!known) throw Error("no point with id " + std::to_string(id));
+  return known;
+}
+
+void OnlineTracker::remove_point(int64_t id) {
+  if (!has_point(id)) throw Error("no point with id " + std::to_string(id));
   edits_.push_back({Edit::Remove, id});
   --pending_points_;
 }
@@ -184,6 +210,7 @@ void OnlineTracker::apply_edits() {
     carry_loc_ = carry_loc_.index_select(1, idx);
     carry_vis_ = carry_vis_.index_select(1, idx);
     carry_content_ = carry_content_.index_select(0, idx);
+    for (int64_t n : cols) last_position_.erase(points_[n]->id);
     std::vector<std::unique_ptr<Point>> rest;
     for (int64_t n : kept) rest.push_back(std::move(points_[n]));
     points_ = std::move(rest);
@@ -217,8 +244,8 @@ void OnlineTracker::apply_edits() {
     auto p = std::make_unique<Point>();
     p->id = e.id;
     p->query_frame = e.frame;
-    p->xn = static_cast<float>(e.x / static_cast<double>(e.width - 1));
-    p->yn = static_cast<float>(e.y / static_cast<double>(e.height - 1));
+    p->xn = static_cast<float>(e.normalised ? e.x : e.x / static_cast<double>(e.width - 1));
+    p->yn = static_cast<float>(e.normalised ? e.y : e.y / static_cast<double>(e.height - 1));
     auto xy = torch::tensor({p->xn, p->yn}, torch::kFloat32).to(options_.device).view({1, 2});
     auto samples = model_->sample_query_features(f->memory, xy, levels_, options_.official_hw_swap);
     p->initial_content = model_->initial_content(samples)[0];
@@ -237,6 +264,29 @@ void OnlineTracker::apply_edits() {
     points_.push_back(std::move(p));
   }
   edits_ = std::move(keep);
+  keep_points_in_id_order();
+}
+
+// The spatial self-attention sums over the points: in id order, the sums
+// (and so the tracks, to the last bit) do not depend on the order of adds.
+void OnlineTracker::keep_points_in_id_order() {
+  const auto by_id = [](const std::unique_ptr<Point>& a, const std::unique_ptr<Point>& b) { return a->id < b->id; };
+  if (std::is_sorted(points_.begin(), points_.end(), by_id)) return;
+  std::vector<int64_t> order(points_.size());
+  for (size_t n = 0; n < order.size(); ++n) order[n] = static_cast<int64_t>(n);
+  std::sort(order.begin(), order.end(), [&](int64_t a, int64_t b) { return points_[a]->id < points_[b]->id; });
+  auto idx = torch::tensor(order, torch::kLong).to(options_.device);
+  for (auto& f : frames_) {
+    f->loc = f->loc.index_select(1, idx);
+    f->vis = f->vis.index_select(1, idx);
+    f->content = f->content.index_select(0, idx);
+  }
+  carry_loc_ = carry_loc_.index_select(1, idx);
+  carry_vis_ = carry_vis_.index_select(1, idx);
+  carry_content_ = carry_content_.index_select(0, idx);
+  std::vector<std::unique_ptr<Point>> sorted;
+  for (int64_t n : order) sorted.push_back(std::move(points_[n]));
+  points_ = std::move(sorted);
 }
 
 std::vector<FrameResult> OnlineTracker::push(const torch::Tensor& frame, int64_t timestamp,
@@ -252,6 +302,7 @@ std::vector<FrameResult> OnlineTracker::push(const torch::Tensor& frame, int64_t
                 std::string(c10::toString(detail.scalar_type())) + " " + c10::str(detail.sizes()));
   if (length_known() && next_index_ >= options_.stream_length)
     throw Error("the stream was declared " + std::to_string(options_.stream_length) + " frames long");
+  check_interrupt();
   auto t0 = Clock::now();
   auto x = prepare_frames(frame.unsqueeze(0).to(options_.device), input_h_, input_w_);
   timings_.preprocess_s += elapsed(t0, options_.device);
@@ -271,6 +322,7 @@ std::vector<FrameResult> OnlineTracker::push(const torch::Tensor& frame, int64_t
   f->features = model_->transformer->decoder->frame_features(memory, levels_);
   timings_.frame_features_s += elapsed(t0, options_.device);
   ++timings_.frames;
+  check_interrupt();
   if (options_.subpixel_refinement) {
     const auto tg = Clock::now();
     const torch::Tensor gray = prepare_gray(frame, f->height, f->width);
@@ -324,6 +376,51 @@ std::vector<FrameResult> OnlineTracker::finish() {
   }
   emit_ready(out, true);
   reset();
+  return out;
+}
+
+std::vector<FrameResult> OnlineTracker::continue_after_cut() {
+  if (length_known()) throw Error("a stream of declared length cannot be cut");
+  torch::InferenceMode inference;
+  std::vector<FrameResult> out;
+  const int64_t L = next_index_;
+  if (L == 0) return out;
+  if (L < S_)
+    decode_window(0, 0, true, false, out);
+  else if (last_decoded_tail_ < L - 1)
+    decode_window(next_head_, next_head_ / K_, true, false, out);  // padded with the last frame
+  else
+    apply_edits();
+  emit_ready(out, true);
+  // decode_window applied every edit of a held frame: what is left is for frames to come.
+  std::vector<Edit> again;
+  for (const auto& p : points_) {
+    Edit e{Edit::Add, p->id};
+    e.normalised = true;
+    e.x = p->xn;
+    e.y = p->yn;
+    if (p->query_frame < L) {
+      e.frame = 0;
+      auto last = last_position_.find(p->id);
+      if (last != last_position_.end()) {
+        e.x = last->second.first;
+        e.y = last->second.second;
+      }
+    } else {
+      e.frame = p->query_frame - L;
+    }
+    again.push_back(e);
+  }
+  for (Edit e : edits_) {
+    if (e.kind == Edit::Add) e.frame -= L;
+    again.push_back(e);
+  }
+  const int64_t base = index_base_ + L, pending = pending_points_, next_id = next_id_;
+  reset();
+  index_base_ = base;
+  next_id_ = next_id;
+  edits_ = std::move(again);
+  pending_points_ = pending;
   return out;
 }
 
@@ -393,6 +490,7 @@ void OnlineTracker::decode_window(int64_t head, int64_t window_id, bool is_last,
     return;
   }
 
+  check_interrupt();
   auto t0 = Clock::now();
   std::vector<torch::Tensor> locs, viss, contents;
   WindowFeatures features;
@@ -416,6 +514,7 @@ void OnlineTracker::decode_window(int64_t head, int64_t window_id, bool is_last,
   auto dec = model_->transformer->decoder->forward(in.content, in.loc_logits.back(), update, tracking, features, levels_,
                                                    options_.official_hw_swap);
   timings_.decoder_s += elapsed(t0, dev);
+  check_interrupt();
   t0 = Clock::now();
   WindowBuffers res = updated_window_buffers(model_, in, dec, update, false);
   if (provisional) {
@@ -452,7 +551,7 @@ void OnlineTracker::decode_window(int64_t head, int64_t window_id, bool is_last,
 
 FrameResult OnlineTracker::result_of(Frame& f) {
   FrameResult r;
-  r.index = f.index;
+  r.index = f.index + index_base_;
   r.timestamp = f.timestamp;
   r.width = f.width;
   r.height = f.height;
@@ -499,6 +598,7 @@ void OnlineTracker::emit_ready(std::vector<FrameResult>& out, bool everything) {
 // Every result leaves through here, in frame order, which the refinement needs.
 void OnlineTracker::emit(Frame& f, FrameResult r, std::vector<FrameResult>& out) {
   f.emitted = true;
+  const double w1 = static_cast<double>(f.width - 1), h1 = static_cast<double>(f.height - 1);
   if (options_.subpixel_refinement && f.gray.defined()) {
     const auto t0 = Clock::now();
     std::vector<PointResult> model_points;
@@ -519,6 +619,9 @@ void OnlineTracker::emit(Frame& f, FrameResult r, std::vector<FrameResult>& out)
   }
   f.gray = torch::Tensor();
   f.gray_frame_size = torch::Tensor();
+  for (const PointResult& p : r.points)
+    if (p.status == PointStatus::Tracking && std::isfinite(p.x) && std::isfinite(p.y))
+      last_position_[p.id] = {std::clamp(p.x / w1, 0.0, 1.0), std::clamp(p.y / h1, 0.0, 1.0)};
   out.push_back(std::move(r));
 }
 
@@ -613,7 +716,10 @@ ClipTracks track_clip_online(TaptrModel& model, const torch::Tensor& video, cons
   };
   for (int64_t t = 0; t < T; ++t) {
     // Each point joins just before its query frame: exactly as if given at the start.
-    for (int64_t n : by_frame[t]) row_of_id[tracker.add_point(t, q[n][1].item<double>(), q[n][2].item<double>(), W, H)] = n;
+    for (int64_t n : by_frame[t]) {
+      tracker.add_point_with_id(n, t, q[n][1].item<double>(), q[n][2].item<double>(), W, H);
+      row_of_id[n] = n;
+    }
     collect(tracker.push(video[t], t));
   }
   collect(tracker.finish());

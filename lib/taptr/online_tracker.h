@@ -30,7 +30,9 @@
 
 #include <torch/torch.h>
 
+#include <atomic>
 #include <deque>
+#include <map>
 #include <memory>
 #include <string>
 #include <vector>
@@ -46,6 +48,11 @@ enum class EmitMode { Final, LowLatency };
 
 // "final" | "low-latency"; throws taptr::Error otherwise.
 EmitMode parse_emit_mode(const std::string& name);
+
+// Why (x, y) is not a query position in a width x height frame, "" if it
+// is one: finite, x in [0, width - 1], y in [0, height - 1] (pixel centres
+// at integer coordinates).
+std::string query_point_problem(double x, double y, int64_t width, int64_t height);
 
 enum class PointStatus : uint8_t {
   NotStarted = 0,  // the frame is before the point's query frame (location = the query)
@@ -126,15 +133,38 @@ class OnlineTracker {
   // at the start when its query frame is newer than the last decoded
   // window's last frame (always true for future frames); a query frame
   // inside an already decoded window joins from the next window on.
-  // Returns its id (ids are never reused).
+  // Returns its id: one more than the largest id used so far.
   int64_t add_point(int64_t frame_index, double x, double y, int64_t width = 0, int64_t height = 0);
+  // The same with an id the caller chooses (>= 0, not the id of a point
+  // known now, active or pending). Points are kept in id order inside the
+  // tracker, so the numbers depend on the points and their ids, not on
+  // when or in which order they were added.
+  void add_point_with_id(int64_t id, int64_t frame_index, double x, double y, int64_t width = 0,
+                         int64_t height = 0);
   void remove_point(int64_t id);  // applied at the next window; unknown ids throw
   void clear_points();
   int64_t num_points() const;  // points after the pending edits
+  bool has_point(int64_t id) const;  // active or pending, after the pending edits
+
+  // A cut in the stream (an edit, a gap, a new frame size): decodes and
+  // returns what is held, as finish() does for a stream of unknown length,
+  // then goes on with the same points, ids and frame numbering. Every point
+  // past its query frame is queried again on the next frame at its last
+  // emitted position (as a fraction of the frame, so the next frames may
+  // have another size); points not yet at their query frame keep it. Not for
+  // streams of declared length.
+  std::vector<FrameResult> continue_after_cut();
+
+  // While *flag is true, push(), finish() and continue_after_cut() throw
+  // taptr::Interrupted at the next stage boundary (before a frame's
+  // encoding, before and after a window's decoding): a flush does not wait
+  // for the decode in progress. The tracker must then be reset() before it
+  // is used again. nullptr: never interrupted.
+  void set_interrupt_flag(const std::atomic<bool>* flag) { interrupt_ = flag; }
 
   // Frames held back, at most, in the current mode (for latency queries).
   int64_t latency_frames() const;
-  int64_t frames_pushed() const { return next_index_; }
+  int64_t frames_pushed() const { return index_base_ + next_index_; }
   int64_t frames_held() const;
   const OnlineTimings& timings() const { return timings_; }
   const ModelConfig& config() const { return model_->config(); }
@@ -158,13 +188,19 @@ class OnlineTracker {
   int64_t first_needed_frame() const;
   bool length_known() const { return options_.stream_length > 0; }
   torch::Tensor init_loc(const Point& p) const;
+  void keep_points_in_id_order();
+  void add_edit(int64_t id, int64_t frame, double x, double y, int64_t width, int64_t height);
+
+  void check_interrupt() const;
 
   TaptrModel model_;
   OnlineOptions options_;
+  const std::atomic<bool>* interrupt_ = nullptr;
   FeatureLevels levels_;
   int64_t input_h_, input_w_;
   int64_t S_, K_, D_, C_;
-  int64_t next_index_ = 0;         // index of the next frame to be pushed
+  int64_t index_base_ = 0;         // stream index of frame 0 of the windows (moves at cuts)
+  int64_t next_index_ = 0;         // index of the next frame to be pushed, from index_base_
   int64_t next_head_ = 0;          // head of the next regular window
   int64_t last_decoded_tail_ = -1;
   int64_t next_id_ = 0;
@@ -173,6 +209,9 @@ class OnlineTracker {
   std::vector<std::unique_ptr<Point>> points_;  // active points, buffer column order
   std::vector<Edit> edits_;
   int64_t pending_points_ = 0;  // num_points() after edits
+  // Last emitted position of each tracking point, as a fraction of its
+  // frame: where continue_after_cut() queries it again.
+  std::map<int64_t, std::pair<double, double>> last_position_;
   // What a newly pushed frame's buffers start from (the copy-forward of the
   // last decoded window's tail): per point [D, N, 4], [D, N, 3], [N, C].
   torch::Tensor carry_loc_, carry_vis_, carry_content_;

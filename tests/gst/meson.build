@@ -32,6 +32,12 @@ test_taptr_overlay = executable('test_taptr_overlay', 'test_taptr_overlay.c',
   dependencies : [gsttaptrmeta_dep, gst_video_dep, gst_check_dep, meson.get_compiler('c').find_library('m')])
 test('taptr-overlay', test_taptr_overlay, env : overlay_test_env, timeout : 120, depends : gsttaptr_plugin)
 
+# --- the element's classes on their own ---
+test_tracking_session = executable('test_tracking_session', 'test_tracking_session.cpp',
+  dependencies : [taptr_element_core_dep, check_dep])
+session_env = gst_test_env
+test('tracking-session', test_tracking_session, env : session_env, timeout : 300, is_parallel : false)
+
 # --- element and pipeline tests ---
 # They run stock elements too (videotestsrc, fakesink): system plugins in a
 # registry of their own.
@@ -43,6 +49,13 @@ test_taptr_element = executable('test_taptr_element', 'test_taptr_element.c',
   dependencies : [gsttaptrmeta_dep, gst_video_dep, gst_check_dep, meson.get_compiler('c').find_library('m')])
 test('taptr-element', test_taptr_element, env : element_test_env, timeout : 600, is_parallel : false,
   depends : gsttaptr_plugin)
+element_library_env = element_test_env
+element_library_env.set('GST_REGISTRY_1_0', meson.current_build_dir() / 'registry-element-library.bin')
+element_library_env.set('TAPTR_DEFAULT_MODEL', meson.project_source_root() / 'models' / 'taptr-default.safetensors')
+test_element_equals_library = executable('test_element_equals_library', 'test_element_equals_library.cpp',
+  dependencies : [gsttaptrmeta_dep, gst_video_dep, gst_check_dep, taptr_element_core_dep])
+test('element-equals-library', test_element_equals_library, env : element_library_env, timeout : 600,
+  is_parallel : false, depends : gsttaptr_plugin)
 pipelines_env = element_test_env
 pipelines_env.set('GST_REGISTRY_1_0', meson.current_build_dir() / 'registry-pipelines.bin')
 test('pipelines', find_program('test-pipelines.sh'), env : pipelines_env, timeout : 600, is_parallel : false,
