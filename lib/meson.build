@@ -1,6 +1,7 @@
 libtaptr_sources = files(
   'taptr/json.cpp',
   'taptr/safetensors.cpp',
+  'taptr/atomic_file.cpp',
   'taptr/config.cpp',
   'taptr/model_file.cpp',
   'taptr/frame_preprocessing.cpp',

@@ -22,6 +22,7 @@
 #include <vector>
 
 #include "cli_common.h"
+#include "taptr/atomic_file.h"
 #include "taptr/json.h"
 #include "taptr/safetensors.h"
 #include "taptr/tapvid_metrics.h"
@@ -306,28 +307,6 @@ taptr::Json metrics_json(const taptr::TapVidMetrics& m) {
   return o;
 }
 
-void write_file_atomically(const std::string& path, const std::string& text) {
-  const std::string tmp = path + ".tmp-" + std::to_string(::getpid());
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) {
-      const int err = errno;
-      throw taptr::Error(path + ": cannot write: " + std::strerror(err));
-    }
-    out << text;
-    out.flush();
-    if (!out) {
-      out.close();
-      std::remove(tmp.c_str());
-      throw taptr::Error(path + ": write failed (disk full?)");
-    }
-  }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-    const int err = errno;
-    std::remove(tmp.c_str());
-    throw taptr::Error(path + ": cannot move the written file into place: " + std::strerror(err));
-  }
-}
 
 std::string profile_text(const taptr::TrackErrorProfile& p) {
   std::string s = "position error by frames from the query (pixels, visible entries of all clips):\n";
@@ -425,7 +404,7 @@ int main(int argc, char** argv) {
         j["by_frames_from_query"] = ranges;
       }
       if (profile) j["error_profile"] = profile_json(*profile);
-      write_file_atomically(args.json, j.dump() + "\n");
+      taptr::write_text_atomically(args.json, j.dump() + "\n");
     }
 
     std::string out;

@@ -1,5 +1,7 @@
 #include "taptr/safetensors.h"
 
+#include "taptr/atomic_file.h"
+
 #include <cstdio>
 #include <cstring>
 #include <fstream>
@@ -190,10 +192,7 @@ void write_safetensors(const std::string& path, const std::map<std::string, torc
   std::string text = header.dump();
   while (text.size() % 8 != 0) text += ' ';
 
-  const std::string tmp = path + ".tmp-" + std::to_string(::getpid());
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) throw Error(path + ": cannot write: " + std::strerror(errno));
+  write_file_atomically(path, [&](std::ostream& out) {
     uint64_t n = text.size();
     unsigned char len_bytes[8];
     for (int i = 0; i < 8; ++i) len_bytes[i] = static_cast<unsigned char>(n >> (8 * i));
@@ -201,18 +200,7 @@ void write_safetensors(const std::string& path, const std::map<std::string, torc
     out.write(text.data(), static_cast<std::streamsize>(text.size()));
     for (const auto& t : blobs)
       out.write(static_cast<const char*>(t.data_ptr()), static_cast<std::streamsize>(t.numel() * t.element_size()));
-    out.flush();
-    if (!out) {
-      out.close();
-      std::remove(tmp.c_str());
-      throw Error(path + ": write failed (disk full?)");
-    }
-  }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-    int err = errno;
-    std::remove(tmp.c_str());
-    throw Error(path + ": cannot move the written file into place: " + std::strerror(err));
-  }
+  });
 }
 
 }  // namespace taptr

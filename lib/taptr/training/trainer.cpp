@@ -12,6 +12,7 @@
 
 #include <sys/stat.h>
 
+#include "taptr/atomic_file.h"
 #include "taptr/error.h"
 #include "taptr/frame_preprocessing.h"
 #include "taptr/model_file.h"
@@ -91,16 +92,6 @@ std::string read_text(const std::string& path) {
   std::stringstream ss;
   ss << f.rdbuf();
   return ss.str();
-}
-
-void write_text_atomic(const std::string& path, const std::string& text) {
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream f(tmp);
-    f << text;
-    if (!f) throw Error("cannot write " + tmp);
-  }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) throw Error("cannot rename " + tmp + " to " + path);
 }
 
 }  // namespace
@@ -575,14 +566,12 @@ void Trainer::save_checkpoint() {
   std::map<std::string, std::string> meta = {{"taptr.training_step", std::to_string(step_)}};
   save_model_file(dir_ + "/model.safetensors", model_, meta);
   save_model_file(dir_ + "/ema.safetensors", ema_, meta);
-  torch::save(*optimizer_, dir_ + "/optimizer.pt.tmp");
-  if (std::rename((dir_ + "/optimizer.pt.tmp").c_str(), (dir_ + "/optimizer.pt").c_str()) != 0)
-    throw Error("cannot write " + dir_ + "/optimizer.pt");
+  write_file_atomically(dir_ + "/optimizer.pt", [&](std::ostream& out) { torch::save(*optimizer_, out); });
   Json state = Json::object();
   state["options"] = options_.to_json();
   state["step"] = step_;
   state["world_size"] = static_cast<int64_t>(world_size());
-  write_text_atomic(dir_ + "/trainer.json", state.dump());
+  write_text_atomically(dir_ + "/trainer.json", state.dump());
 }
 
 void Trainer::export_model(const std::string& path) {
@@ -606,7 +595,7 @@ bool extend_training_log_header(const std::string& path) {
   std::stringstream rest;
   rest << in.rdbuf();
   in.close();
-  write_text_atomic(path, full + "\n" + rest.str());
+  write_text_atomically(path, full + "\n" + rest.str());
   return true;
 }
 
@@ -629,7 +618,7 @@ int64_t trim_training_log(const std::string& path, int64_t step) {
     else ++dropped;
   }
   in.close();
-  if (dropped > 0) write_text_atomic(path, kept);
+  if (dropped > 0) write_text_atomically(path, kept);
   return dropped;
 }
 
