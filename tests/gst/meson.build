@@ -63,3 +63,7 @@ test('pipelines', find_program('test-pipelines.sh'), env : pipelines_env, timeou
 test('examples', find_program('test-examples.sh'), args : [print_points], env : pipelines_env,
   timeout : 300, is_parallel : false,
   depends : [gsttaptr_plugin, print_points] + gsttaptrmeta_gir_deps)
+
+# A long run with edits, printing resident memory (docs/hardening.md); not a test.
+taptr_soak = executable('taptr-soak', 'taptr-soak.c',
+  c_args : ['-Wno-unused-parameter'], dependencies : [gsttaptrmeta_dep, gst_dep])
