@@ -23,11 +23,15 @@
  * #GstTaptr:latency-frames frames (7 in `final` mode, 3 in `low-latency`
  * mode with the official window 8 and stride 4). The element reports this in
  * LATENCY queries (held frames × frame duration + a measured processing
- * time). At EOS the partial window is decoded and every held buffer is pushed
- * before EOS. A flush drops the held buffers and restarts tracking. A caps
- * change decodes and pushes what is held, then tracking goes on in the new
- * geometry from the last known positions. Without points the element is a
- * pure passthrough (no inference, nothing held, no meta).
+ * time). A cut in the stream — EOS, a buffer marked DISCONT, a SEGMENT
+ * without a flush, STREAM_START, or caps with another frame size — decodes
+ * the partial window and pushes every held buffer first; tracking then goes
+ * on with the same points from their last positions (other caps changes
+ * cut nothing). A flush drops the held buffers, interrupts a window decode
+ * in progress, and restarts tracking from the points' queries. Without
+ * points the element is a pure passthrough (no inference, nothing held, no
+ * meta). The element computes what the library's online tracker computes
+ * on the same frames and queries (`taptr-track --live`).
  *
  * Frames are converted (scaled and colour-converted in one pass) to RGB at
  * the model's input size, and with #GstTaptr:refine (the default) on frames
@@ -1151,8 +1155,13 @@ static void gst_taptr_class_init(GstTaptrClass* klass) {
    * Adds a point, queried on the next frame the element receives. It is
    * applied before the next window is decoded and is in the metadata of the
    * frames output after that (status not-started before its query frame).
+   * After a flushing seek it is queried again on the first frame, at this
+   * position. Ids follow those of the configured points (#GstTaptr:points,
+   * the grid, #GstTaptr:query-file), so the element must be started
+   * (PAUSED or PLAYING): in NULL and READY the call is refused.
    *
-   * Returns: the point's id, or -1 if the position is not in the frame.
+   * Returns: the point's id, or -1 if the position is not in the frame or
+   * the element is not started.
    */
   gst_taptr_signals[SIGNAL_ADD_POINT] = g_signal_new_class_handler(
       "add-point", G_TYPE_FROM_CLASS(klass), static_cast<GSignalFlags>(G_SIGNAL_RUN_LAST | G_SIGNAL_ACTION),
