@@ -2,6 +2,9 @@
  * edits, properties, errors, state changes. The model is the small
  * random-weight reference model: these tests check the plumbing, not the
  * accuracy. */
+#define _GNU_SOURCE              /* RTLD_NOLOAD */
+#include <dlfcn.h>
+
 #include <gst/check/gstcheck.h>
 #include <gst/check/gstharness.h>
 #include <gst/video/video.h>
@@ -1130,6 +1133,735 @@ GST_START_TEST (test_automatic_threads)
 }
 GST_END_TEST;
 
+/* ------------------------------------------------------------------------ */
+/* Stream semantics: flushes, cuts, interrupts, caps, allocation, ids, threads */
+
+/* The points of two frames' metas are the same, bit for bit. */
+static void
+check_same_points (GstBuffer * a, GstBuffer * b, const gchar * what, guint i)
+{
+  GstTaptrPointsMeta *ma = gst_buffer_get_taptr_points_meta (a);
+  GstTaptrPointsMeta *mb = gst_buffer_get_taptr_points_meta (b);
+  guint n, k;
+
+  fail_unless (ma != NULL && mb != NULL, "%s: frame %u has no meta", what, i);
+  fail_unless_equals_uint64 (ma->frame_index, mb->frame_index);
+  fail_unless_equals_int (ma->width, mb->width);
+  fail_unless_equals_int (ma->height, mb->height);
+  n = gst_taptr_points_meta_get_n_points (ma);
+  fail_unless_equals_int (gst_taptr_points_meta_get_n_points (mb), n);
+  for (k = 0; k < n; k++) {
+    GstTaptrPoint p, q;
+    fail_unless (gst_taptr_points_meta_get_point (ma, k, &p) && gst_taptr_points_meta_get_point (mb, k, &q));
+    fail_unless (p.id == q.id && p.x == q.x && p.y == q.y && p.visibility == q.visibility && p.visible == q.visible
+        && p.status == q.status, "%s: frame %u point %u at (%.9g, %.9g) visibility %.9g status %d, expected "
+        "point %u at (%.9g, %.9g) visibility %.9g status %d", what, i, p.id, p.x, p.y, p.visibility, p.status, q.id,
+        q.x, q.y, q.visibility, q.status);
+  }
+}
+
+/* Pushes frames 0..n-1 and EOS into a new harness of e and pulls the n
+ * buffers into out. */
+static void
+track_alone (GstElement * e, guint n, GstBuffer ** out)
+{
+  GstHarness *h = harness_for (e, NULL);
+  guint i;
+
+  push_frames (h, 0, n);
+  fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+  fail_unless_equals_int (gst_harness_buffers_received (h), n);
+  for (i = 0; i < n; i++)
+    out[i] = gst_harness_pull (h);
+  gst_harness_teardown (h);
+}
+
+static void
+unref_buffers (GstBuffer ** b, guint n)
+{
+  guint i;
+  for (i = 0; i < n; i++)
+    gst_buffer_unref (b[i]);
+}
+
+/* After a flushing seek, a point added with add-point is queried on frame 0
+ * (the first frame after the flush) at the position it was added at, and a
+ * configured "t:x,y" point on its frame t counted from the flush: the
+ * frames after the flush track exactly (bit for bit) as a new element given
+ * both points from the start, with the same ids. Catches the old
+ * behaviour: the added point kept the stream frame it had been added on
+ * (8 here), so after the flush it was queried on frame 8 again and was
+ * missing from the metadata of the first frames. */
+GST_START_TEST (test_flush_requeries_added_points)
+{
+  GstHarness *h = harness_for (make_taptr ("points", "2:30,30", NULL), NULL);
+  GstBuffer *expected[10];
+  GstSegment segment;
+  gint id;
+  guint i;
+
+  push_frames (h, 0, 8);        /* frames 0..3 out */
+  g_signal_emit_by_name (h->element, "add-point", 20.0, 21.0, &id);
+  fail_unless_equals_int (id, 1);
+  push_frames (h, 8, 4);        /* frames 4..7 out; point 1 is queried on frame 8 */
+  fail_unless_equals_int (gst_harness_buffers_received (h), 8);
+  for (i = 0; i < 8; i++) {
+    GstBuffer *b = pull_checked (h, i, i, i < 4 ? 1 : 2, 64, 64);
+    if (i >= 4)
+      expect_point (b, 1, 20, 21, GST_TAPTR_POINT_STATUS_NOT_STARTED);
+    gst_buffer_unref (b);
+  }
+
+  fail_unless (gst_harness_push_event (h, gst_event_new_flush_start ()));
+  fail_unless (gst_harness_push_event (h, gst_event_new_flush_stop (TRUE)));
+  gst_segment_init (&segment, GST_FORMAT_TIME);
+  fail_unless (gst_harness_push_event (h, gst_event_new_segment (&segment)));
+  push_frames (h, 0, 10);
+  fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+  fail_unless_equals_int (gst_harness_buffers_received (h), 8 + 10);
+
+  track_alone (make_taptr ("points", "2:30,30;20,21", NULL), 10, expected);
+  for (i = 0; i < 10; i++) {
+    GstBuffer *b = pull_checked (h, i, i, 2, 64, 64);
+    if (i == 0)
+      expect_point (b, 1, 20, 21, GST_TAPTR_POINT_STATUS_TRACKING);
+    if (i < 2)
+      expect_point (b, 0, 30, 30, GST_TAPTR_POINT_STATUS_NOT_STARTED);
+    if (i == 2)
+      expect_point (b, 0, 30, 30, GST_TAPTR_POINT_STATUS_TRACKING);
+    check_same_points (b, expected[i], "after the flush", i);
+    gst_buffer_unref (b);
+  }
+  unref_buffers (expected, 10);
+  gst_harness_teardown (h);
+}
+GST_END_TEST;
+
+/* Records buffers and every event leaving the element, in order. */
+static GstPadProbeReturn
+record_all_probe (GstPad * pad, GstPadProbeInfo * info, gpointer user_data)
+{
+  GString *log = user_data;
+  if (info->type & GST_PAD_PROBE_TYPE_BUFFER)
+    g_string_append (log, "B");
+  else if (info->type & GST_PAD_PROBE_TYPE_EVENT_DOWNSTREAM)
+    g_string_append_printf (log, "[%s]", GST_EVENT_TYPE_NAME (GST_PAD_PROBE_INFO_EVENT (info)));
+  return GST_PAD_PROBE_OK;
+}
+
+static GString *
+record_all_output (GstHarness * h)
+{
+  GString *log = g_string_new ("");
+  GstPad *src = gst_element_get_static_pad (h->element, "src");
+  gst_pad_add_probe (src, GST_PAD_PROBE_TYPE_BUFFER | GST_PAD_PROBE_TYPE_EVENT_DOWNSTREAM, record_all_probe, log,
+      NULL);
+  gst_object_unref (src);
+  return log;
+}
+
+/* A DISCONT buffer in mid-stream, a SEGMENT without a flush and a new
+ * STREAM_START are cuts, as EOS is: the held buffers are decoded and leave
+ * at once (before the DISCONT buffer is processed, before the event), and
+ * tracking goes on with the same ids from the last positions; frame
+ * numbers keep counting, and a point whose query frame comes after the
+ * cuts keeps it. Catches the old behaviour: only EOS (and caps changes)
+ * drained; a DISCONT buffer was tracked on as any other and a segment or
+ * stream-start waited behind the held buffers until the next window. */
+GST_START_TEST (test_cuts_continue_tracking)
+{
+  GstHarness *h = harness_for (make_taptr ("points", "20,20;40,30;14:10,50", NULL), NULL);
+  GString *log = record_all_output (h);
+  GstBuffer *out[18];
+  GstSegment segment;
+  GstBuffer *b;
+  const guint cuts[3] = { 5, 9, 11 };
+  guint i, k;
+
+  gst_segment_init (&segment, GST_FORMAT_TIME);
+  push_frames (h, 0, 5);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 0);
+  /* A DISCONT buffer: the 5 held frames leave before it is processed. */
+  b = make_frame (5);
+  GST_BUFFER_FLAG_SET (b, GST_BUFFER_FLAG_DISCONT);
+  fail_unless_equals_int (gst_harness_push (h, b), GST_FLOW_OK);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 5);
+  push_frames (h, 6, 3);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 5);
+  /* A segment without a flush (an edit): frames 5..8 leave before it. */
+  fail_unless (gst_harness_push_event (h, gst_event_new_segment (&segment)));
+  fail_unless_equals_int (gst_harness_buffers_received (h), 9);
+  push_frames (h, 9, 2);
+  /* A new stream (a playlist's next item): frames 9, 10 leave before it. */
+  fail_unless (gst_harness_push_event (h, gst_event_new_stream_start ("taptr-test-second-stream")));
+  fail_unless_equals_int (gst_harness_buffers_received (h), 11);
+  fail_unless (gst_harness_push_event (h, gst_event_new_segment (&segment)));
+  push_frames (h, 11, 7);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 11);
+  fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+  fail_unless_equals_int (gst_harness_buffers_received (h), 18);
+  fail_unless (g_str_equal (log->str, "BBBBBBBBB[segment]BB[stream-start][segment]BBBBBBB[eos]"), "output order %s",
+      log->str);
+
+  for (i = 0; i < 18; i++) {
+    GstBuffer *o = gst_harness_pull (h);
+    GstTaptrPointsMeta *meta = gst_buffer_get_taptr_points_meta (o);
+    GstTaptrPoint p;
+    fail_unless_equals_uint64 (GST_BUFFER_PTS (o), pts_of (i));
+    fail_unless (data_matches (o, i));
+    fail_unless (meta != NULL);
+    fail_unless_equals_uint64 (meta->frame_index, i);
+    check_points_inside (o, i, 2, 64, 64);
+    /* Point 2 keeps its query frame 14 through the cuts (it is in the
+     * frames decoded once its query frame is held: from 11 on here). */
+    fail_unless_equals_int (gst_taptr_points_meta_get_n_points (meta), i < 11 ? 2 : 3);
+    if (i >= 11) {
+      fail_unless (point_of (o, 2, &p));
+      fail_unless_equals_int (p.status, i < 14 ? GST_TAPTR_POINT_STATUS_NOT_STARTED : GST_TAPTR_POINT_STATUS_TRACKING);
+      if (i <= 14)
+        fail_unless (fabs (p.x - 10) < 1e-3 && fabs (p.y - 50) < 1e-3, "frame %u: point 2 at (%f, %f)", i, p.x, p.y);
+    }
+    out[i] = o;
+  }
+  /* Points 0 and 1 go on from where they were on the frame before the cut. */
+  for (k = 0; k < 3; k++) {
+    guint id;
+    for (id = 0; id < 2; id++) {
+      GstTaptrPoint before, after;
+      fail_unless (point_of (out[cuts[k] - 1], id, &before) && point_of (out[cuts[k]], id, &after));
+      fail_unless_equals_int (after.status, GST_TAPTR_POINT_STATUS_TRACKING);
+      fail_unless (fabs (after.x - before.x) < 1e-3 && fabs (after.y - before.y) < 1e-3,
+          "cut before frame %u: point %u at (%f, %f) after (%f, %f)", cuts[k], id, after.x, after.y, before.x,
+          before.y);
+    }
+  }
+  unref_buffers (out, 18);
+  g_string_free (log, TRUE);
+  gst_harness_teardown (h);
+}
+GST_END_TEST;
+
+/* Signals when a given buffer reaches the element's sink pad (the chain
+ * function is called right after: the pad's flushing check is behind). */
+typedef struct
+{
+  GMutex lock;
+  GCond cond;
+  GstClockTime pts;
+  gboolean entered;
+  GstHarness *h;
+  GstFlowReturn ret;
+  gint64 returned_us;
+} InterruptedPush;
+
+static GstPadProbeReturn
+entered_probe (GstPad * pad, GstPadProbeInfo * info, gpointer user_data)
+{
+  InterruptedPush *t = user_data;
+  if (GST_BUFFER_PTS (GST_PAD_PROBE_INFO_BUFFER (info)) == t->pts) {
+    g_mutex_lock (&t->lock);
+    t->entered = TRUE;
+    g_cond_signal (&t->cond);
+    g_mutex_unlock (&t->lock);
+  }
+  return GST_PAD_PROBE_OK;
+}
+
+static gpointer
+push_frame_7 (gpointer data)
+{
+  InterruptedPush *t = data;
+  t->ret = gst_harness_push (t->h, make_frame (7));
+  t->returned_us = g_get_monotonic_time ();
+  return NULL;
+}
+
+static guint
+count_point_messages (GstBus * bus)
+{
+  GstMessage *msg;
+  guint n = 0;
+  while ((msg = pop_message (bus, GST_MESSAGE_ELEMENT))) {
+    n += gst_structure_has_name (gst_message_get_structure (msg), "taptr-points");
+    gst_message_unref (msg);
+  }
+  return n;
+}
+
+/* FLUSH_START stops the window decode in progress: the push that decodes
+ * the first window returns GST_FLOW_FLUSHING from inside the tracker, and
+ * none of its frames is finished: no "taptr-points" message is posted (the
+ * element posts one per finished frame before it pushes it, whatever the
+ * src pad then answers). The flushing return alone would not tell: the src
+ * pad is flushing too, so a decode that ran to its end returns FLUSHING as
+ * well when it pushes. A slow configuration leaves the flush time to come
+ * during the decode: 2025 points (grid 45) at input 64, where a frame's
+ * encoding takes about 15 ms and the push of frame 7 about 2.7 s here (the
+ * decoder's pass about 0.9 s, then the updates and the refinement of every
+ * point). The flush comes 100 ms after frame 7 reached the element, during
+ * the decoder's pass, and the tracker stops at its end (the push returned
+ * about 0.8 s after the flush). After the flush the element tracks again
+ * from frame 0. Catches the old behaviour: FLUSH_START was only forwarded,
+ * the decode ran to its end and the window's first frames were posted. */
+GST_START_TEST (test_flush_start_interrupts_decode)
+{
+  GstBus *bus;
+  GstHarness *h = harness_for (make_taptr ("grid-size", 45, "post-messages", TRUE, NULL), &bus);
+  InterruptedPush t;
+  GstPad *sink = gst_element_get_static_pad (h->element, "sink");
+  GstSegment segment;
+  GThread *thread;
+  gint64 flushed_us;
+  guint i;
+
+  g_mutex_init (&t.lock);
+  g_cond_init (&t.cond);
+  t.pts = pts_of (7);
+  t.entered = FALSE;
+  t.h = h;
+  t.ret = GST_FLOW_OK;
+  gst_pad_add_probe (sink, GST_PAD_PROBE_TYPE_BUFFER, entered_probe, &t, NULL);
+  gst_object_unref (sink);
+
+  push_frames (h, 0, 7);
+  fail_unless_equals_int (count_point_messages (bus), 0);
+  /* Frame 7 completes the first window: its push decodes it. */
+  thread = g_thread_new ("push", push_frame_7, &t);
+  g_mutex_lock (&t.lock);
+  while (!t.entered)
+    g_cond_wait (&t.cond, &t.lock);
+  g_mutex_unlock (&t.lock);
+  g_usleep (100 * G_TIME_SPAN_MILLISECOND);     /* into the window decode */
+  flushed_us = g_get_monotonic_time ();
+  fail_unless (gst_harness_push_event (h, gst_event_new_flush_start ()));
+  g_thread_join (thread);
+  fail_unless_equals_int (t.ret, GST_FLOW_FLUSHING);
+  fail_unless_equals_int (count_point_messages (bus), 0);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 0);
+  GST_INFO ("the push returned %" G_GINT64_FORMAT " ms after FLUSH_START", (t.returned_us - flushed_us) / 1000);
+
+  fail_unless (gst_harness_push_event (h, gst_event_new_flush_stop (TRUE)));
+  gst_segment_init (&segment, GST_FORMAT_TIME);
+  fail_unless (gst_harness_push_event (h, gst_event_new_segment (&segment)));
+  push_frames (h, 0, 2);
+  fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+  fail_unless_equals_int (gst_harness_buffers_received (h), 2);
+  for (i = 0; i < 2; i++) {
+    GstBuffer *b = pull_checked (h, i, i, 45 * 45, 64, 64);
+    expect_point (b, 0, -1, -1, GST_TAPTR_POINT_STATUS_TRACKING);
+    gst_buffer_unref (b);
+  }
+  fail_unless_equals_int (count_point_messages (bus), 2);
+  g_mutex_clear (&t.lock);
+  g_cond_clear (&t.cond);
+  teardown_with_bus (h, bus);
+}
+GST_END_TEST;
+
+/* Frame i as BGR: the same picture as make_frame (i) in RGB. */
+static GstBuffer *
+make_frame_bgr (guint i)
+{
+  GstBuffer *buf = make_frame (i);
+  GstMapInfo map;
+  gsize k;
+
+  fail_unless (gst_buffer_map (buf, &map, GST_MAP_WRITE));
+  for (k = 0; k + 2 < map.size; k += 3) {
+    const guint8 r = map.data[k];
+    map.data[k] = map.data[k + 2];
+    map.data[k + 2] = r;
+  }
+  gst_buffer_unmap (buf, &map);
+  return buf;
+}
+
+static void
+push_caps_str (GstHarness * h, const gchar * caps)
+{
+  /* Only the caps: gst_harness_set_src_caps_str () sends a segment too,
+   * which is a cut of its own. */
+  fail_unless (gst_harness_push_event (h, gst_event_new_caps (gst_caps_from_string (caps))));
+}
+
+/* Caps that keep the frame size (another frame rate, another format of the
+ * same size, another colorimetry) are no cut: the held buffers stay held,
+ * each caps event leaves in its place behind them, and the tracks are bit
+ * for bit those of the same frames without the caps changes (the BGR frames
+ * carry the same picture). Catches the old behaviour: any change of the
+ * video info drained the held buffers (5 would leave at the first caps
+ * event) and restarted tracking from the last positions. A new size is a
+ * cut: test_caps_change_mid_window. */
+GST_START_TEST (test_caps_change_same_size)
+{
+  GstBuffer *expected[12];
+  GstHarness *h;
+  GString *log;
+  guint i;
+
+  track_alone (make_taptr ("points", "20,20;40,30;50,10", NULL), 12, expected);
+
+  h = harness_for (make_taptr ("points", "20,20;40,30;50,10", NULL), NULL);
+  log = record_output (h);
+  push_frames (h, 0, 5);
+  push_caps_str (h, "video/x-raw,format=RGB,width=64,height=64,framerate=25/1");
+  fail_unless_equals_int (gst_harness_buffers_received (h), 0);
+  push_frames (h, 5, 2);
+  push_caps_str (h, "video/x-raw,format=BGR,width=64,height=64,framerate=25/1");
+  fail_unless_equals_int (gst_harness_buffers_received (h), 0);
+  fail_unless_equals_int (gst_harness_push (h, make_frame_bgr (7)), GST_FLOW_OK);
+  /* The first window, as without the caps changes. */
+  fail_unless_equals_int (gst_harness_buffers_received (h), 4);
+  for (i = 8; i < 10; i++)
+    fail_unless_equals_int (gst_harness_push (h, make_frame_bgr (i)), GST_FLOW_OK);
+  push_caps_str (h, "video/x-raw,format=RGB,width=64,height=64,framerate=25/1,colorimetry=bt709");
+  fail_unless_equals_int (gst_harness_buffers_received (h), 4);
+  push_frames (h, 10, 2);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 8);
+  fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+  fail_unless (g_str_equal (log->str, "BBBBB[caps]BB[caps]BBB[caps]BB[eos]"), "output order %s", log->str);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 12);
+  for (i = 0; i < 12; i++) {
+    GstBuffer *b = gst_harness_pull (h);
+    fail_unless_equals_uint64 (GST_BUFFER_PTS (b), pts_of (i));
+    check_same_points (b, expected[i], "with caps changes", i);
+    gst_buffer_unref (b);
+  }
+  unref_buffers (expected, 12);
+  g_string_free (log, TRUE);
+  gst_harness_teardown (h);
+}
+GST_END_TEST;
+
+/* What a stand-in downstream pad answers to the ALLOCATION query. */
+typedef struct
+{
+  gboolean answer;
+  guint n_pools;
+  GstBufferPool *pools[2];
+  guint min[2], max[2];
+} Downstream;
+
+static gboolean
+downstream_query (GstPad * pad, GstObject * parent, GstQuery * query)
+{
+  Downstream *d = g_object_get_data (G_OBJECT (pad), "downstream");
+  guint i;
+
+  if (GST_QUERY_TYPE (query) != GST_QUERY_ALLOCATION)
+    return gst_pad_query_default (pad, parent, query);
+  if (!d->answer)
+    return FALSE;
+  for (i = 0; i < d->n_pools; i++)
+    gst_query_add_allocation_pool (query, d->pools[i], 64 * 64 * 3, d->min[i], d->max[i]);
+  gst_query_add_allocation_meta (query, GST_VIDEO_META_API_TYPE, NULL);
+  return TRUE;
+}
+
+/* Sends an ALLOCATION query for CAPS_64 frames into the element; downstream
+ * is d (NULL: the src pad is not linked). Returns the query's answer. */
+static gboolean
+query_allocation (Downstream * d, GstQuery ** query)
+{
+  GstHarness *h = gst_harness_new_with_element (make_taptr ("points", "10,10", NULL), "sink", NULL);
+  GstCaps *caps = gst_caps_from_string (CAPS_64);
+  GstPad *peer = NULL;
+  gboolean answered;
+
+  gst_object_unref (h->element);        /* the harness holds it */
+  if (d) {
+    GstPad *src = gst_element_get_static_pad (h->element, "src");
+    peer = gst_pad_new ("downstream", GST_PAD_SINK);
+    g_object_set_data (G_OBJECT (peer), "downstream", d);
+    gst_pad_set_query_function (peer, downstream_query);
+    gst_pad_set_active (peer, TRUE);
+    fail_unless_equals_int (gst_pad_link (src, peer), GST_PAD_LINK_OK);
+    gst_object_unref (src);
+  }
+  *query = gst_query_new_allocation (caps, TRUE);
+  answered = gst_pad_peer_query (h->srcpad, *query);
+  gst_caps_unref (caps);
+  gst_harness_teardown (h);
+  if (peer) {
+    gst_pad_set_active (peer, FALSE);
+    gst_object_unref (peer);
+  }
+  return answered;
+}
+
+static void
+expect_pool (GstQuery * q, guint index, GstBufferPool * pool, guint min, guint max)
+{
+  GstBufferPool *got = NULL;
+  guint size, got_min, got_max;
+
+  gst_query_parse_nth_allocation_pool (q, index, &got, &size, &got_min, &got_max);
+  fail_unless (got == pool, "pool %u is %p, expected %p", index, got, pool);
+  fail_unless_equals_int (size, 64 * 64 * 3);
+  fail_unless_equals_int (got_min, min);
+  fail_unless_equals_int (got_max, max);
+  if (got)
+    gst_object_unref (got);
+}
+
+/* The ALLOCATION query: held buffers do not go back to upstream's pool for
+ * up to a window, so upstream is asked for window-size + 1 = 9 more.
+ * Without an answer from downstream (src pad unlinked, or downstream says
+ * FALSE) the element answers with its own proposal: no pool object, a
+ * frame's size, min 9, max 0. A downstream pool gets min + 9; one whose
+ * (nonzero) max is below that is removed, not changed, and the element's
+ * own proposal is added if no pool is left. Catches the old behaviour: a
+ * pool too small was kept with its max raised to the new min (a pool
+ * changed behind downstream's back); the cases without an answer pin what
+ * the old element did too. */
+GST_START_TEST (test_allocation_query_pools)
+{
+  GstBufferPool *a = gst_buffer_pool_new (), *b = gst_buffer_pool_new ();
+  Downstream d;
+  GstQuery *q;
+
+  /* No downstream. */
+  fail_unless (query_allocation (NULL, &q));
+  fail_unless_equals_int (gst_query_get_n_allocation_pools (q), 1);
+  expect_pool (q, 0, NULL, 9, 0);
+  gst_query_unref (q);
+
+  /* Downstream does not answer. */
+  memset (&d, 0, sizeof (d));
+  fail_unless (query_allocation (&d, &q));
+  fail_unless_equals_int (gst_query_get_n_allocation_pools (q), 1);
+  expect_pool (q, 0, NULL, 9, 0);
+  gst_query_unref (q);
+
+  /* A pool without a maximum, and one whose maximum holds min + 9 (just). */
+  d.answer = TRUE;
+  d.n_pools = 2;
+  d.pools[0] = a;
+  d.min[0] = 2;
+  d.max[0] = 0;
+  d.pools[1] = b;
+  d.min[1] = 3;
+  d.max[1] = 12;
+  fail_unless (query_allocation (&d, &q));
+  fail_unless_equals_int (gst_query_get_n_allocation_pools (q), 2);
+  expect_pool (q, 0, a, 11, 0);
+  expect_pool (q, 1, b, 12, 12);
+  fail_unless (gst_query_find_allocation_meta (q, GST_VIDEO_META_API_TYPE, NULL));
+  gst_query_unref (q);
+
+  /* A pool too small for min + 9 is removed; the other one stays. */
+  d.max[1] = 11;
+  fail_unless (query_allocation (&d, &q));
+  fail_unless_equals_int (gst_query_get_n_allocation_pools (q), 1);
+  expect_pool (q, 0, a, 11, 0);
+  gst_query_unref (q);
+
+  /* Only a pool too small: the element's own proposal replaces it. */
+  d.n_pools = 1;
+  d.pools[0] = b;
+  d.min[0] = 2;
+  d.max[0] = 10;
+  fail_unless (query_allocation (&d, &q));
+  fail_unless_equals_int (gst_query_get_n_allocation_pools (q), 1);
+  expect_pool (q, 0, NULL, 9, 0);
+  fail_unless (gst_query_find_allocation_meta (q, GST_VIDEO_META_API_TYPE, NULL));
+  gst_query_unref (q);
+
+  gst_object_unref (a);
+  gst_object_unref (b);
+}
+GST_END_TEST;
+
+/* Collects the element's debug-log warnings about add-point. */
+static void
+collect_warnings (GstDebugCategory * category, GstDebugLevel level, const gchar * file, const gchar * function,
+    gint line, GObject * object, GstDebugMessage * message, gpointer user_data)
+{
+  if (level == GST_LEVEL_WARNING && g_str_has_prefix (gst_debug_message_get (message), "add-point"))
+    g_ptr_array_add (user_data, g_strdup (gst_debug_message_get (message)));
+}
+
+/* add-point before the element is started (NULL, READY) is refused: -1 and
+ * a warning, and the point is never tracked. Once started, even before the
+ * first frame, the configured points hold ids 0, 1, ... (points, then the
+ * grid, then the query file) and add-point ids follow them; after a stop
+ * and a new start ids begin at 0 again. Catches the old behaviour:
+ * add-point before start was queued and took id 0, and the configured
+ * points were numbered after it. */
+GST_START_TEST (test_add_point_ids_and_before_start)
+{
+  gchar *qfile = g_build_filename (scratch_dir, "ids-queries.csv", NULL);
+  GPtrArray *warnings = g_ptr_array_new_with_free_func (g_free);
+  GstElement *e;
+  GstHarness *h;
+  GstBuffer *b;
+  gint id;
+  guint i;
+
+  fail_unless (g_file_set_contents (qfile, "0,5,6\n1,40,41\n", -1, NULL));
+  e = make_taptr ("points", "1,2;3,4", "grid-size", 2, "query-file", qfile, NULL);
+  gst_debug_set_threshold_for_name ("taptr", GST_LEVEL_WARNING);
+  gst_debug_add_log_function (collect_warnings, warnings, NULL);
+  g_signal_emit_by_name (e, "add-point", 10.0, 10.0, &id);
+  fail_unless_equals_int (id, -1);
+  fail_unless_equals_int (gst_element_set_state (e, GST_STATE_READY), GST_STATE_CHANGE_SUCCESS);
+  g_signal_emit_by_name (e, "add-point", 10.0, 10.0, &id);
+  fail_unless_equals_int (id, -1);
+  gst_debug_remove_log_function (collect_warnings);
+  fail_unless_equals_int (warnings->len, 2);
+  fail_unless (strstr (g_ptr_array_index (warnings, 0), "not started") != NULL, "%s",
+      (gchar *) g_ptr_array_index (warnings, 0));
+
+  /* Started (the harness plays it): 2 listed + 4 grid + 2 from the file. */
+  h = harness_for (e, NULL);
+  g_signal_emit_by_name (h->element, "add-point", 30.0, 31.0, &id);
+  fail_unless_equals_int (id, 8);
+  push_frames (h, 0, 2);
+  g_signal_emit_by_name (h->element, "add-point", 33.0, 34.0, &id);
+  fail_unless_equals_int (id, 9);
+  push_frames (h, 2, 2);
+  fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+  b = pull_checked (h, 0, 0, 10, 64, 64);
+  expect_point (b, 0, 1, 2, GST_TAPTR_POINT_STATUS_TRACKING);
+  expect_point (b, 1, 3, 4, GST_TAPTR_POINT_STATUS_TRACKING);
+  for (i = 2; i < 6; i++)
+    expect_point (b, i, -1, -1, GST_TAPTR_POINT_STATUS_TRACKING);
+  expect_point (b, 6, 5, 6, GST_TAPTR_POINT_STATUS_TRACKING);
+  expect_point (b, 7, 40, 41, GST_TAPTR_POINT_STATUS_NOT_STARTED);
+  expect_point (b, 8, 30, 31, GST_TAPTR_POINT_STATUS_TRACKING);
+  expect_point (b, 9, 33, 34, GST_TAPTR_POINT_STATUS_NOT_STARTED);
+  fail_if (has_point (b, 10));
+  gst_buffer_unref (b);
+  for (i = 1; i < 4; i++)
+    gst_buffer_unref (pull_checked (h, i, i, 10, 64, 64));
+
+  /* Stopped again: refused; started again: ids from 0, after the configured points. */
+  fail_unless_equals_int (gst_element_set_state (h->element, GST_STATE_READY), GST_STATE_CHANGE_SUCCESS);
+  g_signal_emit_by_name (h->element, "add-point", 10.0, 10.0, &id);
+  fail_unless_equals_int (id, -1);
+  fail_unless_equals_int (gst_element_set_state (h->element, GST_STATE_PLAYING), GST_STATE_CHANGE_SUCCESS);
+  g_signal_emit_by_name (h->element, "add-point", 10.0, 10.0, &id);
+  fail_unless_equals_int (id, 8);
+  gst_harness_teardown (h);
+  g_ptr_array_unref (warnings);
+  g_free (qfile);
+}
+GST_END_TEST;
+
+/* LibTorch's OpenMP thread count of the calling thread (libgomp's setting
+ * is per thread): the library LibTorch loaded. */
+typedef int (*OmpGetMaxThreads) (void);
+
+static OmpGetMaxThreads
+omp_get_max_threads_of_libtorch (void)
+{
+  void *lib = dlopen ("libgomp.so.1", RTLD_NOW | RTLD_NOLOAD);
+  return lib ? (OmpGetMaxThreads) dlsym (lib, "omp_get_max_threads") : NULL;
+}
+
+typedef struct
+{
+  GstHarness *h;
+  guint frames;
+  OmpGetMaxThreads omp_get_max_threads;
+  gint threads_seen_min, threads_seen_max;      /* on the streaming thread, as the frames leave */
+  GstBuffer *out[12];
+} ThreadsRun;
+
+static GstPadProbeReturn
+threads_probe (GstPad * pad, GstPadProbeInfo * info, gpointer user_data)
+{
+  ThreadsRun *r = user_data;
+  const gint n = r->omp_get_max_threads ();
+  r->threads_seen_min = MIN (r->threads_seen_min, n);
+  r->threads_seen_max = MAX (r->threads_seen_max, n);
+  return GST_PAD_PROBE_OK;
+}
+
+static void
+threads_run_init (ThreadsRun * r, gint threads, OmpGetMaxThreads omp_get_max_threads)
+{
+  GstPad *src;
+
+  r->h = harness_for (make_taptr ("points", "20,20;40,30", "threads", threads, NULL), NULL);
+  r->frames = 12;
+  r->omp_get_max_threads = omp_get_max_threads;
+  r->threads_seen_min = G_MAXINT;
+  r->threads_seen_max = 0;
+  src = gst_element_get_static_pad (r->h->element, "src");
+  gst_pad_add_probe (src, GST_PAD_PROBE_TYPE_BUFFER, threads_probe, r, NULL);
+  gst_object_unref (src);
+}
+
+static gpointer
+threads_run_stream (gpointer data)
+{
+  ThreadsRun *r = data;
+  guint i;
+
+  for (i = 0; i < r->frames; i++)
+    fail_unless_equals_int (gst_harness_push (r->h, make_frame (i)), GST_FLOW_OK);
+  fail_unless (gst_harness_push_event (r->h, gst_event_new_eos ()));
+  return NULL;
+}
+
+static void
+threads_run_finish (ThreadsRun * r)
+{
+  guint i;
+
+  fail_unless_equals_int (gst_harness_buffers_received (r->h), r->frames);
+  for (i = 0; i < r->frames; i++)
+    r->out[i] = gst_harness_pull (r->h);
+  gst_harness_teardown (r->h);
+}
+
+/* threads=N is applied on the streaming thread: two taptr elements in one
+ * process, threads=1 and threads=2, streaming at the same time from two
+ * threads, each run at their own count (LibTorch's OpenMP setting, read on
+ * the streaming thread as the frames leave) and give exactly the tracks
+ * (bit for bit) that the same element gives alone. Catches the old
+ * behaviour: the count was set once, at start, on the thread that started
+ * the element; LibTorch's setting is per thread and a new thread takes the
+ * last value set in the process, so both streams ran at the count of the
+ * element started last. */
+GST_START_TEST (test_threads_per_element)
+{
+  OmpGetMaxThreads omp_get_max_threads = omp_get_max_threads_of_libtorch ();
+  ThreadsRun alone[2], together[2];
+  GThread *threads[2];
+  guint k, i;
+
+  fail_unless (omp_get_max_threads != NULL, "LibTorch's libgomp is not loaded");
+  for (k = 0; k < 2; k++) {
+    threads_run_init (&alone[k], k + 1, omp_get_max_threads);
+    threads_run_stream (&alone[k]);
+    threads_run_finish (&alone[k]);
+  }
+  for (k = 0; k < 2; k++)
+    threads_run_init (&together[k], k + 1, omp_get_max_threads);
+  for (k = 0; k < 2; k++)
+    threads[k] = g_thread_new ("stream", threads_run_stream, &together[k]);
+  for (k = 0; k < 2; k++) {
+    g_thread_join (threads[k]);
+    threads_run_finish (&together[k]);
+  }
+  for (k = 0; k < 2; k++) {
+    const gint n = k + 1;
+    fail_unless (alone[k].threads_seen_min == n && alone[k].threads_seen_max == n,
+        "threads=%d alone ran at %d..%d threads", n, alone[k].threads_seen_min, alone[k].threads_seen_max);
+    fail_unless (together[k].threads_seen_min == n && together[k].threads_seen_max == n,
+        "threads=%d beside another element ran at %d..%d threads", n, together[k].threads_seen_min,
+        together[k].threads_seen_max);
+    for (i = 0; i < 12; i++)
+      check_same_points (together[k].out[i], alone[k].out[i], n == 1 ? "threads=1 beside threads=2" :
+          "threads=2 beside threads=1", i);
+    unref_buffers (alone[k].out, 12);
+    unref_buffers (together[k].out, 12);
+  }
+}
+GST_END_TEST;
+
 static Suite *
 taptr_element_suite (void)
 {
@@ -1163,6 +1895,13 @@ taptr_element_suite (void)
   tcase_add_test (tc, test_state_cycling);
   tcase_add_test (tc, test_pipeline_to_eos);
   tcase_add_test (tc, test_automatic_threads);
+  tcase_add_test (tc, test_flush_requeries_added_points);
+  tcase_add_test (tc, test_cuts_continue_tracking);
+  tcase_add_test (tc, test_flush_start_interrupts_decode);
+  tcase_add_test (tc, test_caps_change_same_size);
+  tcase_add_test (tc, test_allocation_query_pools);
+  tcase_add_test (tc, test_add_point_ids_and_before_start);
+  tcase_add_test (tc, test_threads_per_element);
   return s;
 }
 

@@ -560,6 +560,162 @@ GST_START_TEST (test_edit_image)
 
 GST_END_TEST;
 
+/* A W x H binary PPM in the scratch directory: left half `left`, right
+ * half `right`. */
+static gchar *
+write_two_colour_texture (const gchar * name, Rgb left, Rgb right)
+{
+  const gchar *dir = g_getenv ("TAPTR_TEST_SCRATCH");
+  gchar *path;
+  FILE *f;
+  int x, y;
+
+  if (!dir)
+    dir = g_get_tmp_dir ();
+  g_mkdir_with_parents (dir, 0755);
+  path = g_build_filename (dir, name, NULL);
+  f = fopen (path, "wb");
+  fail_unless (f != NULL, "cannot write %s", path);
+  fprintf (f, "P6\n%d %d\n255\n", W, H);
+  for (y = 0; y < H; y++)
+    for (x = 0; x < W; x++) {
+      const Rgb c = x < W / 2 ? left : right;
+      const guint8 px[3] = { c.r, c.g, c.b };
+      fwrite (px, 1, 3, f);
+    }
+  fclose (f);
+  return path;
+}
+
+/* Sets fill-image from another thread (and waits for it). */
+typedef struct {
+  GstElement *element;
+  const gchar *path;
+} SetImage;
+
+static gpointer
+set_image_thread (gpointer data)
+{
+  SetImage *s = data;
+  g_object_set (s->element, "fill-image", s->path, NULL);
+  return NULL;
+}
+
+/* When the overlay has loaded a fill image while it starts (the INFO line
+ * "fill image PATH: WxH" of start(), logged after the load and before the
+ * element takes the image), sets the next path of `sets` from another
+ * thread: a setting made while the element starts, after it read the
+ * property. */
+typedef struct {
+  GstElement *element;
+  gchar **paths;
+  guint sets[2];                /* indices in paths */
+  guint n_sets, done;
+  guint last;                   /* the image set last */
+} StartHook;
+
+static void
+start_hook (GstDebugCategory * category, GstDebugLevel level,
+    const gchar * file, const gchar * function, gint line, GObject * object,
+    GstDebugMessage * message, gpointer user_data)
+{
+  StartHook *hook = user_data;
+  SetImage set;
+  GThread *thread;
+
+  if (object != G_OBJECT (hook->element) || level != GST_LEVEL_INFO
+      || !g_str_has_prefix (gst_debug_message_get (message), "fill image ")
+      || hook->done == hook->n_sets)
+    return;
+  set.element = hook->element;
+  set.path = hook->paths[hook->sets[hook->done]];
+  thread = g_thread_new ("set-fill-image", set_image_thread, &set);
+  g_thread_join (thread);
+  hook->last = hook->sets[hook->done++];
+}
+
+/* fill-image set while the element starts (READY to PAUSED, before it is
+ * started) is the image drawn: start() loads again until the image it
+ * loaded is the property's. Each start below changes the property once or
+ * twice while start() is between its load and taking the image (a log hook
+ * at that point, so the test does not depend on timing), the last change
+ * back to the first image included; the filled triangle must show the
+ * image set last. Catches the old start(), which loaded the path it read
+ * once and dropped a later setting made before the element was started
+ * (set_property only stores the path then): it drew the first image while
+ * the property named another. */
+GST_START_TEST (test_fill_image_set_while_starting)
+{
+  const Rgb red = { 255, 0, 0 }, blue = { 0, 0, 255 }, green = { 0, 255, 0 },
+      magenta = { 255, 0, 255 }, yellow = { 255, 255, 0 }, cyan = { 0, 255, 255 };
+  gchar *paths[3];
+  Rgb left[3], right[3];
+  GstElement *e =
+      gst_object_ref_sink (gst_element_factory_make ("taptroverlay", NULL));
+  /* Per start: the image before it, then the images set while it starts. */
+  const guint cycles[4][3] = { {0, 1, 2}, {2, 0, 0}, {0, 1, 0}, {1, 2, 1} };
+  const guint n_sets[4] = { 2, 1, 2, 2 };
+  guint c, k;
+
+  paths[0] = write_two_colour_texture ("taptroverlay-start-a.ppm", red, blue);
+  left[0] = red;
+  right[0] = blue;
+  paths[1] = write_two_colour_texture ("taptroverlay-start-b.ppm", green,
+      magenta);
+  left[1] = green;
+  right[1] = magenta;
+  paths[2] = write_two_colour_texture ("taptroverlay-start-c.ppm", yellow,
+      cyan);
+  left[2] = yellow;
+  right[2] = cyan;
+
+  g_object_set (e, "mode", 1, NULL);
+  gst_debug_set_threshold_for_name ("taptroverlay", GST_LEVEL_INFO);
+  gst_debug_remove_log_function (gst_debug_log_default);
+  for (c = 0; c < G_N_ELEMENTS (cycles); c++) {
+    StartHook hook = { e, paths, {0, 0}, n_sets[c], 0, cycles[c][0] };
+    GstHarness *h;
+    GstBuffer *out;
+    Pixels p;
+    gchar *image = NULL;
+    guint last;
+
+    g_object_set (e, "fill-image", paths[cycles[c][0]], NULL);
+    for (k = 0; k < n_sets[c]; k++)
+      hook.sets[k] = cycles[c][1 + k];
+    gst_debug_add_log_function (start_hook, &hook, NULL);
+    h = harness_for (e, "RGB");   /* NULL to PLAYING: start() runs here */
+    gst_debug_remove_log_function (start_hook);
+    last = hook.last;
+    g_object_get (e, "fill-image", &image, NULL);
+    fail_unless_equals_string (image, paths[last]);
+    g_free (image);
+
+    out = gst_harness_push_and_pull (h, triangle_frame ("RGB", 0, 0,
+            GST_TAPTR_POINT_STATUS_TRACKING));
+    pixels_map (&p, out, "RGB");
+    fail_unless (distance (pixel_at (&p, 12, 14), left[last]) <= 2
+        && distance (pixel_at (&p, 20, 14), right[last]) <= 2,
+        "start %u: drew (%d,%d,%d) | (%d,%d,%d), not the image set last (%s)",
+        c, pixel_at (&p, 12, 14).r, pixel_at (&p, 12, 14).g,
+        pixel_at (&p, 12, 14).b, pixel_at (&p, 20, 14).r,
+        pixel_at (&p, 20, 14).g, pixel_at (&p, 20, 14).b, paths[last]);
+    pixels_unmap (&p);
+    gst_buffer_unref (out);
+    gst_harness_teardown (h);   /* back to NULL */
+    /* Each image set while starting was loaded in turn. */
+    fail_unless_equals_int (hook.done, n_sets[c]);
+  }
+  gst_debug_add_log_function (gst_debug_log_default, NULL, NULL);
+  gst_object_unref (e);
+  for (k = 0; k < 3; k++) {
+    g_unlink (paths[k]);
+    g_free (paths[k]);
+  }
+}
+
+GST_END_TEST;
+
 GST_START_TEST (test_missing_image_error)
 {
   const gchar *path = "/nonexistent/taptr-no-such-image.png";
@@ -682,6 +838,7 @@ taptr_overlay_suite (void)
   tcase_add_test (tc, test_edit_colour);
   tcase_add_test (tc, test_edit_colour_cycle);
   tcase_add_test (tc, test_edit_image);
+  tcase_add_test (tc, test_fill_image_set_while_starting);
   tcase_add_test (tc, test_missing_image_error);
   tcase_add_test (tc, test_invalid_properties);
   tcase_add_test (tc, test_qos_disabled);
