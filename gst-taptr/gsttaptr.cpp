@@ -981,7 +981,9 @@ static void gst_taptr_class_init(GstTaptrClass* klass) {
   /**
    * GstTaptr:threads:
    *
-   * CPU threads of LibTorch, a process-wide setting applied at start. The
+   * CPU threads of LibTorch's parallel loops on the element's streaming
+   * thread, set there before each frame (LibTorch's OpenMP setting belongs
+   * to the calling thread: two elements may use different counts). The
    * default 0 chooses while streaming: all cores, or one core whenever a
    * short trial every 64 strides measures one faster (as it is while
    * another process keeps a core busy). Switches are logged at INFO level.
@@ -990,7 +992,7 @@ static void gst_taptr_class_init(GstTaptrClass* klass) {
       gobject_class, PROP_THREADS,
       g_param_spec_int("threads", "Threads",
                        "CPU threads for inference; 0 = automatic: all cores, or one while that measures faster "
-                       "(process-wide LibTorch setting, applied at start)",
+                       "(set on the element's streaming thread)",
                        0, 1024, DEFAULT_THREADS, conf));
   /**
    * GstTaptr:input-size:

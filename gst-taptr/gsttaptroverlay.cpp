@@ -211,30 +211,32 @@ static void gst_taptr_overlay_set_property(GObject* object, guint prop_id, const
     case PROP_FILL_IMAGE: {
       const gchar* v = g_value_get_string(value);
       if (v && !*v) v = nullptr;
+      /* Stopped: stored in the same locked section as the check, so that a
+       * start() in progress sees it (it loads until it has the property's
+       * image). Running: loaded now, and a file that does not load is
+       * refused. */
       GST_OBJECT_LOCK(self);
-      const gboolean started = self->started;
+      if (!self->started) {
+        g_free(self->fill_image);
+        self->fill_image = g_strdup(v);
+        GST_OBJECT_UNLOCK(self);
+        break;
+      }
       GST_OBJECT_UNLOCK(self);
-      /* Stopped: checked at start. Running: loaded now, and a file that does
-       * not load is refused. */
-      cv::Mat* texture = nullptr;
-      if (started) {
-        texture = new cv::Mat(v ? load_texture(v) : cv::Mat());
-        if (v && texture->empty()) {
-          GST_OBJECT_LOCK(self);
-          g_warning("taptroverlay: cannot read the fill image \"%s\"; keeping \"%s\"", v,
-                    self->fill_image ? self->fill_image : "");
-          GST_OBJECT_UNLOCK(self);
-          delete texture;
-          break;
-        }
+      cv::Mat* texture = new cv::Mat(v ? load_texture(v) : cv::Mat());
+      if (v && texture->empty()) {
+        GST_OBJECT_LOCK(self);
+        g_warning("taptroverlay: cannot read the fill image \"%s\"; keeping \"%s\"", v,
+                  self->fill_image ? self->fill_image : "");
+        GST_OBJECT_UNLOCK(self);
+        delete texture;
+        break;
       }
       GST_OBJECT_LOCK(self);
       g_free(self->fill_image);
       self->fill_image = g_strdup(v);
-      if (texture) {
-        delete self->pending_texture;
-        self->pending_texture = texture;
-      }
+      delete self->pending_texture;
+      self->pending_texture = texture;
       GST_OBJECT_UNLOCK(self);
       break;
     }
