@@ -8,6 +8,7 @@
 // message names the file); any other exception, a crash, a sanitizer
 // report, a hang or runaway memory is a bug, and so is an accepted point or
 // region that breaks the documented guarantees.
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -73,9 +74,12 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
       const int n = 1 + static_cast<int>(size % 7);
       const auto grid = gsttaptr::grid_points(n, clipped);
       fuzz::check(grid.size() == static_cast<size_t>(n) * n, "grid has the wrong number of points");
+      // On pixels of the region: [x, x + w - 1], or x itself where x + w - 1
+      // rounds below x (w == 1).
+      const double x_last = std::max(clipped.x, clipped.x + clipped.w - 1);
+      const double y_last = std::max(clipped.y, clipped.y + clipped.h - 1);
       for (const auto& p : grid)
-        fuzz::check(p.frame == 0 && p.x >= clipped.x && p.x <= clipped.x + clipped.w - 1 && p.y >= clipped.y &&
-                        p.y <= clipped.y + clipped.h - 1,
+        fuzz::check(p.frame == 0 && p.x >= clipped.x && p.x <= x_last && p.y >= clipped.y && p.y <= y_last,
                     "grid point outside the clipped region");
     }
   }

@@ -49,10 +49,12 @@ for name in $names; do
   crashes=$(find "$artifacts" -type f ! -name 'slow-unit-*' -newermt "@$start" | wc -l)
   [ "$rc" -eq 0 ] || [ "$crashes" -gt 0 ] || crashes="1 (exit status $rc, no artifact)"
   files=$(find "$corpus" -type f | wc -l)
-  bytes=$(du -sb "$corpus" | cut -f1)
+  bytes=$(find "$corpus" -type f -printf '%s\n' | awk '{ s += $1 } END { print s + 0 }')
   rate=$(sed -n 's/^stat::average_exec_per_sec: *//p' "$log" | tail -n 1)
   cov=$(grep -o 'cov: [0-9]*' "$log" | tail -n 1 | cut -d' ' -f2)
-  line="fuzz_$name: ${elapsed} s, ${execs:-?} executions (${rate:-?}/s), ${crashes} crashes, corpus ${files} files / ${bytes} bytes, cov ${cov:-?}"
+  # libFuzzer's own count of its corpus (units/size, seeds that add coverage included).
+  units=$(grep -o 'corp: [^ ]*' "$log" | tail -n 1 | cut -d' ' -f2)
+  line="fuzz_$name: ${elapsed} s, ${execs:-?} executions (${rate:-?}/s), ${crashes} crashes, corpus ${units:-?} (${files} new files, ${bytes} bytes), cov ${cov:-?}"
   echo "$line"
   summary="$summary$line
 "

@@ -141,7 +141,11 @@ std::vector<QueryPoint> grid_points(int n, const Region& region) {
   // kept on pixels of the region when the grid is finer than the pixels.
   auto centre = [n](double start, double size, int i) {
     const double c = start - 0.5 + (i + 0.5) * size / n;
-    return std::clamp(c, start, start + size - 1);
+    // start + size - 1 can round below start when size is 1 (0.2 + 1 - 1 is
+    // 0.19999999999999996): keep the bounds ordered, as std::clamp requires,
+    // so the point is the region's one pixel column (row) rather than
+    // outside the region.
+    return std::clamp(c, start, std::max(start, start + size - 1));
   };
   for (int r = 0; r < n; ++r)
     for (int c = 0; c < n; ++c) points.push_back({0, centre(region.x, region.w, c), centre(region.y, region.h, r)});
