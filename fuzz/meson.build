@@ -21,7 +21,8 @@ endif
 fuzz_cpp_args = fuzz_flags + ['-fno-omit-frame-pointer', '-g']
 
 fuzz_json = files('../lib/taptr/json.cpp')
-fuzz_safetensors_src = files('../lib/taptr/safetensors.cpp') + fuzz_json
+# write_safetensors writes through atomic_file.
+fuzz_safetensors_src = files('../lib/taptr/safetensors.cpp', '../lib/taptr/atomic_file.cpp') + fuzz_json
 
 fuzzers = []
 fuzzers += executable('fuzz_safetensors', 'fuzz_safetensors.cpp', fuzz_safetensors_src,
