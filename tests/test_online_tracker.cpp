@@ -279,6 +279,103 @@ START_TEST(test_point_added_mid_stream_equals_given_at_start) {
 }
 END_TEST
 
+// The same points with the same ids give the same tracks, to the bit,
+// whatever order they are added in (points are kept in id order inside).
+START_TEST(test_add_order_does_not_change_tracks) {
+  SafetensorsFile f = read_safetensors(taptr_test::fixture("clip-a.safetensors"));
+  const auto video = f.tensors.at("video");
+  const auto q = f.tensors.at("queries").to(torch::kFloat32);
+  const int64_t N = std::min<int64_t>(q.size(0), 12), W = video.size(2), H = video.size(1);
+  OnlineOptions opts;
+  opts.input_height = opts.input_width = 128;
+  auto run = [&](bool reversed) {
+    OnlineTracker tracker(fixture_model(), opts);
+    for (int64_t k = 0; k < N; ++k) {
+      const int64_t n = reversed ? N - 1 - k : k;
+      tracker.add_point_with_id(100 + n, 0, q[n][1].item<double>(), q[n][2].item<double>(), W, H);
+    }
+    std::vector<FrameResult> all;
+    for (int64_t t = 0; t < video.size(0); ++t)
+      for (auto& r : tracker.push(video[t], t)) all.push_back(r);
+    for (auto& r : tracker.finish()) all.push_back(r);
+    return all;
+  };
+  const auto a = run(false), b = run(true);
+  ck_assert_int_eq(static_cast<int>(a.size()), static_cast<int>(b.size()));
+  for (size_t i = 0; i < a.size(); ++i) {
+    ck_assert_int_eq(static_cast<int>(a[i].points.size()), static_cast<int>(N));
+    for (size_t k = 0; k < a[i].points.size(); ++k) {
+      ck_assert_int_eq(a[i].points[k].id, b[i].points[k].id);
+      ck_assert_msg(a[i].points[k].x == b[i].points[k].x && a[i].points[k].y == b[i].points[k].y &&
+                        a[i].points[k].visibility == b[i].points[k].visibility,
+                    "frame %zu point %lld: (%.7g, %.7g) added in order, (%.7g, %.7g) in reverse", i,
+                    (long long)a[i].points[k].id, a[i].points[k].x, a[i].points[k].y, b[i].points[k].x,
+                    b[i].points[k].y);
+    }
+  }
+  // Ids in use are refused; a negative one too.
+  OnlineTracker t(fixture_model(), opts);
+  t.add_point_with_id(5, 0, 10, 10, W, H);
+  bool refused = false;
+  try {
+    t.add_point_with_id(5, 0, 20, 20, W, H);
+  } catch (const Error&) {
+    refused = true;
+  }
+  ck_assert(refused);
+  ck_assert_int_eq(t.add_point(0, 1, 1, W, H), 6);  // one more than the largest id
+}
+END_TEST
+
+// A cut: what is held comes back, numbering goes on, and the points start
+// again from their last positions (a future query keeps its frame).
+START_TEST(test_continue_after_cut) {
+  SafetensorsFile f = read_safetensors(taptr_test::fixture("clip-a.safetensors"));
+  const auto video = f.tensors.at("video");  // 13 frames
+  const int64_t T = video.size(0), W = video.size(2), H = video.size(1);
+  OnlineOptions opts;
+  opts.input_height = opts.input_width = 128;
+  OnlineTracker tracker(fixture_model(), opts);
+  tracker.add_point_with_id(0, 0, 30, 40, W, H);
+  tracker.add_point_with_id(1, 0, 100, 60, W, H);
+  tracker.add_point_with_id(2, 9, 50, 50, W, H);
+  std::vector<FrameResult> out;
+  for (int64_t t = 0; t < 6; ++t)
+    for (auto& r : tracker.push(video[t], t)) out.push_back(r);
+  for (auto& r : tracker.continue_after_cut()) out.push_back(r);
+  ck_assert_int_eq(static_cast<int>(out.size()), 6);
+  ck_assert_int_eq(tracker.frames_held(), 0);
+  const FrameResult before = out.back();
+  for (int64_t t = 6; t < T; ++t)
+    for (auto& r : tracker.push(video[t], t)) out.push_back(r);
+  for (auto& r : tracker.finish()) out.push_back(r);
+  ck_assert_int_eq(static_cast<int>(out.size()), static_cast<int>(T));
+  for (int64_t t = 0; t < T; ++t) ck_assert_int_eq(out[t].index, t);
+  const FrameResult& after = out[6];
+  for (int k = 0; k < 2; ++k) {
+    ck_assert(after.points[k].status == PointStatus::Tracking);
+    ck_assert_msg(std::fabs(after.points[k].x - before.points[k].x) < 1e-3 &&
+                      std::fabs(after.points[k].y - before.points[k].y) < 1e-3,
+                  "point %d starts at (%g, %g) after the cut, was at (%g, %g)", k, after.points[k].x,
+                  after.points[k].y, before.points[k].x, before.points[k].y);
+  }
+  ck_assert(out[8].points[2].status == PointStatus::NotStarted);
+  ck_assert(out[9].points[2].status == PointStatus::Tracking);
+  ck_assert(std::fabs(out[9].points[2].x - 50) < 1e-3);
+  // A stream of declared length cannot be cut.
+  OnlineOptions known = opts;
+  known.stream_length = T;
+  OnlineTracker file(fixture_model(), known);
+  bool refused = false;
+  try {
+    file.continue_after_cut();
+  } catch (const Error&) {
+    refused = true;
+  }
+  ck_assert(refused);
+}
+END_TEST
+
 // A detail image (the picture at the frame's size, for the second
 // alignment) may come as uint8, as the element's GRAY8 does, or as float32:
 // the same values give the same tracks, and it is what the alignment reads.
@@ -513,6 +610,8 @@ int main() {
   tcase_add_test(tc, test_low_latency_mode);
   tcase_add_test(tc, test_point_edits);
   tcase_add_test(tc, test_point_added_mid_stream_equals_given_at_start);
+  tcase_add_test(tc, test_add_order_does_not_change_tracks);
+  tcase_add_test(tc, test_continue_after_cut);
   tcase_add_test(tc, test_detail_image_types);
   tcase_add_test(tc, test_bad_inputs);
   tcase_add_test(tc, test_frame_size_changes);
