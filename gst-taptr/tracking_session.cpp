@@ -258,12 +258,7 @@ void TrackingSession::apply_threads() {
 size_t TrackingSession::push_frame(void* payload, const torch::Tensor& rgb, const torch::Tensor& detail,
                                  int64_t timestamp) {
   if (!running_) throw taptr::Error("internal: a frame pushed for tracking without points");
-  HeldItem it;
-  it.payload = payload;
-  it.is_frame = true;
-  it.frame = next_frame_++;
-  it.width = width_;
-  it.height = height_;
+  HeldItem it = next_frame_item(payload);
   it.tracked = true;
   it.tracker_index = static_cast<int64_t>(it.frame - tracking_base_);
   items_.push_back(std::move(it));
@@ -275,14 +270,19 @@ size_t TrackingSession::push_frame(void* payload, const torch::Tensor& rgb, cons
 }
 
 void TrackingSession::pass_frame(void* payload) {
+  HeldItem it = next_frame_item(payload);
+  it.ready = true;
+  items_.push_back(std::move(it));
+}
+
+HeldItem TrackingSession::next_frame_item(void* payload) {
   HeldItem it;
   it.payload = payload;
   it.is_frame = true;
   it.frame = next_frame_++;
   it.width = width_;
   it.height = height_;
-  it.ready = true;
-  items_.push_back(std::move(it));
+  return it;
 }
 
 void TrackingSession::push_event(void* payload) {

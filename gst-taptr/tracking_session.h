@@ -149,6 +149,7 @@ class TrackingSession {
   bool track(const Point& p);
   size_t take_results(const std::vector<taptr::FrameResult>& results);
   void apply_threads();
+  HeldItem next_frame_item(void* payload);
   void warn(const std::string& message);
 
   std::unique_ptr<taptr::OnlineTracker> tracker_;

@@ -201,19 +201,8 @@ void OnlineTracker::apply_edits() {
     std::vector<int64_t> kept;
     for (int64_t n = 0; n < static_cast<int64_t>(points_.size()); ++n)
       if (std::find(cols.begin(), cols.end(), n) == cols.end()) kept.push_back(n);
-    auto idx = torch::tensor(kept, torch::kLong).to(options_.device);
-    for (auto& f : frames_) {
-      f->loc = f->loc.index_select(1, idx);
-      f->vis = f->vis.index_select(1, idx);
-      f->content = f->content.index_select(0, idx);
-    }
-    carry_loc_ = carry_loc_.index_select(1, idx);
-    carry_vis_ = carry_vis_.index_select(1, idx);
-    carry_content_ = carry_content_.index_select(0, idx);
     for (int64_t n : cols) last_position_.erase(points_[n]->id);
-    std::vector<std::unique_ptr<Point>> rest;
-    for (int64_t n : kept) rest.push_back(std::move(points_[n]));
-    points_ = std::move(rest);
+    select_columns(kept);
   };
   for (auto& e : edits_) {
     if (e.kind == Edit::Clear) {
@@ -275,7 +264,12 @@ void OnlineTracker::keep_points_in_id_order() {
   std::vector<int64_t> order(points_.size());
   for (size_t n = 0; n < order.size(); ++n) order[n] = static_cast<int64_t>(n);
   std::sort(order.begin(), order.end(), [&](int64_t a, int64_t b) { return points_[a]->id < points_[b]->id; });
-  auto idx = torch::tensor(order, torch::kLong).to(options_.device);
+  select_columns(order);
+}
+
+// Keeps the points (and their columns in every buffer) listed, in that order.
+void OnlineTracker::select_columns(const std::vector<int64_t>& columns) {
+  auto idx = torch::tensor(columns, torch::kLong).to(options_.device);
   for (auto& f : frames_) {
     f->loc = f->loc.index_select(1, idx);
     f->vis = f->vis.index_select(1, idx);
@@ -284,9 +278,9 @@ void OnlineTracker::keep_points_in_id_order() {
   carry_loc_ = carry_loc_.index_select(1, idx);
   carry_vis_ = carry_vis_.index_select(1, idx);
   carry_content_ = carry_content_.index_select(0, idx);
-  std::vector<std::unique_ptr<Point>> sorted;
-  for (int64_t n : order) sorted.push_back(std::move(points_[n]));
-  points_ = std::move(sorted);
+  std::vector<std::unique_ptr<Point>> selected;
+  for (int64_t n : columns) selected.push_back(std::move(points_[n]));
+  points_ = std::move(selected);
 }
 
 std::vector<FrameResult> OnlineTracker::push(const torch::Tensor& frame, int64_t timestamp,

@@ -189,6 +189,7 @@ class OnlineTracker {
   bool length_known() const { return options_.stream_length > 0; }
   torch::Tensor init_loc(const Point& p) const;
   void keep_points_in_id_order();
+  void select_columns(const std::vector<int64_t>& columns);
   void add_edit(int64_t id, int64_t frame, double x, double y, int64_t width, int64_t height);
 
   void check_interrupt() const;
