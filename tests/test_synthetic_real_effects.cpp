@@ -107,8 +107,10 @@ START_TEST(test_first_visible_queries) {
         ++(outside ? entering : emerging);
       }
     }
-    ck_assert_str_eq(v.metadata.at("synthetic.first_visible_later").c_str(), std::to_string(
-        [&] { int64_t c = 0; for (int64_t n = 0; n < N; ++n) c += q[n][0] > 0; return c; }()).c_str());
+    // ck_assert_str_eq keeps the pointers past the statement: no temporaries.
+    const std::string later_count = std::to_string(
+        [&] { int64_t c = 0; for (int64_t n = 0; n < N; ++n) c += q[n][0] > 0; return c; }());
+    ck_assert_str_eq(v.metadata.at("synthetic.first_visible_later").c_str(), later_count.c_str());
   }
   ck_assert_msg(later * 2 > total, "only %lld of %lld first-visible queries after frame 0", (long long)later, (long long)total);
   ck_assert_msg(emerging > 20 && entering > 20, "emerging %lld, entering %lld", (long long)emerging, (long long)entering);
