@@ -69,6 +69,21 @@ void feed(TrackingSession& s, int64_t t, std::vector<HeldItem>& out, intptr_t ta
   for (auto& it : s.take_ready()) out.push_back(std::move(it));
 }
 
+// A cut, and what became ready.
+void cut_and_collect(TrackingSession& s, std::vector<HeldItem>& out) {
+  s.cut();
+  for (auto& it : s.take_ready()) out.push_back(std::move(it));
+}
+
+// A session with these configured points, its frame size known.
+std::unique_ptr<TrackingSession> started_session(const std::vector<QueryPoint>& listed) {
+  ConfiguredPoints c;
+  c.listed = listed;
+  auto s = make_session(c);
+  s->set_frame_size(kSize, kSize);
+  return s;
+}
+
 const gsttaptr::FramePoint* find_point(const HeldItem& it, uint32_t id) {
   for (const auto& p : it.points)
     if (p.id == id) return &p;
@@ -141,8 +156,7 @@ START_TEST(test_tracks_equal_the_online_tracker) {
     feed(*s, t, out, 2 * t);
     for (auto& r : tracker->push(frame(t), t)) expected[r.index] = r;
   }
-  s->cut();
-  for (auto& it : s->take_ready()) out.push_back(std::move(it));
+  cut_and_collect(*s, out);
   for (auto& r : tracker->finish()) expected[r.index] = r;
   ck_assert_int_eq(static_cast<int>(out.size()), T);
   double worst = 0;
@@ -163,10 +177,7 @@ END_TEST
 
 // Every item comes back exactly once, in order, whatever happens between.
 START_TEST(test_every_item_leaves_once_in_order) {
-  ConfiguredPoints c;
-  c.listed = {{0, 10, 12}};
-  auto s = make_session(c);
-  s->set_frame_size(kSize, kSize);
+  auto s = started_session({{0, 10, 12}});
   std::mt19937 rng(3);
   std::vector<HeldItem> out;
   std::vector<intptr_t> dropped;
@@ -196,8 +207,7 @@ START_TEST(test_every_item_leaves_once_in_order) {
     }
     feed(*s, t++, out, next++);
   }
-  s->cut();
-  for (auto& it : s->take_ready()) out.push_back(std::move(it));
+  cut_and_collect(*s, out);
   ck_assert_int_eq(static_cast<int>(s->held()), 0);
   std::vector<intptr_t> seen;
   for (const auto& it : out) seen.push_back(number(it));
@@ -211,14 +221,10 @@ START_TEST(test_every_item_leaves_once_in_order) {
 END_TEST
 
 START_TEST(test_cut_goes_on_from_the_last_positions) {
-  ConfiguredPoints c;
-  c.listed = {{0, 10, 12}, {0, 40, 30}};
-  auto s = make_session(c);
-  s->set_frame_size(kSize, kSize);
+  auto s = started_session({{0, 10, 12}, {0, 40, 30}});
   std::vector<HeldItem> out;
   for (int t = 0; t < 10; ++t) feed(*s, t, out, 2 * t);
-  s->cut();
-  for (auto& it : s->take_ready()) out.push_back(std::move(it));
+  cut_and_collect(*s, out);
   ck_assert_int_eq(static_cast<int>(out.size()), 10);
   const HeldItem last = out.back();
   // A new size: the points go on, as fractions of the frame.
@@ -228,8 +234,7 @@ START_TEST(test_cut_goes_on_from_the_last_positions) {
     s->push_frame(payload(2 * t), frame(t), torch::Tensor(), t);
     for (auto& it : s->take_ready()) out.push_back(std::move(it));
   }
-  s->cut();
-  for (auto& it : s->take_ready()) out.push_back(std::move(it));
+  cut_and_collect(*s, out);
   ck_assert_int_eq(static_cast<int>(out.size()), 20);
   const HeldItem& after = out[10];
   ck_assert_int_eq(static_cast<int>(after.frame), 10);  // the stream's numbering goes on
@@ -247,10 +252,7 @@ START_TEST(test_cut_goes_on_from_the_last_positions) {
 END_TEST
 
 START_TEST(test_flush_starts_every_point_from_its_query) {
-  ConfiguredPoints c;
-  c.listed = {{0, 10, 12}, {4, 40, 30}};
-  auto s = make_session(c);
-  s->set_frame_size(kSize, kSize);
+  auto s = started_session({{0, 10, 12}, {4, 40, 30}});
   std::vector<HeldItem> out;
   std::string why;
   for (int t = 0; t < 12; ++t) {
@@ -260,8 +262,7 @@ START_TEST(test_flush_starts_every_point_from_its_query) {
   ck_assert_int_gt(static_cast<int>(s->flush().size()), 0);
   out.clear();
   for (int t = 0; t < 12; ++t) feed(*s, 30 + t, out, 100 + 2 * t);
-  s->cut();
-  for (auto& it : s->take_ready()) out.push_back(std::move(it));
+  cut_and_collect(*s, out);
   ck_assert_int_eq(static_cast<int>(out[0].frame), 0);
   // Point 2 was added at run time: after the flush it is queried on frame 0
   // at its position, not at stream frame 6 of the old numbering.
@@ -275,10 +276,7 @@ START_TEST(test_flush_starts_every_point_from_its_query) {
 END_TEST
 
 START_TEST(test_interrupt_stops_until_flush) {
-  ConfiguredPoints c;
-  c.listed = {{0, 10, 12}};
-  auto s = make_session(c);
-  s->set_frame_size(kSize, kSize);
+  auto s = started_session({{0, 10, 12}});
   std::vector<HeldItem> out;
   for (int t = 0; t < 3; ++t) feed(*s, t, out, 2 * t);
   s->interrupt();
