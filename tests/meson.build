@@ -81,6 +81,10 @@ test('still-point-spread', python3,
   args : [files('test-still-point-spread.py'), meson.project_source_root(), meson.current_build_dir() / 'scratch' / 'still-point-spread'],
   timeout : 60)
 
+test('vtest-truth', python3,
+  args : [files('test-vtest-truth.py'), meson.project_source_root(), meson.current_build_dir() / 'scratch' / 'vtest-truth'],
+  timeout : 120)
+
 test('tapvid-to-clips', python3,
   args : [files('test-tapvid-to-clips.py'), meson.project_source_root(), meson.current_build_dir() / 'scratch' / 'tapvid-to-clips',
           taptr_eval.full_path()],

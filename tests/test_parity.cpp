@@ -1,8 +1,12 @@
 // Parity with the official TAPTR v1 implementation on the reference
 // fixtures: final tracks/visibility/occlusion and every exported
 // intermediate, so that a mismatch names the block that is wrong.
+// TAPTR_TEST_DEVICE=cuda (or cuda:N) runs the same comparisons on that
+// device (tools/device-session.sh), with TF32 off so that float32 means
+// float32 there too.
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <map>
 #include <string>
 
@@ -18,8 +22,17 @@ using namespace taptr;
 
 namespace {
 
+torch::Device test_device() {
+  const char* d = std::getenv("TAPTR_TEST_DEVICE");
+  return parse_device(d != nullptr && *d != '\0' ? d : "cpu");
+}
+
 TaptrModel& fixture_model() {
-  static TaptrModel model = load_model_file(taptr_test::fixture("tiny-r18.weights.safetensors"));
+  static TaptrModel model = [] {
+    TaptrModel m = load_model_file(taptr_test::fixture("tiny-r18.weights.safetensors"));
+    m->to(test_device());
+    return m;
+  }();
   return model;
 }
 
@@ -46,7 +59,7 @@ void compare(const std::string& clip, const std::string& name, const torch::Tens
                  c10::str(ref.sizes()).c_str());
     return;
   }
-  const double err = (ours.to(torch::kFloat64) - ref.to(torch::kFloat64)).abs().max().item<double>();
+  const double err = (ours.to(torch::kCPU).to(torch::kFloat64) - ref.to(torch::kFloat64)).abs().max().item<double>();
   const bool ok = err <= tol;
   if (!ok) ++c.failed;
   if (!ok || std::getenv("TAPTR_TEST_VERBOSE"))
@@ -67,8 +80,13 @@ void check_clip(const std::string& file, bool swap_hw) {
   opts.input_height = opts.input_width = -1;  // the fixtures are at model resolution
   opts.offline.official_hw_swap = swap_hw;
   opts.offline.debug_frame = debug_frame;
-  opts.offline.sink = [&](const std::string& name, const torch::Tensor& t) { debug[name] = t.clone(); };
+  opts.offline.sink = [&](const std::string& name, const torch::Tensor& t) { debug[name] = t.to(torch::kCPU).clone(); };
+  opts.device = test_device();
   ClipTracks out = track_clip(fixture_model(), video, queries, opts);
+  out.tracks = out.tracks.to(torch::kCPU), out.visibility = out.visibility.to(torch::kCPU);
+  out.occluded = out.occluded.to(torch::kCPU);
+  for (auto& l : out.raw.loc_logits) l = l.to(torch::kCPU);
+  for (auto& l : out.raw.vis_logits) l = l.to(torch::kCPU);
 
   // Frames t >= query frame count; earlier ones hold constants the metrics ignore.
   auto counted = torch::arange(T).unsqueeze(0) >= queries.select(1, 0).to(torch::kLong).unsqueeze(1);  // [N, T]
@@ -156,6 +174,11 @@ END_TEST
 int main() {
   taptr::prefer_avx512_kernels();  // as the tools and the element do
   taptr::set_cpu_threads(2);
+  if (test_device().is_cuda()) {
+    at::globalContext().setAllowTF32CuBLAS(false);
+    at::globalContext().setAllowTF32CuDNN(false);
+    std::fprintf(stderr, "parity on %s\n", test_device().str().c_str());
+  }
   Suite* s = suite_create("parity");
   TCase* tc = tcase_create("official-v1");
   tcase_set_timeout(tc, 600);

@@ -221,6 +221,41 @@ START_TEST(test_crossing_clips) {
 }
 END_TEST
 
+// Ground clips: crossing clips over a low-texture background, far less
+// textured than the usual ones; other clips unchanged by the option.
+START_TEST(test_ground_crossings) {
+  auto o = small_options();
+  o.frames = 8;
+  o.crossing_clip_fraction = 1;
+  o.min_objects = 0, o.max_objects = 1;
+  auto g = o;
+  g.ground_crossing_fraction = 1;
+  double ground_grad = 0, usual_grad = 0;
+  for (uint64_t seed = 1; seed <= 6; ++seed) {
+    const auto v = taptr::generate_synthetic_video(g, seed);
+    ck_assert_str_eq(v.metadata.at("synthetic.ground").c_str(), "1");
+    const auto u = taptr::generate_synthetic_video(o, seed);
+    ck_assert(u.metadata.count("synthetic.ground") == 0);
+    // Mean absolute horizontal gradient of the background pixels of frame 0.
+    auto grad = [](const taptr::SyntheticVideo& c) {
+      auto f = c.video[0].to(torch::kFloat32).mean(-1);
+      auto bg = (c.visible_layer[0] == 0).to(torch::kFloat32);
+      auto d = (f.narrow(1, 1, f.size(1) - 1) - f.narrow(1, 0, f.size(1) - 1)).abs();
+      auto m = bg.narrow(1, 1, f.size(1) - 1) * bg.narrow(1, 0, f.size(1) - 1);
+      return (d * m).sum().item<double>() / std::max(1.0, m.sum().item<double>());
+    };
+    ground_grad += grad(v), usual_grad += grad(u);
+  }
+  ck_assert_msg(ground_grad < 0.5 * usual_grad, "ground %g against usual %g grey levels per pixel", ground_grad / 6, usual_grad / 6);
+  g.ground_crossing_fraction = 0.5;
+  int ground = 0;
+  for (uint64_t seed = 1; seed <= 20; ++seed) ground += taptr::generate_synthetic_video(g, seed).metadata.at("synthetic.ground") == "1";
+  ck_assert_msg(ground > 3 && ground < 17, "%d of 20 clips over ground", ground);
+  g.ground_crossing_fraction = 1.5;
+  ck_assert(refused_naming(g, "ground_crossing_fraction"));
+}
+END_TEST
+
 START_TEST(test_options) {
   auto o = small_options();
   o.first_visible_query_fraction = 1.5;
@@ -240,15 +275,17 @@ START_TEST(test_options) {
   t.texture_fraction = 0.85;
   t.real_effects = true;
   t.first_visible_queries = 0.4;
+  t.ground_crossings = 0.6;
   const auto back = taptr::TrainOptions::from_json(taptr::Json::parse(t.to_json().dump()));
-  ck_assert(back.texture_fraction == 0.85 && back.real_effects && back.first_visible_queries == 0.4);
+  ck_assert(back.texture_fraction == 0.85 && back.real_effects && back.first_visible_queries == 0.4 && back.ground_crossings == 0.6);
   // Older trainer.json files (without the keys) read as the defaults.
   taptr::Json j = taptr::Json::object();
   const taptr::Json full = t.to_json();
   for (const auto& [key, value] : full.as_object())
-    if (key != "texture_fraction" && key != "real_effects" && key != "first_visible_queries") j[key] = value;
+    if (key != "texture_fraction" && key != "real_effects" && key != "first_visible_queries" && key != "ground_crossings")
+      j[key] = value;
   const auto old = taptr::TrainOptions::from_json(j);
-  ck_assert(old.texture_fraction == 0.5 && !old.real_effects && old.first_visible_queries == 0);
+  ck_assert(old.texture_fraction == 0.5 && !old.real_effects && old.first_visible_queries == 0 && old.ground_crossings == 0);
 }
 END_TEST
 
@@ -261,6 +298,7 @@ int main() {
   tcase_add_test(tc, test_motion_blur);
   tcase_add_test(tc, test_jpeg_artefacts);
   tcase_add_test(tc, test_crossing_clips);
+  tcase_add_test(tc, test_ground_crossings);
   tcase_add_test(tc, test_options);
   suite_add_tcase(s, tc);
   torch::set_num_threads(1);

@@ -79,6 +79,8 @@ const char* kUsage =
     "                       artefacts, 30 % with a still camera and objects crossing the view\n"
     "  --first-visible-queries F  share of points queried at their first visible frame\n"
     "                       (emerging from behind an occluder or entering the view; default 0)\n"
+    "  --ground-crossings F share of the still-camera crossing clips (--real-effects) whose\n"
+    "                       background is a low-texture ground: asphalt, gravel, grass (default 0)\n"
     "  --threads N          CPU threads (default all cores), per rank\n"
     "  --nproc N            run N data-parallel ranks on this machine (default 1); each\n"
     "                       trains on its own --accumulate clips of every step\n"
@@ -196,6 +198,7 @@ int main(int argc, char** argv) {
       else if (f == "--texture-fraction") o.texture_fraction = taptr_cli::parse_number(f, value(), 0, 1);
       else if (f == "--real-effects") o.real_effects = true;
       else if (f == "--first-visible-queries") o.first_visible_queries = taptr_cli::parse_number(f, value(), 0, 1);
+      else if (f == "--ground-crossings") o.ground_crossings = taptr_cli::parse_number(f, value(), 0, 1);
       else if (f == "--threads") threads = taptr_cli::parse_int(f, value(), 1, 1024);
       else if (f == "--device") device_name = value();
       else if (f == "--max-minutes") max_minutes = taptr_cli::parse_number(f, value(), 0, 1e6);

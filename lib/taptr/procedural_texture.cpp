@@ -185,4 +185,29 @@ torch::Tensor procedural_texture(SynthRng& rng, int64_t h, int64_t w) {
   return tex.clamp_(0.0f, 1.0f);
 }
 
+torch::Tensor ground_texture(SynthRng& rng, int64_t h, int64_t w) {
+  // 1. One ground colour (grey asphalt, brown gravel, green grass) with a
+  // faint, large-scale variation: most of the surface is alike.
+  static const Colour kGrounds[] = {{0.45f, 0.45f, 0.46f}, {0.55f, 0.50f, 0.42f}, {0.33f, 0.45f, 0.25f}, {0.62f, 0.60f, 0.56f}};
+  const Colour base = jitter(rng, kGrounds[rng.integer(0, 3)], 0.05);
+  auto tex = torch::empty({3, h, w}, torch::kFloat32);
+  for (int c = 0; c < 3; ++c) tex[c].fill_(base[c]);
+  tex.add_(octave_noise(rng, 1, h, w, 4, 3, 0.5), rng.uniform(0.01, 0.03));
+  // 2. The grain that makes it gravel or asphalt: pixel-sized, low contrast,
+  // a little colour in it.
+  const double grain = rng.uniform(0.015, 0.06);
+  tex.add_(octave_noise(rng, 1, h, w, std::max<int64_t>(2, std::max(h, w) / 4), 0, 0.9), grain);
+  tex.add_(octave_noise(rng, 3, h, w, std::max<int64_t>(2, std::max(h, w) / 4), 0, 0.9), 0.3 * grain);
+  // 3. A few scattered stones or marks, the only distinctive spots.
+  Painter painter(tex);
+  const int64_t marks = std::llround(static_cast<double>(h * w) / 4000.0 * rng.uniform(0.0, 1.0));
+  for (int64_t i = 0; i < marks; ++i) {
+    const double a = rng.log_uniform(1.0, 4.0);
+    const Colour c = jitter(rng, base, 0.12);
+    painter.paint(Painter::kEllipse, rng.uniform(0.0, w - 1.0), rng.uniform(0.0, h - 1.0), a, a * rng.uniform(0.5, 1.0),
+                  rng.uniform(0.0, 3.14159265), 0, c, c, static_cast<float>(rng.uniform(0.5, 1.0)));
+  }
+  return tex.clamp_(0.0f, 1.0f);
+}
+
 }  // namespace taptr

@@ -17,6 +17,12 @@ class SynthRng;
 // float32 [3, h, w] RGB in [0, 1], contiguous.
 torch::Tensor procedural_texture(SynthRng& rng, int64_t h, int64_t w);
 
+// A low-texture ground (asphalt, gravel, grass): one colour with a faint
+// grain and a few small marks. float32 [3, h, w] RGB in [0, 1], contiguous.
+// Still cameras over such ground are where a point is easiest to drag off
+// by a person walking past.
+torch::Tensor ground_texture(SynthRng& rng, int64_t h, int64_t w);
+
 // float32 [channels, h, w], roughly zero mean and unit spread: uniform noise
 // at the coarsest grid (at most `coarsest` cells a side), upsampled octave by
 // octave (each level twice the resolution) with noise of weight

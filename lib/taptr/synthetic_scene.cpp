@@ -104,7 +104,7 @@ void object_lighting(SceneLayer& obj, const SceneLayer& bg, int64_t T, SynthRng&
 // The background: a plane seen by a camera whose homography (plane ->
 // image) varies smoothly: drift plus wobble in translation, rotation, zoom
 // and a mild perspective tilt.
-SceneLayer make_background(const SyntheticVideoOptions& o, SynthRng& rng, bool force_still) {
+SceneLayer make_background(const SyntheticVideoOptions& o, SynthRng& rng, bool force_still, bool& ground) {
   const int64_t T = o.frames, H = o.height, W = o.width;
   const double size = static_cast<double>(std::min(H, W)), ms = o.motion_scale;
   const bool still = rng.chance(o.still_camera_fraction) || force_still;
@@ -151,7 +151,14 @@ SceneLayer make_background(const SyntheticVideoOptions& o, SynthRng& rng, bool f
   const Mat3 tex_to_plane{{1 / k, 0, x0 - 1 / k, 0, 1 / k, y0 - 1 / k, 0, 0, 1}};
 
   SceneLayer layer;
-  layer.texture = layer_texture(o, rng, th, tw, layer.from_bank);
+  // Drawn only when asked for, so that the other clips stay as they were.
+  ground = force_still && o.ground_crossing_fraction > 0 && rng.chance(o.ground_crossing_fraction);
+  if (ground) {
+    SynthRng own = rng.split();
+    layer.texture = ground_texture(own, th, tw);
+  } else {
+    layer.texture = layer_texture(o, rng, th, tw, layer.from_bank);
+  }
   for (const auto& v : view) {
     layer.forward.push_back(v * tex_to_plane);
     layer.inverse.push_back(layer.forward.back().inverse());
@@ -317,7 +324,7 @@ Scene make_scene(const SyntheticVideoOptions& o, SynthRng& rng) {
   // Drawn only when asked for, so that the other clips stay as they were.
   scene.crossing = o.crossing_clip_fraction > 0 && o.frames > 1 && rng.chance(o.crossing_clip_fraction);
   SynthRng bg_rng = rng.split();
-  SceneLayer bg = make_background(o, bg_rng, scene.crossing);
+  SceneLayer bg = make_background(o, bg_rng, scene.crossing, scene.ground);
   if (o.photometric) scene_lighting(bg, o.frames, bg_rng);
   else flat_lighting(bg, o.frames);
   int64_t objects = rng.integer(o.min_objects, o.max_objects);

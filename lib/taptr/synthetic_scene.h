@@ -66,6 +66,7 @@ struct Scene {
   double motion_exposure = 0;      // motion blur: the shutter is open this share of a frame interval (0: none)
   double jpeg_quality = 0;         // JPEG-like artefacts at this quality, 1-100 (0: none)
   bool crossing = false;           // a still camera with objects crossing the view
+  bool ground = false;             // its background a low-texture ground (ground_texture)
 };
 
 // Draws a scene; options must be valid (validate_synthetic_options).

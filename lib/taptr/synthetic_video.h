@@ -36,6 +36,7 @@ struct SyntheticVideoOptions {
   bool motion_blur = false;          // average the layers rendered at 3 sub-frame times (exposure 0.2-1 frame per clip)
   bool jpeg_artefacts = false;       // 8x8 block DCT quantisation, 4:2:0 chroma (quality 30-95 per clip)
   double crossing_clip_fraction = 0; // share of clips with a still camera and 1-3 objects crossing the view
+  double ground_crossing_fraction = 0; // share of the crossing clips whose background is a low-texture ground (asphalt, gravel, grass)
   // Share of points queried at their first visible frame t > 0 (hidden or
   // outside at every frame before t: emerging from behind a nearer layer or
   // entering the view); where a clip has none left, at frame 0.

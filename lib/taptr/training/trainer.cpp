@@ -125,6 +125,7 @@ Json TrainOptions::to_json() const {
   j["texture_fraction"] = texture_fraction;
   j["real_effects"] = real_effects;
   j["first_visible_queries"] = first_visible_queries;
+  j["ground_crossings"] = ground_crossings;
   j["augmentation"] = augmentation.to_json();
   return j;
 }
@@ -156,6 +157,7 @@ TrainOptions TrainOptions::from_json(const Json& j) {
   if (j.contains("texture_fraction")) o.texture_fraction = j.at("texture_fraction").as_number();
   if (j.contains("real_effects")) o.real_effects = j.at("real_effects").as_bool();
   if (j.contains("first_visible_queries")) o.first_visible_queries = j.at("first_visible_queries").as_number();
+  if (j.contains("ground_crossings")) o.ground_crossings = j.at("ground_crossings").as_number();
   if (j.contains("augmentation")) o.augmentation = AugmentationOptions::from_json(j.at("augmentation"));
   else o.augmentation = AugmentationOptions::from_json(Json::object());
   return o;
@@ -442,6 +444,7 @@ StepStats Trainer::train_step() {
     vo.texture_bank_fraction = options_.texture_fraction;
     vo.first_visible_query_fraction = options_.first_visible_queries;
     if (options_.real_effects) enable_real_effects(vo);
+    vo.ground_crossing_fraction = options_.ground_crossings;
     SyntheticVideo clip = generate_synthetic_video(vo, stream_seed(options_.seed, step_, c, 1));
     auto gen = at::make_generator<at::CPUGeneratorImpl>(stream_seed(options_.seed, step_, c, 2));
     augment_training_clip(clip, options_.augmentation, gen);

@@ -59,6 +59,7 @@ struct TrainOptions {
   double texture_fraction = 0.5;      // with a bank: share of layers textured from it
   bool real_effects = false;          // motion blur, JPEG artefacts, crossing occluders (enable_real_effects)
   double first_visible_queries = 0;   // share of points queried at their first visible frame
+  double ground_crossings = 0;        // share of crossing clips over a low-texture ground (needs real_effects)
   AugmentationOptions augmentation;
 
   Json to_json() const;

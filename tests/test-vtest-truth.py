@@ -1,0 +1,112 @@
+#!/usr/bin/python3
+"""Test tools/vtest-truth: the still-point figures on tracks whose errors are known, the virtual
+camera's truth against a rendered dot, and bad input.
+
+    test-vtest-truth.py SRCDIR TMPDIR
+
+No video is needed (the camera is checked on a synthetic frame). Exits non-zero and lists the
+failures.
+"""
+import importlib.machinery
+import importlib.util
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+FAILURES = []
+
+
+def check(cond, what):
+    if not cond:
+        FAILURES.append(what)
+
+
+def load(path, name):
+    loader = importlib.machinery.SourceFileLoader(name, path)
+    spec = importlib.util.spec_from_loader(name, loader)
+    mod = importlib.util.module_from_spec(spec)
+    loader.exec_module(mod)
+    return mod
+
+
+def main():
+    src, tmp = sys.argv[1], sys.argv[2]
+    os.makedirs(tmp, exist_ok=True)
+    tool = os.path.join(src, "tools", "vtest-truth")
+    vt = load(tool, "vtest_truth")
+
+    # 10 still points, 21 frames, queried at 0. Point 0 is dragged 30 px while walked over
+    # (frames 5-9 hidden in truth, then visible and still 30 px off); the others are exact but
+    # for point 1, 3 px off at frames 1-10 (within 4, not 2).
+    N, T = 10, 21
+    q = np.stack([np.zeros(N), 10.0 + 20 * np.arange(N), np.full(N, 50.0)], 1)
+    gt = np.repeat(q[:, None, 1:], T, 1)
+    gt_occ = np.zeros((N, T), bool)
+    gt_occ[0, 5:10] = True
+    pred = gt.copy()
+    pred[0, 5:, 0] += 30
+    pred[1, 1:11, 0] += 3
+    pred_occ = gt_occ.copy()
+    pred_occ[0, 5:10] = False  # the model does not see the occlusion
+    s = vt.still_scores(q, gt, gt_occ, pred, pred_occ)
+    visible = N * (T - 1) - 5
+    check(s["points"] == 10 and s["points_walked_over"] == 1, f"counts: {s}")
+    check(abs(s["within_2px"] - (visible - 11 - 10) / visible) < 1e-9, f"within 2 px: {s['within_2px']}")
+    check(abs(s["within_4px"] - (visible - 11) / visible) < 1e-9, f"within 4 px: {s['within_4px']}")
+    # Worst decile of 10 points: point 0 alone, 4 of its 15 visible frames within 2 px.
+    check(abs(s["worst_decile_within_2px"] - 4 / 15) < 1e-9, f"worst decile: {s['worst_decile_within_2px']}")
+    check(abs(s["walked_over_within_2px"] - 4 / 15) < 1e-9, f"walked over: {s['walked_over_within_2px']}")
+    check(s["dragged_over_16px"] == 1, f"dragged: {s['dragged_over_16px']}")
+    check(abs(s["oa"] - (N * (T - 1) - 5) / (N * (T - 1))) < 1e-9, f"OA: {s['oa']}")
+    check(abs(s["oa_always_visible"] - s["oa"]) < 1e-9, "OA of always-visible")
+
+    # The virtual camera: a dot drawn in the frame lands at the truth in the view.
+    rng = np.random.default_rng(7)
+    H, W = 576, 768
+    maps = vt.camera_maps(rng, 40, W, H)
+    p = np.array([400.0, 300.0])
+    for t in (0, 13, 39):
+        a, inv = maps[t]
+        corners = a @ np.array([[0, vt.VIEW_W - 1, 0, vt.VIEW_W - 1], [0, 0, vt.VIEW_H - 1, vt.VIEW_H - 1], [1, 1, 1, 1]])
+        check(corners[0].min() >= -1e-6 and corners[0].max() <= W - 1 + 1e-6 and corners[1].min() >= -1e-6
+              and corners[1].max() <= H - 1 + 1e-6, f"frame {t}: the view leaves the frame")
+        frame = np.zeros((H, W, 1), np.float32)
+        yy, xx = np.mgrid[0:H, 0:W]
+        frame[..., 0] = np.exp(-((xx - p[0]) ** 2 + (yy - p[1]) ** 2) / (2 * 3.0 ** 2))
+        u, v = np.meshgrid(np.arange(vt.VIEW_W, dtype=np.float64), np.arange(vt.VIEW_H, dtype=np.float64))
+        x = a[0, 0] * u + a[0, 1] * v + a[0, 2]
+        y = a[1, 0] * u + a[1, 1] * v + a[1, 2]
+        view = vt.sample(frame, x, y)[..., 0]
+        w = view / view.sum()
+        centroid = np.array([(w * u).sum(), (w * v).sum()])
+        truth = inv @ np.array([p[0], p[1], 1.0])
+        check(np.hypot(*(centroid - truth)) < 0.2, f"frame {t}: dot at {centroid}, truth {truth}")
+
+    # Bad input: a prediction of another shape; a missing file.
+    clip = os.path.join(tmp, "clip.safetensors")
+    vt.write_clip(clip, np.zeros((T, 64, 256, 3), np.uint8), q, gt, gt_occ, {"vtest.kind": "still"})
+    small = os.path.join(tmp, "pred.safetensors")
+    mod = load(os.path.join(src, "tools", "make-independent-set"), "mis")
+    mod.write_safetensors(small, {"tracks": pred[:5].astype(np.float32), "occluded": pred_occ[:5].astype(np.uint8)}, {})
+    r = subprocess.run([tool, "score", "--clip", clip, "--pred", small], capture_output=True, text=True)
+    check(r.returncode == 1 and "do not match" in r.stderr, f"shape mismatch: {r.returncode} {r.stderr}")
+    full = os.path.join(tmp, "pred-full.safetensors")
+    mod.write_safetensors(full, {"tracks": pred.astype(np.float32), "occluded": pred_occ.astype(np.uint8)}, {})
+    r = subprocess.run([tool, "score", "--clip", clip, "--pred", full, "--json", os.path.join(tmp, "s.json")],
+                       capture_output=True, text=True)
+    check(r.returncode == 0 and "dragged > 16 px: 1" in r.stdout, f"score: {r.returncode} {r.stdout} {r.stderr}")
+    r = subprocess.run([tool, "score", "--clip", os.path.join(tmp, "none.safetensors"), "--pred", full],
+                       capture_output=True, text=True)
+    check(r.returncode == 1 and "none.safetensors" in r.stderr and "Traceback" not in r.stderr, f"missing: {r.stderr}")
+    r = subprocess.run([tool, "make", "--out", tmp, "--video", os.path.join(tmp, "none.avi")], capture_output=True, text=True)
+    check(r.returncode == 1 and "no such file" in r.stderr, f"missing video: {r.stderr}")
+
+    for f in FAILURES:
+        print("FAIL:", f)
+    return 1 if FAILURES else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

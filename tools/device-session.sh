@@ -1,0 +1,105 @@
+#!/bin/bash
+# SPDX-License-Identifier: LGPL-2.1-or-later
+#
+# A GPU session in one command (docs/training.md, "A GPU session"): on a
+# machine with PyTorch (CUDA) but no GStreamer or OpenCV, from the
+# repository root,
+#
+#   OUT=DIR tools/device-session.sh MINUTES
+#
+#   1. builds libtaptr, its parity test, taptr-bench and taptr-train alone
+#      (-Dlib_only=true) against the Python torch package's LibTorch;
+#   2. checks parity with the official fixtures on the device
+#      (TAPTR_TEST_DEVICE: tests/test_parity.cpp) -> OUT/parity.log;
+#   3. records taptr-bench for the full official config and the default
+#      model on the device -> OUT/bench.log;
+#   4. continues the campaign for the minutes left: the run in STATE (a
+#      copy of the campaign's run/ directory; without one, a new run from
+#      the shipped model with the campaign's recipe) trains into OUT/run,
+#      which is left with its checkpoint, log and exported EMA model.
+#
+# Environment:
+#   STATE      the campaign run to continue (default campaign-run, if there)
+#   TEXTURES   its texture bank (default campaign-textures.safetensors)
+#   DEVICE     cuda (default), cuda:N, or cpu for a dry run
+#   BUILD_DIR  build directory (default build-device; an existing one is reused)
+#   PYTHON     interpreter with torch (default python3)
+#   BENCH_FRAMES  frames per benchmark (default 64)
+set -uo pipefail
+
+fail() { echo "device-session: $*" >&2; exit 1; }
+[ $# -eq 1 ] || fail "usage: OUT=DIR $0 MINUTES"
+minutes=$1
+[[ $minutes =~ ^[0-9]+([.][0-9]+)?$ ]] || fail "MINUTES must be a number, got '$minutes'"
+out=${OUT:-}
+[ -n "$out" ] || fail "set OUT to the directory that comes back"
+state=${STATE:-campaign-run}
+textures=${TEXTURES:-campaign-textures.safetensors}
+device=${DEVICE:-cuda}
+build=${BUILD_DIR:-build-device}
+python=${PYTHON:-python3}
+bench_frames=${BENCH_FRAMES:-64}
+start=$(date +%s)
+mkdir -p "$out"
+log=$out/session.log
+say() { echo "device-session: $*" | tee -a "$log"; }
+left_minutes() { echo "$minutes $start $(date +%s)" | awk '{ printf "%.2f", $1 - ($3 - $2) / 60 }'; }
+
+# 1. Build.
+if [ ! -f "$build/build.ninja" ]; then
+  torch_dir=$("$python" -c 'import os, torch; print(os.path.dirname(torch.__file__))') ||
+    fail "$python cannot import torch"
+  meson setup "$build" -Dlibtorch="$torch_dir" -Dlib_only=true >>"$log" 2>&1 || fail "meson setup failed (see $log)"
+fi
+ninja -C "$build" tests/test_parity tools/taptr-bench tools/taptr-train >>"$log" 2>&1 || fail "build failed (see $log)"
+say "built in $(( $(date +%s) - start )) s"
+
+# 2. Parity on the device.
+if TAPTR_TEST_DEVICE=$device CK_FORK=no "$build/tests/test_parity" >"$out/parity.log" 2>&1; then
+  say "parity on $device: passed ($(grep -c 'comparisons, 0 failed' "$out/parity.log") clips)"
+else
+  say "parity on $device: FAILED (see parity.log)"
+fi
+
+# 3. Benchmarks: the official full config (random weights) and the default model.
+: >"$out/bench.log"
+for model in full default; do
+  for points in 256 1024; do
+    echo "== --model $model --points $points --device $device" >>"$out/bench.log"
+    "$build/tools/taptr-bench" --model "$model" --device "$device" --size 256 --points "$points" \
+      --frames "$bench_frames" >>"$out/bench.log" 2>&1 || say "taptr-bench --model $model --points $points failed"
+  done
+done
+say "benchmarks in bench.log"
+
+# 4. The campaign for the minutes left (a minute kept for the export).
+train_minutes=$(echo "$(left_minutes)" | awk '{ m = $1 - 1; printf "%.2f", m > 0 ? m : 0 }')
+if awk "BEGIN { exit !($train_minutes < 0.5) }"; then
+  say "no time left to train"
+  exit 0
+fi
+[ -f "$textures" ] || fail "no texture bank at $textures (copy the campaign's textures-v2.safetensors, or a smaller tools/make-texture-bank --count N)"
+run=$out/run
+mkdir -p "$run"
+if [ -f "$state/trainer.json" ] && [ ! -f "$run/trainer.json" ]; then
+  cp -r "$state"/. "$run"/
+fi
+recipe=()
+if [ ! -f "$run/trainer.json" ]; then
+  # The campaign's recipe (tools/training-campaign), from the shipped model.
+  recipe=(--init default --warmup-steps 100 --frames 48 --points 256 --accumulate 1 --lr 1e-4 --backbone-lr 1e-4
+          --clip-norm 1 --ema-decay 0.995 --matching-loss 1 --texture-fraction 0.8 --real-effects
+          --first-visible-queries 0.5 --ground-crossings 0.5 --lr-drops 100000000 --seed 38 --val-clips 0
+          --validate-every 0 --checkpoint-every 20)
+fi
+first=$(grep -o '"step": [0-9]*' "$run/trainer.json" 2>/dev/null | grep -o '[0-9]*$' || echo 0)
+say "training on $device for $train_minutes minutes from step $first"
+"$build/tools/taptr-train" --out "$run" --steps 100000000 --textures "$textures" --device "$device" \
+  --max-minutes "$train_minutes" "${recipe[@]}" >"$out/train.log" 2>&1
+step=$(grep -o '"step": [0-9]*' "$run/trainer.json" 2>/dev/null | grep -o '[0-9]*$') || fail "the run left no checkpoint (see train.log)"
+copy=$out/export-copy
+rm -rf "$copy" && cp -r "$run" "$copy"
+"$build/tools/taptr-train" --out "$copy" --steps "$step" --textures "$textures" --device "$device" \
+  --export "$run/model-step$step.safetensors" >>"$log" 2>&1 || say "export failed"
+rm -rf "$copy"
+say "steps $first -> $step in run/ ($(tail -1 "$out/train.log" | tr '\r' '\n' | tail -1))"
