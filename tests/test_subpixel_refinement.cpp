@@ -48,6 +48,14 @@ taptr::RefinementPoint model_point(int64_t t, float dx, float dy, bool visible =
 
 float error_of(const taptr::RefinementPoint& p, int64_t t) { return std::hypot(p.x - true_x(t), p.y - true_y(t)); }
 
+// The alignment alone, without the anchor recovery and the still hold.
+taptr::SubpixelRefinementOptions alignment_only() {
+  taptr::SubpixelRefinementOptions o;
+  o.anchor_recovery = false;
+  o.still_hold = false;
+  return o;
+}
+
 template <typename F>
 bool throws(F f) {
   try {
@@ -82,7 +90,7 @@ END_TEST
 START_TEST(test_untrusted_alignments_leave_the_model) {
   // Too far from the model's position, an occluded point, a flat image, a
   // NaN position: the model's position stands.
-  taptr::SubpixelRefinement r;
+  taptr::SubpixelRefinement r(alignment_only());
   std::vector<taptr::RefinementPoint> q{model_point(0, 0, 0)};
   r.refine_frame(0, frame(0), q);
   std::vector<taptr::RefinementPoint> far{model_point(1, 7.5f, 0)};
@@ -101,7 +109,7 @@ START_TEST(test_untrusted_alignments_leave_the_model) {
   r.refine_frame(4, frame(4), back);
   ck_assert_msg(back[0].refined && error_of(back[0], 4) < 0.05f, "after occlusion: %.3f px", error_of(back[0], 4));
 
-  taptr::SubpixelRefinement flat;
+  taptr::SubpixelRefinement flat(alignment_only());
   const auto blank = torch::full({64, 72}, 90.0f);
   std::vector<taptr::RefinementPoint> f0{model_point(0, 0, 0)};
   flat.refine_frame(0, blank, f0);
@@ -111,7 +119,7 @@ START_TEST(test_untrusted_alignments_leave_the_model) {
 
   // Given limit_x/limit_y, the limit is measured from there: a start near the
   // truth whose limit centre is 7.5 px away is not moved, one 4 px away is.
-  taptr::SubpixelRefinement limited;
+  taptr::SubpixelRefinement limited(alignment_only());
   std::vector<taptr::RefinementPoint> l0{model_point(0, 0, 0)};
   limited.refine_frame(0, frame(0), l0);
   std::vector<taptr::RefinementPoint> l1{model_point(1, 0.8f, 0)};
@@ -154,6 +162,118 @@ START_TEST(test_points_start_and_are_forgotten) {
 }
 END_TEST
 
+// A still scene: a few points on the pattern, and an occluder (a patch of
+// another texture) that passes over point 1 in frames 11-13 while the model
+// drags point 1 along with it, and keeps it there after the occluder is gone.
+torch::Tensor still_frame(int64_t t) {
+  auto g = frame(0);
+  if (t >= 11 && t <= 13) {
+    auto a = g.accessor<float, 2>();
+    const int64_t x0 = 22 + 4 * (t - 11);
+    for (int64_t y = 26; y < 44; ++y)
+      for (int64_t x = x0; x < x0 + 16; ++x) a[y][x] = static_cast<float>(200 + 40 * std::sin(0.9 * x) * std::cos(0.8 * y));
+  }
+  return g;
+}
+
+std::vector<taptr::RefinementPoint> still_points(int64_t t, float drag) {
+  std::vector<taptr::RefinementPoint> pts;
+  const float xs[] = {12, kQueryX, 50, 12, 50}, ys[] = {12, kQueryY, 12, 52, 52};
+  for (int64_t i = 0; i < 5; ++i) {
+    taptr::RefinementPoint p;
+    p.id = i;
+    p.query_x = xs[i], p.query_y = ys[i];
+    p.x = xs[i] + 0.02f * static_cast<float>(i % 2), p.y = ys[i];  // the model's offset
+    if (i == 1) p.x += drag;
+    p.visible = true;
+    p.frames_since_query = t;
+    pts.push_back(p);
+  }
+  return pts;
+}
+
+START_TEST(test_still_hold) {
+  const int64_t still_frames = taptr::SubpixelRefinementOptions().hold_still_frames;
+  for (bool on : {true, false}) {
+    auto o = alignment_only();
+    o.still_hold = on;
+    taptr::SubpixelRefinement r(o);
+    for (int64_t t = 0; t <= 18; ++t) {
+      const float drag = t < 11 ? 0.0f : 12.0f;  // carried off with the occluder, and left there
+      auto pts = still_points(t, drag);
+      r.refine_frame(t, still_frame(t), pts);
+      if (t == 0) continue;
+      for (const auto& p : pts) {
+        const float err = std::hypot(p.x - p.query_x, p.y - p.query_y);
+        if (!on) {
+          ck_assert(!p.held);
+          if (p.id == 1 && t >= 15) ck_assert_msg(err > 10, "without the hold, point 1 at frame %lld: %.2f px", (long long)t, err);
+          continue;
+        }
+        // Not before the camera has been still long enough; point 1 not while
+        // covered, nor at 14, whose patch differs from frame 13's.
+        if (t < still_frames || (p.id == 1 && t >= 11 && t <= 14)) {
+          ck_assert_msg(!p.held, "frame %lld, point %lld held", (long long)t, (long long)p.id);
+        } else {
+          ck_assert_msg(p.held && err < 1e-4f, "frame %lld, point %lld: %.3f px from home (held %d)", (long long)t,
+                        (long long)p.id, err, p.held);
+        }
+      }
+    }
+  }
+  // An occluded point (by the model's word) is held too, where it is seen.
+  taptr::SubpixelRefinement r;
+  for (int64_t t = 0; t <= still_frames + 2; ++t) {
+    auto pts = still_points(t, t > still_frames ? 9.0f : 0.0f);
+    pts[1].visible = t <= still_frames;
+    r.refine_frame(t, frame(0), pts);
+    if (t > still_frames) ck_assert_msg(pts[1].held && pts[1].x == kQueryX, "an occluded point not held: %.2f", pts[1].x);
+  }
+}
+END_TEST
+
+START_TEST(test_moving_camera_is_not_held) {
+  // The pattern moves 1.5 px a frame: nothing is held, and the results are
+  // those of the refinement without the hold.
+  taptr::SubpixelRefinement with_hold, without(alignment_only());
+  for (int64_t t = 0; t <= 6; ++t) {
+    std::vector<taptr::RefinementPoint> a, b;
+    for (int64_t i = 0; i < 5; ++i) {
+      auto p = model_point(t, 0.3f, -0.2f);
+      p.id = i;
+      p.query_x += 4.0f * static_cast<float>(i - 2), p.x += 4.0f * static_cast<float>(i - 2);
+      a.push_back(p);
+    }
+    b = a;
+    with_hold.refine_frame(t, frame(t), a);
+    without.refine_frame(t, frame(t), b);
+    for (size_t i = 0; i < a.size(); ++i) {
+      ck_assert_msg(!a[i].held, "frame %lld: a point held under a moving camera", (long long)t);
+      ck_assert_msg(a[i].x == b[i].x && a[i].y == b[i].y, "frame %lld: the hold changed a position", (long long)t);
+    }
+  }
+}
+END_TEST
+
+START_TEST(test_anchor_recovery) {
+  // Moving pattern; at frame 3 the model jumps 8 px away (beyond max_shift):
+  // the anchor is found again near where it was last found.
+  for (bool on : {true, false}) {
+    auto o = alignment_only();
+    o.anchor_recovery = on;
+    taptr::SubpixelRefinement r(o);
+    for (int64_t t = 0; t <= 4; ++t) {
+      std::vector<taptr::RefinementPoint> pts{model_point(t, t == 3 ? 8.0f : 0.4f, 0)};
+      r.refine_frame(t, frame(t), pts);
+      if (t == 3 && on)
+        ck_assert_msg(pts[0].recovered && error_of(pts[0], t) < 0.05f, "not recovered: %.3f px", error_of(pts[0], t));
+      if (t == 3 && !on) ck_assert_msg(!pts[0].refined && error_of(pts[0], t) > 7.9f, "moved without the recovery");
+      if (t != 3) ck_assert_msg(!pts[0].recovered, "frame %lld: recovered near home", (long long)t);
+    }
+  }
+}
+END_TEST
+
 START_TEST(test_bad_input) {
   taptr::SubpixelRefinement r;
   std::vector<taptr::RefinementPoint> pts{model_point(0, 0, 0)};
@@ -175,6 +295,15 @@ START_TEST(test_bad_input) {
   o = {};
   o.anchor_similarity = 1.5f;
   ck_assert(throws([&] { taptr::SubpixelRefinement bad(o); }));
+  o = {};
+  o.hold_frame_difference = -1;
+  ck_assert(throws([&] { taptr::SubpixelRefinement bad(o); }));
+  o = {};
+  o.hold_stable_share = 2;
+  ck_assert(throws([&] { taptr::SubpixelRefinement bad(o); }));
+  o = {};
+  o.recovery_distance = std::nanf("");
+  ck_assert(throws([&] { taptr::SubpixelRefinement bad(o); }));
   // A non-finite query starts nothing: the point stays the model's.
   std::vector<taptr::RefinementPoint> q{model_point(0, 0, 0)};
   q[0].query_x = std::nanf("");
@@ -192,6 +321,9 @@ int main() {
   tcase_add_test(tc, test_offset_is_removed);
   tcase_add_test(tc, test_untrusted_alignments_leave_the_model);
   tcase_add_test(tc, test_points_start_and_are_forgotten);
+  tcase_add_test(tc, test_still_hold);
+  tcase_add_test(tc, test_moving_camera_is_not_held);
+  tcase_add_test(tc, test_anchor_recovery);
   tcase_add_test(tc, test_bad_input);
   suite_add_tcase(s, tc);
   return taptr_test::run_suite(s);

@@ -63,6 +63,10 @@ const char* kUsage =
     "  --refine-at S       where the refinement aligns: frame (default: at the model input, then again\n"
     "                      at the clip's own size when its frames are larger) or input (the model input\n"
     "                      only); not with --no-refine or --offline\n"
+    "  --no-recovery       the refinement without its anchor recovery (a point the model carried\n"
+    "                      away from where its query patch is still seen is not sent back there)\n"
+    "  --no-hold           the refinement without its still hold (under a still camera, a point\n"
+    "                      whose surface is seen unchanged is not held where it is)\n"
     "  --help              this text\n"
     "\n"
     "A summary (frames, points, time, points/s) goes to stderr. On bad input the exit status is 1\n"
@@ -79,6 +83,7 @@ struct Args {
   bool refine = false;     // --refine given
   bool no_refine = false;  // --no-refine given
   std::string refine_at;
+  bool no_recovery = false, no_hold = false;
   int64_t content_gap = taptr::kLiveContentPaddingGap;
 };
 
@@ -104,6 +109,8 @@ Args parse_args(int argc, char** argv) {
     else if (f == "--refine") a.refine = true;
     else if (f == "--no-refine") a.no_refine = true;
     else if (f == "--refine-at") a.refine_at = value();
+    else if (f == "--no-recovery") a.no_recovery = true;
+    else if (f == "--no-hold") a.no_hold = true;
     else if (f == "--content-gap") a.content_gap = taptr_cli::parse_int(f, value(), 1, 1000000);
     else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
   }
@@ -120,6 +127,8 @@ Args parse_args(int argc, char** argv) {
   if (!a.refine_at.empty() && a.refine_at != "frame" && a.refine_at != "input")
     throw taptr::Error("--refine-at \"" + a.refine_at + "\": expected frame or input");
   // The refinement is the online tracker's default; --offline is the model alone.
+  if ((a.no_recovery || a.no_hold) && (a.no_refine || a.offline))
+    throw taptr::Error("--no-recovery and --no-hold apply to the refinement, which --no-refine and --offline leave out");
   a.refine = !a.no_refine && !a.offline;
   return a;
 }
@@ -150,6 +159,8 @@ int main(int argc, char** argv) {
     opts.live_content_padding_gap = args.content_gap;
     opts.subpixel_refinement = args.refine;
     opts.subpixel_refinement_at_frame_size = args.refine_at != "input";
+    opts.subpixel_refinement_recovery = !args.no_recovery;
+    opts.subpixel_refinement_still_hold = !args.no_hold;
 
     if (args.model == "default") args.model = taptr::default_model_path();
     taptr::TaptrModel model = taptr::load_model_file(args.model);
@@ -168,6 +179,8 @@ int main(int argc, char** argv) {
     if (args.refine) {
       meta["taptr.subpixel_refinement"] = "1";
       meta["taptr.subpixel_refinement_at"] = args.refine_at == "input" ? "input" : "frame";
+      meta["taptr.subpixel_refinement_recovery"] = args.no_recovery ? "0" : "1";
+      meta["taptr.subpixel_refinement_still_hold"] = args.no_hold ? "0" : "1";
     }
     taptr::write_safetensors(args.out,
                              {{"tracks", tracks.tracks}, {"visibility", tracks.visibility}, {"occluded", tracks.occluded}},

@@ -64,6 +64,8 @@ struct ClipOptions {
   // Online tracking: sub-pixel refinement of the positions (OnlineOptions).
   bool subpixel_refinement = false;
   bool subpixel_refinement_at_frame_size = true;
+  bool subpixel_refinement_recovery = true;  // its anchor recovery (OnlineOptions)
+  bool subpixel_refinement_still_hold = true;  // its still hold (OnlineOptions)
 };
 
 struct ClipTracks {

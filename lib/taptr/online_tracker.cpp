@@ -80,6 +80,11 @@ OnlineTracker::OnlineTracker(TaptrModel model, OnlineOptions options) : model_(s
   if (input_h_ < 32 || input_w_ < 32 || input_h_ > 4096 || input_w_ > 4096)
     throw Error("model input size must be within [32, 4096] pixels per side");
   levels_ = model_->feature_levels(input_h_, input_w_);
+  SubpixelRefinementOptions refinement;
+  refinement.anchor_recovery = options_.subpixel_refinement_recovery;
+  refinement.still_hold = options_.subpixel_refinement_still_hold;
+  refinement_ = SubpixelRefinement(refinement);
+  frame_size_refinement_ = SubpixelRefinement(refinement);
   reset();
 }
 
@@ -680,6 +685,8 @@ ClipTracks track_clip_online(TaptrModel& model, const torch::Tensor& video, cons
   o.device = options.device;
   o.subpixel_refinement = options.subpixel_refinement;
   o.subpixel_refinement_at_frame_size = options.subpixel_refinement_at_frame_size;
+  o.subpixel_refinement_recovery = options.subpixel_refinement_recovery;
+  o.subpixel_refinement_still_hold = options.subpixel_refinement_still_hold;
   if (options.input_height < 0 || options.input_width < 0) {
     o.input_height = H;
     o.input_width = W;

@@ -79,6 +79,13 @@ struct OnlineOptions {
   // result, with the same distance limit in the frame's pixels: the details
   // the resize loses are what locates a point to a fraction of a frame pixel.
   bool subpixel_refinement_at_frame_size = true;
+  // The refinement's anchor recovery (SubpixelRefinementOptions::anchor_recovery):
+  // a point the model has carried away from where its query patch is still
+  // seen goes back there.
+  bool subpixel_refinement_recovery = true;
+  // Its still hold (SubpixelRefinementOptions::still_hold): under a still
+  // camera, a point whose surface is seen unchanged stays where it is.
+  bool subpixel_refinement_still_hold = true;
 };
 
 struct PointResult {
