@@ -148,9 +148,10 @@ END_TEST
 
 // The refinement is the default: no flag and --refine give the same
 // tracks, --no-refine the plain TAPTR output, with the same occlusion flags
-// and positions moved by at most the refinement's limit (5 px of the model
-// input, which is clip-a's 128x128); recorded in the metadata; not with the
-// reference path, which is the model alone without any flag.
+// and, the alignment alone (--no-recovery --no-hold), positions moved by at
+// most the refinement's limit (5 px of the model input, which is clip-a's
+// 128x128); recorded in the metadata; not with the reference path, which is
+// the model alone without any flag.
 START_TEST(test_refine) {
   const std::string dir = taptr_test::scratch_dir("cli-refine");
   const std::string m = "--model '" + model_path() + "' --clip '" + taptr_test::fixture("clip-a.safetensors") + "' ";
@@ -160,16 +161,24 @@ START_TEST(test_refine) {
   ck_assert_msg(d.status == 0, "no flag failed: %s", d.err.c_str());
   Run r = run(m + "--out '" + dir + "/refined.safetensors' --refine", dir);
   ck_assert_msg(r.status == 0, "--refine failed: %s", r.err.c_str());
+  Run a = run(m + "--out '" + dir + "/aligned.safetensors' --no-recovery --no-hold", dir);
+  ck_assert_msg(a.status == 0, "--no-recovery --no-hold failed: %s", a.err.c_str());
   auto plain = read_safetensors(dir + "/plain.safetensors");
   auto by_default = read_safetensors(dir + "/default.safetensors");
   auto refined = read_safetensors(dir + "/refined.safetensors");
+  auto aligned = read_safetensors(dir + "/aligned.safetensors");
+  ck_assert(refined.metadata.at("taptr.subpixel_refinement_recovery") == "1");
+  ck_assert(refined.metadata.at("taptr.subpixel_refinement_still_hold") == "1");
+  ck_assert(aligned.metadata.at("taptr.subpixel_refinement_recovery") == "0");
+  ck_assert(aligned.metadata.at("taptr.subpixel_refinement_still_hold") == "0");
+  ck_assert(torch::equal(plain.tensors.at("occluded"), aligned.tensors.at("occluded")));
   ck_assert_msg(torch::equal(by_default.tensors.at("tracks"), refined.tensors.at("tracks")),
                 "the default differs from --refine");
   ck_assert_msg(!torch::equal(by_default.tensors.at("tracks"), plain.tensors.at("tracks")),
                 "the default is the plain output: the refinement is not on by default");
   ck_assert(torch::equal(plain.tensors.at("occluded"), refined.tensors.at("occluded")));
   ck_assert(torch::equal(plain.tensors.at("visibility"), refined.tensors.at("visibility")));
-  const auto moved = (plain.tensors.at("tracks") - refined.tensors.at("tracks")).abs().max().item<double>();
+  const auto moved = (plain.tensors.at("tracks") - aligned.tensors.at("tracks")).abs().max().item<double>();
   ck_assert_msg(std::isfinite(moved) && moved <= 5.0 + 1e-3, "refinement moved a point by %g px", moved);
   ck_assert(refined.metadata.count("taptr.subpixel_refinement") == 1);
   ck_assert(by_default.metadata.count("taptr.subpixel_refinement") == 1);
@@ -186,6 +195,8 @@ START_TEST(test_refine) {
   expect_failure(m + "--offline --refine-at input", dir + "/x.safetensors", dir, "not --offline");
   expect_failure(m + "--no-refine --refine-at frame", dir + "/x.safetensors", dir, "--refine-at applies to the refinement");
   expect_failure(m + "--refine --no-refine", dir + "/x.safetensors", dir, "cannot be combined");
+  expect_failure(m + "--no-refine --no-hold", dir + "/x.safetensors", dir, "--no-refine and --offline leave out");
+  expect_failure(m + "--offline --no-recovery", dir + "/x.safetensors", dir, "--no-refine and --offline leave out");
   expect_failure(m + "--refine --refine-at model", dir + "/x.safetensors", dir, "expected frame or input");
   expect_failure(m + "--refine-at model", dir + "/x.safetensors", dir, "expected frame or input");
 
@@ -194,8 +205,8 @@ START_TEST(test_refine) {
   // 10 frame pixels; --refine-at input leaves it out.
   const std::string half = m + "--input-size 64x64 --out '" + dir;
   ck_assert_int_eq(run(half + "/plain64.safetensors' --no-refine", dir).status, 0);
-  ck_assert_int_eq(run(half + "/frame64.safetensors'", dir).status, 0);
-  ck_assert_int_eq(run(half + "/input64.safetensors' --refine-at input", dir).status, 0);
+  ck_assert_int_eq(run(half + "/frame64.safetensors' --no-recovery --no-hold", dir).status, 0);
+  ck_assert_int_eq(run(half + "/input64.safetensors' --refine-at input --no-recovery --no-hold", dir).status, 0);
   auto plain64 = read_safetensors(dir + "/plain64.safetensors");
   auto frame64 = read_safetensors(dir + "/frame64.safetensors");
   auto input64 = read_safetensors(dir + "/input64.safetensors");

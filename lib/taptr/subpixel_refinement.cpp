@@ -154,17 +154,8 @@ float SubpixelRefinement::patch_difference(const Image& a, const Image& b, float
 
 float SubpixelRefinement::patch_difference(const Image& a, float x, float y, const Patch& t) const {
   const size_t k = offsets_.size() / 2;
-  std::vector<float> va(k);
-  double ma = 0, mt = 0;
-  for (size_t i = 0; i < k; ++i) {
-    va[i] = a.at(x + offsets_[2 * i], y + offsets_[2 * i + 1]);
-    ma += va[i];
-    mt += t.value[i];
-  }
-  ma /= static_cast<double>(k);
-  mt /= static_cast<double>(k);
   double sum = 0;
-  for (size_t i = 0; i < k; ++i) sum += std::abs((va[i] - ma) - (t.value[i] - mt));
+  for (size_t i = 0; i < k; ++i) sum += std::abs(a.at(x + offsets_[2 * i], y + offsets_[2 * i + 1]) - t.value[i]);
   return static_cast<float>(sum / static_cast<double>(k));
 }
 
@@ -294,10 +285,11 @@ void SubpixelRefinement::refine_frame(int64_t frame_index, const torch::Tensor& 
   };
   auto hold = [&](RefinementPoint& p, PointState& s) {
     if (!still) return false;
-    float x = s.out_x, y = s.out_y;
+    // Home first: a still point's place, wherever the model took it.
+    float x = s.home_x, y = s.home_y;
     if (!unchanged(s, x, y)) {
-      if (!unchanged(s, s.home_x, s.home_y)) return false;
-      x = s.home_x, y = s.home_y;
+      if (!unchanged(s, s.out_x, s.out_y)) return false;
+      x = s.out_x, y = s.out_y;
     }
     p.x = x;
     p.y = y;

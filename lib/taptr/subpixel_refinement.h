@@ -30,12 +30,11 @@
 // Still hold (still_hold, on by default): when the camera has not moved for
 // hold_still_frames frames (each time, the model's positions moved by a
 // median of under hold_motion pixels, and most points' homes looked as they
-// did a frame before), a point whose last position is unchanged since the
-// last frame (zero-mean mean absolute difference of the patch at most
-// hold_frame_difference grey levels) and still looks like its query patch
-// (at most hold_anchor_difference) stays there, whatever the model says,
-// occluded or not; else, if its home passes the same two checks, it goes
-// back home. The background does not move, so neither does a point on it: a
+// did a frame before), a point whose home is unchanged since the last frame
+// (mean absolute difference of the patch at most hold_frame_difference grey
+// levels) and still looks like its query patch (at most
+// hold_anchor_difference) is put there, whatever the model says, occluded or
+// not; else, if its last position passes the same two checks, it stays there. The background does not move, so neither does a point on it: a
 // person walking past cannot drag it along, and it is back as soon as its
 // patch is seen again.
 // Other occluded points, frames before and at the query frame, and positions
@@ -66,7 +65,7 @@ struct SubpixelRefinementOptions {
   int64_t hold_still_frames = 8;        // frames in a row the camera must have been still
   float hold_stable_share = 0.5f;       // share of homes unchanged since the last frame for a still camera
   float hold_frame_difference = 3.0f;   // grey levels: a home unchanged since the last frame
-  float hold_anchor_difference = 6.0f;  // grey levels: a home that still looks like the query patch
+  float hold_anchor_difference = 8.0f;  // grey levels: a home that still looks like the query patch
 };
 
 // One point of one frame, in pixels of the image given to refine_frame().
@@ -120,7 +119,8 @@ class SubpixelRefinement {
   Patch cut_patch(const Image& image, float x, float y) const;
   Alignment align(const Image& image, const Patch& t, float x0, float y0) const;
   void refine_point(const Image& image, RefinementPoint& p, PointState& s) const;
-  // Zero-mean mean absolute difference of the patches of two images at (x, y).
+  // Mean absolute difference of the patches of two images at (x, y), or of
+  // one image's patch and a template.
   float patch_difference(const Image& a, const Image& b, float x, float y) const;
   float patch_difference(const Image& a, float x, float y, const Patch& t) const;
 
