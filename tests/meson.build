@@ -81,6 +81,11 @@ test('still-point-spread', python3,
   args : [files('test-still-point-spread.py'), meson.project_source_root(), meson.current_build_dir() / 'scratch' / 'still-point-spread'],
   timeout : 60)
 
+test('device-session', find_program('bash'),
+  args : [files('test-device-session.sh'), meson.project_source_root(), meson.project_build_root(),
+          meson.current_build_dir() / 'scratch' / 'device-session'],
+  timeout : 900, is_parallel : false, depends : [taptr_train, taptr_bench, test_parity])
+
 test('vtest-truth', python3,
   args : [files('test-vtest-truth.py'), meson.project_source_root(), meson.current_build_dir() / 'scratch' / 'vtest-truth'],
   timeout : 120)

@@ -11,8 +11,8 @@
 #      (-Dlib_only=true) against the Python torch package's LibTorch;
 #   2. checks parity with the official fixtures on the device
 #      (TAPTR_TEST_DEVICE: tests/test_parity.cpp) -> OUT/parity.log;
-#   3. records taptr-bench for the full official config and the default
-#      model on the device -> OUT/bench.log;
+#   3. records taptr-bench (offline and --stream, 256 points at 256x256)
+#      for the full official config and the default model -> OUT/bench.log;
 #   4. continues the campaign for the minutes left: the run in STATE (a
 #      copy of the campaign's run/ directory; without one, a new run from
 #      the shipped model with the campaign's recipe) trains into OUT/run,
@@ -20,11 +20,14 @@
 #
 # Environment:
 #   STATE      the campaign run to continue (default campaign-run, if there)
-#   TEXTURES   its texture bank (default campaign-textures.safetensors)
+#   TEXTURES   its texture bank (default campaign-textures.safetensors; none:
+#              no bank, for a run that has none)
 #   DEVICE     cuda (default), cuda:N, or cpu for a dry run
 #   BUILD_DIR  build directory (default build-device; an existing one is reused)
 #   PYTHON     interpreter with torch (default python3)
 #   BENCH_FRAMES  frames per benchmark (default 64)
+#   BENCH_MODELS  the benchmarked models (default "full default")
+#   STEPS      at most this many steps in the session (default: the clock decides)
 set -uo pipefail
 
 fail() { echo "device-session: $*" >&2; exit 1; }
@@ -39,6 +42,8 @@ device=${DEVICE:-cuda}
 build=${BUILD_DIR:-build-device}
 python=${PYTHON:-python3}
 bench_frames=${BENCH_FRAMES:-64}
+bench_models=${BENCH_MODELS:-full default}
+steps=${STEPS:-}
 start=$(date +%s)
 mkdir -p "$out"
 log=$out/session.log
@@ -63,11 +68,13 @@ fi
 
 # 3. Benchmarks: the official full config (random weights) and the default model.
 : >"$out/bench.log"
-for model in full default; do
-  for points in 256 1024; do
-    echo "== --model $model --points $points --device $device" >>"$out/bench.log"
-    "$build/tools/taptr-bench" --model "$model" --device "$device" --size 256 --points "$points" \
-      --frames "$bench_frames" >>"$out/bench.log" 2>&1 || say "taptr-bench --model $model --points $points failed"
+for model in $bench_models; do
+  for mode in offline stream; do
+    flag=()
+    [ $mode = stream ] && flag=(--stream)
+    echo "== --model $model --points 256 --device $device ($mode)" >>"$out/bench.log"
+    "$build/tools/taptr-bench" --model "$model" --device "$device" --size 256 --points 256 \
+      --frames "$bench_frames" "${flag[@]}" >>"$out/bench.log" 2>&1 || say "taptr-bench --model $model ($mode) failed"
   done
 done
 say "benchmarks in bench.log"
@@ -78,7 +85,11 @@ if awk "BEGIN { exit !($train_minutes < 0.5) }"; then
   say "no time left to train"
   exit 0
 fi
-[ -f "$textures" ] || fail "no texture bank at $textures (copy the campaign's textures-v2.safetensors, or a smaller tools/make-texture-bank --count N)"
+bank=()
+if [ "$textures" != none ]; then
+  [ -f "$textures" ] || fail "no texture bank at $textures (copy the campaign's textures-v2.safetensors, or a smaller tools/make-texture-bank --count N)"
+  bank=(--textures "$textures")
+fi
 run=$out/run
 mkdir -p "$run"
 if [ -f "$state/trainer.json" ] && [ ! -f "$run/trainer.json" ]; then
@@ -93,13 +104,15 @@ if [ ! -f "$run/trainer.json" ]; then
           --validate-every 0 --checkpoint-every 20)
 fi
 first=$(grep -o '"step": [0-9]*' "$run/trainer.json" 2>/dev/null | grep -o '[0-9]*$' || echo 0)
+target=100000000
+[ -n "$steps" ] && target=$((first + steps))
 say "training on $device for $train_minutes minutes from step $first"
-"$build/tools/taptr-train" --out "$run" --steps 100000000 --textures "$textures" --device "$device" \
+"$build/tools/taptr-train" --out "$run" --steps "$target" "${bank[@]}" --device "$device" \
   --max-minutes "$train_minutes" "${recipe[@]}" >"$out/train.log" 2>&1
 step=$(grep -o '"step": [0-9]*' "$run/trainer.json" 2>/dev/null | grep -o '[0-9]*$') || fail "the run left no checkpoint (see train.log)"
 copy=$out/export-copy
 rm -rf "$copy" && cp -r "$run" "$copy"
-"$build/tools/taptr-train" --out "$copy" --steps "$step" --textures "$textures" --device "$device" \
+"$build/tools/taptr-train" --out "$copy" --steps "$step" "${bank[@]}" --device "$device" \
   --export "$run/model-step$step.safetensors" >>"$log" 2>&1 || say "export failed"
 rm -rf "$copy"
 say "steps $first -> $step in run/ ($(tail -1 "$out/train.log" | tr '\r' '\n' | tail -1))"
