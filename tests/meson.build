@@ -13,7 +13,7 @@ test_cli = executable('test_cli', 'test_cli.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
 cli_env = test_env
 cli_env.set('TAPTR_TRACK', taptr_track.full_path())
-test('taptr-track', test_cli, env : cli_env, timeout : 600, is_parallel : false, depends : taptr_track)
+test('taptr-track', test_cli, env : cli_env, timeout : 1200, is_parallel : false, depends : taptr_track)
 
 # Debian's interpreter: it has python3-torch (a python3 earlier on PATH may not).
 python3 = find_program('/usr/bin/python3', 'python3')

@@ -80,7 +80,7 @@ done
 say "benchmarks in bench.log"
 
 # 4. The campaign for the minutes left (a minute kept for the export).
-train_minutes=$(echo "$(left_minutes)" | awk '{ m = $1 - 1; printf "%.2f", m > 0 ? m : 0 }')
+train_minutes=$(left_minutes | awk '{ m = $1 - 1; if (m < 0) m = 0; printf "%.2f", m }')
 if awk "BEGIN { exit !($train_minutes < 0.5) }"; then
   say "no time left to train"
   exit 0
@@ -108,7 +108,8 @@ target=100000000
 [ -n "$steps" ] && target=$((first + steps))
 say "training on $device for $train_minutes minutes from step $first"
 "$build/tools/taptr-train" --out "$run" --steps "$target" "${bank[@]}" --device "$device" \
-  --max-minutes "$train_minutes" "${recipe[@]}" >"$out/train.log" 2>&1
+  --max-minutes "$train_minutes" "${recipe[@]}" >"$out/train.log" 2>&1 ||
+  fail "training failed: $(tr '\r' '\n' <"$out/train.log" | tail -1)"
 step=$(grep -o '"step": [0-9]*' "$run/trainer.json" 2>/dev/null | grep -o '[0-9]*$') || fail "the run left no checkpoint (see train.log)"
 copy=$out/export-copy
 rm -rf "$copy" && cp -r "$run" "$copy"
