@@ -76,11 +76,13 @@ if not get_option('lib_only')
   subdir('gst-taptr')
   subdir('examples')
 endif
-subdir('tests')
+if get_option('tests')
+  subdir('tests')
+endif
 if get_option('fuzzing')
   subdir('fuzz')
 endif
-if not get_option('lib_only')
+if get_option('tests') and not get_option('lib_only')
   subdir('tests/gst')
 endif
 install_subdir('models', install_dir : get_option('datadir') / 'gst-taptr', exclude_files : ['README.md'])

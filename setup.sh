@@ -18,6 +18,9 @@ packages="$packages libgstreamer1.0-dev libgstreamer-plugins-base1.0-dev gstream
   gobject-introspection libgirepository1.0-dev gir1.2-gstreamer-1.0 gir1.2-gst-plugins-base-1.0
   python3-gi python3-gst-1.0 libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev
   libopencv-video-dev opencv-doc"
+# RTSP pipelines and their tests (pipelines/rtsp-server.py): gst-rtsp-server through its
+# introspection binding.
+packages="$packages gir1.2-gst-rtsp-server-1.0"
 # Real photographs for the training texture bank (tools/make-texture-bank, docs/training.md):
 # only when asked for, as they are large and no test needs them.
 if [ "${TAPTR_TRAINING_TEXTURES:-0}" = 1 ]; then

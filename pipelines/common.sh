@@ -85,3 +85,24 @@ run() {
   fi
   "$GST_LAUNCH" "$@" >&2
 }
+
+# SRC=(rtspsrc ... ! decodebin): the video of an RTSP URL, decoded, from
+#   LATENCY    rtspsrc's jitter buffer in ms (default 200)
+#   TRANSPORT  rtspsrc's protocols: udp, tcp, udp+tcp, ... (default: rtspsrc's own,
+#              UDP first, then TCP when no data came over UDP for 5 s)
+rtsp_source() {
+  case $1 in
+    rtsp://* | rtsps://* | rtspt://* | rtspu://*) ;;
+    *) die "not an RTSP URL: \"$1\" (rtsp://HOST[:PORT]/PATH); usage: $USAGE" ;;
+  esac
+  : "${LATENCY:=200}"
+  [[ $LATENCY =~ ^[0-9]+$ ]] || die "LATENCY is milliseconds, a whole number, not \"$LATENCY\""
+  SRC=(rtspsrc "location=$1" "latency=$LATENCY")
+  if [ -n "${TRANSPORT:-}" ]; then
+    [[ $TRANSPORT =~ ^(udp|udp-mcast|tcp|http|tls)(\+(udp|udp-mcast|tcp|http|tls))*$ ]] ||
+      die "TRANSPORT is udp, tcp, udp-mcast, http, tls or several joined by +, not \"$TRANSPORT\""
+    SRC+=("protocols=$TRANSPORT")
+  fi
+  # Only the video of a stream that has audio too.
+  SRC+=(! "application/x-rtp,media=video" ! decodebin)
+}

@@ -63,6 +63,14 @@ test('pipelines', find_program('test-pipelines.sh'), env : pipelines_env, timeou
 test('examples', find_program('test-examples.sh'), args : [print_points], env : pipelines_env,
   timeout : 300, is_parallel : false,
   depends : [gsttaptr_plugin, print_points] + gsttaptrmeta_gir_deps)
+# RTSP: a real server on 127.0.0.1 (gst-rtsp-server through Python, the GstRtspServer typelib);
+# skipped (77) without it.
+rtsp_env = pipelines_env
+rtsp_env.set('GST_REGISTRY_1_0', meson.current_build_dir() / 'registry-rtsp.bin')
+foreach rtsp_case : ['track', 'serve']
+  test('rtsp-' + rtsp_case, find_program('/usr/bin/python3', 'python3'), args : [files('test-rtsp.py'), rtsp_case],
+    env : rtsp_env, timeout : 180, is_parallel : false, depends : gsttaptr_plugin)
+endforeach
 
 # A long run with edits, printing resident memory (docs/hardening.md); not a test.
 taptr_soak = executable('taptr-soak', 'taptr-soak.c',
