@@ -6,7 +6,8 @@
 #   1. the packaging tools (dpkg-dev, debhelper) and the build dependencies of
 #      debian/control are installed where missing (apt-get);
 #   2. dpkg-buildpackage -us -uc -b, on a copy of the working tree (its tracked and
-#      untracked, not ignored files), so the tree itself gets no build output;
+#      untracked, not ignored files), so the tree itself gets no build output; the
+#      copy is removed once built;
 #   3. the two packages are installed (apt-get, which adds their dependencies);
 #   4. with no GStreamer environment variable and a fresh registry, gst-inspect-1.0
 #      finds taptr and taptroverlay in the system plugin directory, a pipeline
@@ -109,6 +110,9 @@ dpkg-deb -c "$work"/gstreamer1.0-taptr_*.deb | awk '{ print $6 }' | grep -E 'gst
 dpkg-deb -c "$work"/gstreamer1.0-taptr-dev_*.deb | awk '{ print $6 }' | grep -E 'gsttaptrmeta.h$|gsttaptrmeta-1.0.pc$|GstTaptr-1.0.gir$' ||
   die "the -dev package lacks the header, the pkg-config file or the GIR"
 ok "built in $(($(date +%s) - start)) s"
+# The build also compiles in its source tree's models/ as a fallback for model=default:
+# gone, only the installed model can be found.
+rm -rf "$work/src"
 
 step "3. install"
 purge_on_exit=1
