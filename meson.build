@@ -67,6 +67,11 @@ endif
 
 add_project_arguments('-Wno-unused-parameter', '-Wno-sign-compare', language : 'cpp')
 
+# Where the installed plugin and tools find libtaptr and libgsttaptrmeta: under /usr, the
+# linker's own directories; elsewhere (/usr/local, /opt/...) an rpath to PREFIX/LIBDIR, so that
+# such an install needs only GST_PLUGIN_PATH (docs/install.md).
+taptr_install_rpath = get_option('prefix') == '/usr' ? '' : get_option('prefix') / get_option('libdir')
+
 # The shipped default model (models/, docs/training.md).
 default_model_name = 'taptr-default.safetensors'
 

@@ -38,4 +38,4 @@ gsttaptr_plugin = library('gsttaptr',
   'plugin.cpp', 'gsttaptr.cpp', 'gsttaptroverlay.cpp', 'overlay_drawing.cpp',
   cpp_args : plugin_c_args,
   dependencies : [gst_dep, gst_base_dep, gst_video_dep, gsttaptrmeta_dep, taptr_element_core_dep, opencv_dep],
-  install : true, install_dir : gst_plugins_install_dir)
+  install : true, install_dir : gst_plugins_install_dir, install_rpath : taptr_install_rpath)

@@ -7,7 +7,8 @@
                           follows the stream through a kill and restart of the server.
     test-rtsp.py serve    pipelines/rtsp-serve.sh serves the annotated video of a black clip on a free
                           port; a client opens it with rtspsrc, counts the frames and finds, on every
-                          one, the overlay's discs where the server's tracks CSV puts the points.
+                          one, the overlay's discs where the server's tracks CSV puts the points. Then
+                          rtsp-serve.sh re-serves a live RTSP stream of rtsp-server.py, tracked.
 
 Every server is started in a process group of its own and stopped (SIGINT, then SIGKILL) whatever
 the outcome. Exits 77 (skipped) when gst-rtsp-server's typelib or a GStreamer element it needs is
@@ -40,6 +41,7 @@ TEST_STREAM = ["videotestsrc", "is-live=true", "pattern=ball", "!",
                "rtph264pay", "name=pay0", "pt=96", "config-interval=-1"]
 
 failures = []
+groups = []  # the process groups started (servers, clients, scripts), killed on a SIGTERM
 
 
 def fail(message):
@@ -59,7 +61,7 @@ def skip_unless_available():
         print(f"SKIP: no GstRtspServer-1.0 typelib ({e}); setup.sh installs gir1.2-gst-rtsp-server-1.0")
         sys.exit(SKIP)
     missing = [name for name in ("videotestsrc", "x264enc", "rtph264pay", "rtspsrc", "rtph264depay", "avdec_h264",
-                                 "matroskamux", "matroskademux", "mp4mux", "appsink", "identity")
+                                 "matroskamux", "matroskademux", "mp4mux", "identity")
                if Gst.ElementFactory.find(name) is None]
     if missing:
         print(f"SKIP: GStreamer elements missing: {' '.join(missing)} (setup.sh installs their packages)")
@@ -89,6 +91,7 @@ class Server:
         self.log = open(self.log_path, "w")
         self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=self.log, env=env, cwd=log_dir,
                                      start_new_session=True)
+        groups.append(self.proc.pid)
         self.url = None
         self.stdout_rest = ""
 
@@ -136,7 +139,8 @@ class Server:
         return status
 
     def tail(self, lines=15):
-        self.log.flush()
+        if not self.log.closed:
+            self.log.flush()
         with open(self.log_path) as f:
             return "".join(f.readlines()[-lines:])
 
@@ -171,9 +175,9 @@ def read_tracks(path):
     return frames
 
 
-def check_every_frame(path, frames, expected_frames, n_points):
+def check_every_frame(path, frames, expected_frames, n_points, dropped=False):
     """Frames 0 ... expected_frames-1 (any number when None), each with points 0 ... n_points-1,
-    PTS rising by about a frame duration."""
+    PTS rising by about a frame duration (by one or more when frames may be dropped before taptr)."""
     if expected_frames is not None and sorted(frames) != list(range(expected_frames)):
         fail(f"{path}: frames {sorted(frames)[:5]}...{sorted(frames)[-3:]} ({len(frames)}), "
              f"expected 0-{expected_frames - 1}")
@@ -194,8 +198,9 @@ def check_every_frame(path, frames, expected_frames, n_points):
     steps = [b - a for a, b in zip(pts, pts[1:])]
     duration = 1e9 / RATE
     # Live RTP timestamps: one frame apart, give or take network and scheduling jitter.
-    if steps and not all(0.3 * duration < s < 3 * duration for s in steps):
-        fail(f"{path}: PTS steps {min(steps)}-{max(steps)} ns, expected about {duration:.0f}")
+    if steps and not all(0.3 * duration < s < (600 if dropped else 3) * duration for s in steps):
+        fail(f"{path}: PTS steps {min(steps)}-{max(steps)} ns, expected about {duration:.0f}"
+             f"{' or a few times that' if dropped else ''}")
         ok = False
     return ok
 
@@ -210,6 +215,7 @@ def run_script(argv, env, cwd, timeout):
     """Runs a pipeline script in a group of its own (killed on a timeout); (status, stdout, stderr)."""
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, cwd=cwd,
                             text=True, start_new_session=True)
+    groups.append(proc.pid)
     try:
         out, err = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -305,40 +311,57 @@ def coloured(pixel):
     return max(r, g, b) > 100 and max(r, g, b) - min(r, g, b) > 60
 
 
-def receive(url, timeout):
-    """The decoded RGB frames of an RTSP stream (over TCP: nothing lost) until its end."""
-    pipeline = Gst.parse_launch(
-        f"rtspsrc location={url} protocols=tcp latency=200 ! rtph264depay ! avdec_h264 ! videoconvert ! "
-        f"video/x-raw,format=RGB ! appsink name=sink sync=false emit-signals=false max-buffers=0")
-    sink = pipeline.get_by_name("sink")
-    frames = []
-    pipeline.set_state(Gst.State.PLAYING)
-    bus = pipeline.get_bus()
-    deadline = time.monotonic() + timeout
+def receive(url, work, name, limit, timeout):
+    """Opens an RTSP stream with rtspsrc (over TCP: nothing lost) in gst-launch-1.0, its frames decoded
+    to RGB into NAME.rgb, until the stream's end or `limit` frames. A client still running 5 s after
+    its `limit`-th frame, or after the last one its server sends (the server's end of stream may come
+    late), gets Ctrl-C (an EOS), and 10 s later SIGKILL. Returns (frames, error); frames are
+    (width, height, stride, bytes)."""
+    path = os.path.join(work, f"{name}.rgb")
+    frame_bytes = WIDTH * HEIGHT * 3  # rows of 288 bytes: no padding
+    argv = ["gst-launch-1.0", "-e", "rtspsrc", f"location={url}", "protocols=tcp", "latency=200", "!", "rtph264depay",
+            "!", "avdec_h264", "!", "videoconvert", "!", f"video/x-raw,format=RGB,width={WIDTH},height={HEIGHT}", "!",
+            "identity", f"eos-after={limit + 1}", "!", "filesink", f"location={path}"]
+    log = open(os.path.join(work, f"{name}.log"), "w")
+    proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    groups.append(proc.pid)
+    started = time.monotonic()
+    last_count, last_change = 0, started
     error = None
+    interrupted = None
     try:
-        while True:
-            sample = sink.emit("try-pull-sample", 50 * Gst.MSECOND)
-            if sample is not None:
-                caps = sample.get_caps().get_structure(0)
-                w, h = caps.get_value("width"), caps.get_value("height")
-                buf = sample.get_buffer()
-                ok, info = buf.map(Gst.MapFlags.READ)
-                stride = (w * 3 + 3) & ~3
-                frames.append((w, h, stride, bytes(info.data)))
-                buf.unmap(info)
-                continue
-            if sink.get_property("eos"):
+        while proc.poll() is None:
+            time.sleep(0.1)
+            now = time.monotonic()
+            count = os.path.getsize(path) // frame_bytes if os.path.exists(path) else 0
+            if count != last_count:
+                last_count, last_change = count, now
+            if interrupted is None and count > 0 and now - last_change > 5:
+                print(f"{name}: no end of stream 5 s after frame {count}: Ctrl-C", file=sys.stderr)
+                os.killpg(proc.pid, signal.SIGINT)
+                interrupted = now
+            elif interrupted is not None and now - interrupted > 10:
+                print(f"WARNING: {name}: gst-launch-1.0 still running 10 s after Ctrl-C: killed", file=sys.stderr)
+                os.killpg(proc.pid, signal.SIGKILL)
                 break
-            message = bus.pop_filtered(Gst.MessageType.ERROR)
-            if message is not None:
-                error = message.parse_error()[0].message
+            elif now - started > timeout:
+                error = f"not done in {timeout} s ({count} frames)"
+                os.killpg(proc.pid, signal.SIGKILL)
                 break
-            if time.monotonic() > deadline:
-                error = f"no end of stream within {timeout} s ({len(frames)} frames)"
-                break
+        status = proc.wait()
     finally:
-        pipeline.set_state(Gst.State.NULL)
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        log.close()
+    if error is None and status != 0 and interrupted is None:
+        with open(log.name) as f:
+            error = f"gst-launch-1.0 exited {status}: {''.join(f.readlines()[-6:])}"
+    data = open(path, "rb").read() if os.path.exists(path) else b""
+    if len(data) % frame_bytes:
+        error = error or f"{name}.rgb: {len(data)} bytes, not a whole number of frames"
+    frames = [(WIDTH, HEIGHT, WIDTH * 3, data[i:i + frame_bytes]) for i in range(0, len(data) - frame_bytes + 1,
+                                                                              frame_bytes)]
     return frames, error
 
 
@@ -365,7 +388,7 @@ def case_serve(work):
     print(f"serving {url}", file=sys.stderr)
 
     step("a client: rtspsrc, every frame counted and looked at")
-    frames, error = receive(url, 90)
+    frames, error = receive(url, work, "client", n_frames + 1, 90)  # one more: a frame too many is seen
     if error:
         fail(f"client: {error}")
     if len(frames) != n_frames:
@@ -406,6 +429,34 @@ def case_serve(work):
         fail(f"{missing} points of served.csv without a drawn disc where they are ({drawn} with one)")
     print(f"client: {len(frames)} frames, {drawn} points drawn where served.csv has them", file=sys.stderr)
 
+    step("rtsp-serve.sh of an RTSP input: a live test stream served by rtsp-server.py, tracked, served again")
+    source = start_server("source server", ["/usr/bin/python3", os.path.join(ROOT, "pipelines", "rtsp-server.py"),
+                                            "--port", "0", "--mount", "/camera", "--"] + TEST_STREAM,
+                          dict(os.environ), work)
+    source_url = source.wait_for_url()
+    relay = start_server("rtsp-serve.sh relay", [os.path.join(ROOT, "pipelines", "rtsp-serve.sh"), source_url],
+                         tracking_env(PORT=0, GRID=grid, TRACKS="relay.csv"), work)
+    relay_url = relay.wait_for_url()
+    if relay_url == source_url:
+        fail(f"rtsp-serve.sh serves the URL of its input, {relay_url}")
+    wanted = 20
+    frames, error = receive(relay_url, work, "relay-client", wanted, 90)
+    if error:
+        fail(f"client of the relay: {error}")
+    if len(frames) != wanted or any((f[0], f[1]) != (WIDTH, HEIGHT) for f in frames):
+        fail(f"the client of the relay got {len(frames)} frames (sizes {sorted({(f[0], f[1]) for f in frames})}), "
+             f"expected {wanted} of {WIDTH}x{HEIGHT}")
+    status = relay.stop(signal.SIGINT)
+    if status != 0:
+        fail(f"rtsp-serve.sh (relay) exited {status} on Ctrl-C: {relay.tail()}")
+    source.stop(signal.SIGINT)
+    relay_tracks = read_tracks(os.path.join(work, "relay.csv"))
+    # Live: the frames inference could not keep up with were dropped before taptr; those it got
+    # have every point, the last ones too (the EOS on Ctrl-C drains the element).
+    if check_every_frame("relay.csv", relay_tracks, None, grid * grid, dropped=True) and len(relay_tracks) < wanted:
+        fail(f"relay.csv has {len(relay_tracks)} frames, fewer than the {wanted} the client got")
+    print(f"relay: the client got {len(frames)} frames, relay.csv has {len(relay_tracks)}", file=sys.stderr)
+
 
 def main():
     if len(sys.argv) != 2 or sys.argv[1] not in ("track", "serve"):
@@ -416,8 +467,17 @@ def main():
     work = os.path.join(os.environ.get("TAPTR_TEST_SCRATCH", "/tmp"), f"rtsp-{case}")
     shutil.rmtree(work, ignore_errors=True)
     os.makedirs(work)
-    # meson stops a test that runs past its timeout with SIGTERM: the servers are stopped then too.
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit("FAIL: terminated"))
+    # meson stops a test that runs past its timeout with SIGTERM, and SIGKILL half a second later:
+    # the servers' groups are killed at once then.
+    def terminated(*_):
+        for pid in groups:
+            try:
+                os.killpg(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        print("FAIL: terminated (the servers and clients killed)", file=sys.stderr, flush=True)
+        os._exit(1)
+    signal.signal(signal.SIGTERM, terminated)
     started = time.monotonic()
     try:
         (case_track if case == "track" else case_serve)(work)
