@@ -18,6 +18,7 @@ SIGINT or SIGTERM stops the server, its pipeline too.
 import argparse
 import signal
 import sys
+import time
 
 import gi
 
@@ -85,9 +86,34 @@ def on_media_configure(factory, media):
 
 def on_media_unprepared(media):
     running.discard(media)
+    unpreparing.pop(media, None)
     log("pipeline stopped")
     if not running and stopping is not None:
         stopping.quit()
+
+
+# A pipeline stops with an EOS first (set_eos_shutdown) and is done once the EOS has reached its
+# sinks; under load that EOS has been seen not to arrive, leaving the stream "unpreparing" and every
+# new client refused (503). Past UNPREPARE_WAIT_S, the end is declared on the pipeline's bus, which
+# finishes the stop without it (the frames still held by taptr are then lost).
+UNPREPARE_WAIT_S = 5
+unpreparing = {}
+
+
+def watch_unprepare():
+    now = time.monotonic()
+    for media in list(running):
+        if media.get_status() != GstRtspServer.RTSPMediaStatus.UNPREPARING:
+            unpreparing.pop(media, None)
+            continue
+        since = unpreparing.setdefault(media, now)
+        if since is not None and now - since > UNPREPARE_WAIT_S:
+            log(f"the end of stream has not gone through the pipeline in {UNPREPARE_WAIT_S} s: stopping it without")
+            pipeline = media.get_element().get_parent()
+            if pipeline is not None:
+                pipeline.get_bus().post(Gst.Message.new_eos(pipeline))
+            unpreparing[media] = None  # once
+    return True
 
 
 def on_client_connected(server, client):
@@ -147,6 +173,7 @@ def main():
     if args.address in ("0.0.0.0", "::"):
         log(f"listening on all interfaces, port {port}: from another machine open rtsp://THIS-HOST:{port}{mount}")
 
+    GLib.timeout_add(500, watch_unprepare)
     loop = GLib.MainLoop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         GLib.unix_signal_add(GLib.PRIORITY_DEFAULT, sig, lambda: (loop.quit(), False)[1])
