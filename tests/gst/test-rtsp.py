@@ -313,9 +313,9 @@ def coloured(pixel):
 
 def receive(url, work, name, limit, timeout):
     """Opens an RTSP stream with rtspsrc (over TCP: nothing lost) in gst-launch-1.0, its frames decoded
-    to RGB into NAME.rgb, until the stream's end or `limit` frames. A client still running 5 s after
-    its `limit`-th frame, or after the last one its server sends (the server's end of stream may come
-    late), gets Ctrl-C (an EOS), and 10 s later SIGKILL. Returns (frames, error); frames are
+    to RGB into NAME.rgb, until the stream's end or `limit` frames. A client still running 8 s after
+    its last frame (the server's end of stream, an RTCP BYE, comes at an RTCP interval, or not at all
+    when the server's RTCP has stopped) gets Ctrl-C (an EOS), and 10 s later SIGKILL. Returns (frames, error); frames are
     (width, height, stride, bytes)."""
     path = os.path.join(work, f"{name}.rgb")
     frame_bytes = WIDTH * HEIGHT * 3  # rows of 288 bytes: no padding
@@ -336,8 +336,8 @@ def receive(url, work, name, limit, timeout):
             count = os.path.getsize(path) // frame_bytes if os.path.exists(path) else 0
             if count != last_count:
                 last_count, last_change = count, now
-            if interrupted is None and count > 0 and now - last_change > 5:
-                print(f"{name}: no end of stream 5 s after frame {count}: Ctrl-C", file=sys.stderr)
+            if interrupted is None and count > 0 and now - last_change > 8:
+                print(f"{name}: no end of stream 8 s after frame {count}: Ctrl-C", file=sys.stderr)
                 os.killpg(proc.pid, signal.SIGINT)
                 interrupted = now
             elif interrupted is not None and now - interrupted > 10:
