@@ -109,8 +109,12 @@ while :; do
   status=0
   track "$csv" "$video" || status=$?
   if [ -z "$RECONNECT" ] || [ "$interrupted" = 1 ]; then
-    [ -z "$video" ] || echo "wrote $video"
-    [ -z "$csv" ] || echo "wrote $csv"
+    if [ "$status" = 0 ] || got_frames "$csv" "$video"; then
+      [ -z "$video" ] || echo "wrote $video"
+      [ -z "$csv" ] || echo "wrote $csv"
+    else
+      rm -f "$csv" "$video"  # the stream could not be opened: nothing was written
+    fi
     exit "$status"
   fi
   if got_frames "$csv" "$video"; then

@@ -15,6 +15,8 @@ is the pipeline of pipelines/rtsp-track.sh:
 with pad probes on taptr: for each frame that leaves it, "held" is the number of frames that came in
 after it before it left, "in element" the wall time from its arrival to its departure. Stops after
 --frames frames have left taptr (or at the end of the stream) and prints one line per measure.
+--watch URL only decodes the stream (no taptr) and gives its frames/s: the rate an
+rtsp-serve.sh stream is served at.
 """
 import argparse
 import os
@@ -57,6 +59,7 @@ def main():
     parser.add_argument("--latency", type=int, default=200, help="rtspsrc latency, ms (default 200)")
     parser.add_argument("--transport", default="", help="rtspsrc protocols (default: its own)")
     parser.add_argument("--drop", action="store_true", help="a leaky queue before taptr (rtsp-track.sh's DROP=1)")
+    parser.add_argument("--watch", action="store_true", help="no taptr: the frames/s the stream comes at")
     parser.add_argument("--skip", type=int, default=8,
                         help="first frames out left out of the time measures (start-up; default 8)")
     argv = sys.argv[1:]
@@ -67,7 +70,7 @@ def main():
         parser.error("--frames must be larger than --skip + 1")
 
     Gst.init(None)
-    if Gst.ElementFactory.find("taptr") is None:
+    if not args.watch and Gst.ElementFactory.find("taptr") is None:
         build = os.path.join(ROOT, "build", "gst-taptr")
         sys.exit(f"rtsp-latency.py: no taptr element (GST_PLUGIN_PATH={build} for a build tree)")
     server = None
@@ -92,12 +95,12 @@ def main():
 def measure(url, args):
     protocols = f" protocols={args.transport}" if args.transport else ""
     queue = "queue max-size-buffers=2 leaky=downstream ! " if args.drop else ""
+    tracking = "" if args.watch else f"{queue}videoconvert ! taptr name=tracker {' '.join(args.properties)} ! "
     description = (f"rtspsrc location={url} latency={args.latency}{protocols} ! application/x-rtp,media=video ! "
-                   f"decodebin ! identity name=decoded ! {queue}videoconvert ! taptr name=tracker "
-                   f"{' '.join(args.properties)} ! fakesink name=sink sync=false")
+                   f"decodebin ! identity name=decoded ! {tracking}fakesink name=sink sync=false")
     print(f"pipeline: {description}", flush=True)
     pipeline = Gst.parse_launch(description)
-    tracker = pipeline.get_by_name("tracker")
+    tracker = pipeline.get_by_name("tracker") or pipeline.get_by_name("decoded")
     decoded = [0]
     arrivals = {}  # pts -> (index, wall time)
     inputs = [0]
@@ -121,7 +124,8 @@ def measure(url, args):
         out_times.append(now)
         return Gst.PadProbeReturn.OK
 
-    pipeline.get_by_name("decoded").get_static_pad("src").add_probe(Gst.PadProbeType.BUFFER, on_decoded)
+    if not args.watch:
+        pipeline.get_by_name("decoded").get_static_pad("src").add_probe(Gst.PadProbeType.BUFFER, on_decoded)
     tracker.get_static_pad("sink").add_probe(Gst.PadProbeType.BUFFER, on_in)
     tracker.get_static_pad("src").add_probe(Gst.PadProbeType.BUFFER, on_out)
     pipeline.set_state(Gst.State.PLAYING)
@@ -143,7 +147,7 @@ def measure(url, args):
         if time.monotonic() - started > 600:
             error = "not done in 600 s"
             break
-    latency_frames = tracker.get_property("latency-frames")
+    latency_frames = None if args.watch else tracker.get_property("latency-frames")
     pipeline.set_state(Gst.State.NULL)
     if error:
         print(f"error: {error}")
@@ -151,6 +155,9 @@ def measure(url, args):
         sys.exit(f"rtsp-latency.py: only {len(out_times)} frames out of taptr")
     steady = out_times[args.skip:]
     fps = (len(steady) - 1) / (steady[-1] - steady[0])
+    if args.watch:
+        print(f"frames: {len(out_times)} decoded; frames/s: {fps:.2f} (frames {args.skip}-{len(out_times) - 1})")
+        return
     ms = sorted(1000 * t for t in in_element[args.skip:])
     print(f"frames: {decoded[0]} decoded, {inputs[0]} into taptr ({decoded[0] - inputs[0]} dropped before it), "
           f"{len(out_times)} out")
