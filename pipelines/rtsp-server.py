@@ -96,7 +96,7 @@ def on_media_unprepared(media):
 # sinks; under load that EOS has been seen not to arrive, leaving the stream "unpreparing" and every
 # new client refused (503). Past UNPREPARE_WAIT_S, the end is declared on the pipeline's bus, which
 # finishes the stop without it (the frames still held by taptr are then lost).
-UNPREPARE_WAIT_S = 5
+UNPREPARE_WAIT_S = 10
 unpreparing = {}
 
 

@@ -58,7 +58,8 @@ def main():
     parser.add_argument("--frames", type=int, default=200, help="frames out of taptr to measure (default 200)")
     parser.add_argument("--latency", type=int, default=200, help="rtspsrc latency, ms (default 200)")
     parser.add_argument("--transport", default="", help="rtspsrc protocols (default: its own)")
-    parser.add_argument("--drop", action="store_true", help="a leaky queue before taptr (rtsp-track.sh's DROP=1)")
+    parser.add_argument("--drop", type=int, default=0, metavar="N",
+                        help="a leaky queue of N frames before taptr (rtsp-track.sh's DROP=1; default 0: none)")
     parser.add_argument("--watch", action="store_true", help="no taptr: the frames/s the stream comes at")
     parser.add_argument("--skip", type=int, default=8,
                         help="first frames out left out of the time measures (start-up; default 8)")
@@ -94,7 +95,8 @@ def main():
 
 def measure(url, args):
     protocols = f" protocols={args.transport}" if args.transport else ""
-    queue = "queue max-size-buffers=2 leaky=downstream ! " if args.drop else ""
+    queue = (f"queue max-size-buffers={args.drop} max-size-bytes=0 max-size-time=0 leaky=downstream ! "
+             if args.drop else "")
     tracking = "" if args.watch else f"{queue}videoconvert ! taptr name=tracker {' '.join(args.properties)} ! "
     description = (f"rtspsrc location={url} latency={args.latency}{protocols} ! application/x-rtp,media=video ! "
                    f"decodebin ! identity name=decoded ! {tracking}fakesink name=sink sync=false")
