@@ -141,14 +141,13 @@ def measure(url, args):
             if message.type == Gst.MessageType.ERROR:
                 error = message.parse_error()[0].message
             break
-        if reported is None and len(out_times) > args.skip:
-            query = Gst.Query.new_latency()
-            if pipeline.get_by_name("sink").get_static_pad("sink").peer_query(query):
-                live, minimum, maximum = query.parse_latency()
-                reported = minimum
         if time.monotonic() - started > 600:
             error = "not done in 600 s"
             break
+    # The latency the pipeline would configure now, after the element's processing time has settled.
+    query = Gst.Query.new_latency()
+    if error is None and pipeline.get_by_name("sink").get_static_pad("sink").peer_query(query):
+        reported = query.parse_latency()[1]
     latency_frames = None if args.watch else tracker.get_property("latency-frames")
     pipeline.set_state(Gst.State.NULL)
     if error:
@@ -169,7 +168,7 @@ def measure(url, args):
     print(f"time in taptr, ms: median {statistics.median(ms):.0f}, 90th percentile {ms[int(0.9 * (len(ms) - 1))]:.0f}, "
           f"max {ms[-1]:.0f}")
     if reported is not None:
-        print(f"pipeline latency reported (rtspsrc + taptr): {reported / 1e6:.0f} ms")
+        print(f"pipeline latency reported at the end (rtspsrc + taptr, LATENCY query): {reported / 1e6:.0f} ms")
 
 
 if __name__ == "__main__":
