@@ -67,6 +67,11 @@ endif
 
 add_project_arguments('-Wno-unused-parameter', '-Wno-sign-compare', language : 'cpp')
 
+# Where the installed plugin and tools find libtaptr and libgsttaptrmeta: under /usr, the
+# linker's own directories; elsewhere (/usr/local, /opt/...) an rpath to PREFIX/LIBDIR, so that
+# such an install needs only GST_PLUGIN_PATH (docs/install.md).
+taptr_install_rpath = get_option('prefix') == '/usr' ? '' : get_option('prefix') / get_option('libdir')
+
 # The shipped default model (models/, docs/training.md).
 default_model_name = 'taptr-default.safetensors'
 
@@ -76,11 +81,13 @@ if not get_option('lib_only')
   subdir('gst-taptr')
   subdir('examples')
 endif
-subdir('tests')
+if get_option('tests')
+  subdir('tests')
+endif
 if get_option('fuzzing')
   subdir('fuzz')
 endif
-if not get_option('lib_only')
+if get_option('tests') and not get_option('lib_only')
   subdir('tests/gst')
 endif
 install_subdir('models', install_dir : get_option('datadir') / 'gst-taptr', exclude_files : ['README.md'])
