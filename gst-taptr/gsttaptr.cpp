@@ -70,6 +70,8 @@
 
 #include <chrono>
 #include <memory>
+#include <new>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -119,7 +121,7 @@ enum {
   PROP_LATENCY_FRAMES,
 };
 
-enum { SIGNAL_ADD_POINT, SIGNAL_REMOVE_POINT, SIGNAL_CLEAR_POINTS, LAST_SIGNAL };
+enum { SIGNAL_ADD_POINT, SIGNAL_REMOVE_POINT, SIGNAL_CLEAR_POINTS, SIGNAL_TEST_HOOK, LAST_SIGNAL };
 static guint gst_taptr_signals[LAST_SIGNAL];
 
 /* Formats GstVideoConverter turns into RGB; widths and heights of at least 2
@@ -167,6 +169,9 @@ struct GstTaptrState {
   GstSegment segment;
   gsttaptr::TracksCsvWriter csv;
   int tuner_switches = 0;
+  // The streaming-thread callback running (for the test hook): "buffer", or
+  // the name of the serialized event or query.
+  const char* context = "none";
 
   // Object lock: latency.
   GstClockTime frame_duration = 0;
@@ -212,6 +217,39 @@ GType gst_taptr_latency_mode_get_type(void) {
 #define gst_taptr_parent_class parent_class
 G_DEFINE_TYPE(GstTaptr, gst_taptr, GST_TYPE_ELEMENT);
 GST_ELEMENT_REGISTER_DEFINE(taptr, "taptr", GST_RANK_NONE, GST_TYPE_TAPTR);
+
+/* ------------------------------------------------------------------------ */
+/* Test hook */
+
+/* What a #GstTaptr::test-hook handler returns. */
+enum { TEST_HOOK_CONTINUE = 0, TEST_HOOK_ERROR = 1, TEST_HOOK_INTERRUPTED = 2, TEST_HOOK_BAD_ALLOC = 3 };
+
+/* For tests: emits test-hook with "CALLBACK" (at a callback's start) or
+ * "CALLBACK:STAGE" (at a tracker stage boundary inside it) and throws what
+ * the handler asks for, where the callback or the tracker would throw. */
+static void gst_taptr_test_hook(GstTaptr* self, const char* callback, const char* stage = nullptr) {
+  if (!g_signal_has_handler_pending(self, gst_taptr_signals[SIGNAL_TEST_HOOK], 0, FALSE)) return;
+  const std::string where = stage ? std::string(callback) + ":" + stage : std::string(callback);
+  gint action = TEST_HOOK_CONTINUE;
+  g_signal_emit(self, gst_taptr_signals[SIGNAL_TEST_HOOK], 0, where.c_str(), &action);
+  switch (action) {
+    case TEST_HOOK_ERROR: throw taptr::Error("error injected by the test hook at " + where);
+    case TEST_HOOK_INTERRUPTED: throw taptr::Interrupted("interrupt injected by the test hook at " + where);
+    case TEST_HOOK_BAD_ALLOC: throw std::bad_alloc();
+    default: break;
+  }
+}
+
+/* Names the streaming-thread callback in progress for the test hook. */
+struct HookContext {
+  GstTaptrState& s;
+  const char* saved;
+  HookContext(GstTaptr* self, const char* name) : s(*self->state), saved(s.context) {
+    gst_taptr_test_hook(self, name);
+    s.context = name;
+  }
+  ~HookContext() { s.context = saved; }
+};
 
 /* ------------------------------------------------------------------------ */
 /* Latency */
@@ -446,6 +484,7 @@ static GstFlowReturn gst_taptr_process(GstTaptr* self, GstBuffer* buffer) {
 static GstFlowReturn gst_taptr_chain(GstPad* pad, GstObject* parent, GstBuffer* buffer) {
   GstTaptr* self = GST_TAPTR(parent);
   GstTaptrState& s = *self->state;
+  HookContext context(self, "buffer");
   if (!s.session || !s.converter->configured()) {
     gst_buffer_unref(buffer);
     GST_ELEMENT_ERROR(self, CORE, NEGOTIATION, ("Received a buffer before the caps"), (nullptr));
@@ -509,6 +548,11 @@ static gboolean gst_taptr_sink_event(GstPad* pad, GstObject* parent, GstEvent* e
   GstTaptr* self = GST_TAPTR(parent);
   GstTaptrState& s = *self->state;
   GST_LOG_OBJECT(self, "event %" GST_PTR_FORMAT, event);
+  std::optional<HookContext> context;
+  if (GST_EVENT_IS_SERIALIZED(event))
+    context.emplace(self, GST_EVENT_TYPE_NAME(event));
+  else
+    gst_taptr_test_hook(self, GST_EVENT_TYPE_NAME(event));  // another thread: no context
   if (!s.session) return gst_pad_event_default(pad, parent, event);
   switch (GST_EVENT_TYPE(event)) {
     case GST_EVENT_CAPS: {
@@ -574,6 +618,11 @@ static gboolean gst_taptr_propose_allocation(GstTaptr* self, GstQuery* query) {
 
 static gboolean gst_taptr_sink_query(GstPad* pad, GstObject* parent, GstQuery* query) {
   GstTaptr* self = GST_TAPTR(parent);
+  std::optional<HookContext> context;
+  if (GST_QUERY_IS_SERIALIZED(query))
+    context.emplace(self, GST_QUERY_TYPE_NAME(query));
+  else
+    gst_taptr_test_hook(self, GST_QUERY_TYPE_NAME(query));
   switch (GST_QUERY_TYPE(query)) {
     case GST_QUERY_ALLOCATION:
       return gst_taptr_propose_allocation(self, query);
@@ -588,6 +637,7 @@ static gboolean gst_taptr_sink_query(GstPad* pad, GstObject* parent, GstQuery* q
 
 static gboolean gst_taptr_src_query(GstPad* pad, GstObject* parent, GstQuery* query) {
   GstTaptr* self = GST_TAPTR(parent);
+  gst_taptr_test_hook(self, GST_QUERY_TYPE_NAME(query));
   if (GST_QUERY_TYPE(query) == GST_QUERY_LATENCY) {
     if (!gst_pad_peer_query(self->sinkpad, query)) return FALSE;
     gboolean live;
@@ -681,6 +731,7 @@ static bool gst_taptr_start(GstTaptr* self) {
   gst_segment_init(&s.segment, GST_FORMAT_UNDEFINED);
   auto session = std::make_unique<gsttaptr::TrackingSession>(std::move(tracker), model_w, model_h, points, c.threads,
                                                               options.device.is_cpu());
+  session->set_stage_hook([self](const char* stage) { gst_taptr_test_hook(self, self->state->context, stage); });
   GST_OBJECT_LOCK(self);
   s.session = std::move(session);
   self->window_size = window;
@@ -716,6 +767,7 @@ static void gst_taptr_stop(GstTaptr* self) {
 
 static GstStateChangeReturn gst_taptr_change_state(GstElement* element, GstStateChange transition) {
   GstTaptr* self = GST_TAPTR(element);
+  gst_taptr_test_hook(self, gst_state_change_get_name(transition));
   if (transition == GST_STATE_CHANGE_READY_TO_PAUSED && !gst_taptr_start(self)) {
     gst_taptr_stop(self);
     return GST_STATE_CHANGE_FAILURE;
@@ -729,6 +781,7 @@ static GstStateChangeReturn gst_taptr_change_state(GstElement* element, GstState
 /* Action signals */
 
 static gint gst_taptr_add_point(GstTaptr* self, gdouble x, gdouble y) {
+  gst_taptr_test_hook(self, "add-point");
   std::string why = "the element is not started (PAUSED or PLAYING): use the points property before";
   gint64 id = -1;
   GST_OBJECT_LOCK(self);
@@ -743,6 +796,7 @@ static gint gst_taptr_add_point(GstTaptr* self, gdouble x, gdouble y) {
 }
 
 static gboolean gst_taptr_remove_point(GstTaptr* self, guint id) {
+  gst_taptr_test_hook(self, "remove-point");
   GST_OBJECT_LOCK(self);
   const bool known = self->state->session && self->state->session->remove_point(id);
   GST_OBJECT_UNLOCK(self);
@@ -751,6 +805,7 @@ static gboolean gst_taptr_remove_point(GstTaptr* self, guint id) {
 }
 
 static void gst_taptr_clear_points(GstTaptr* self) {
+  gst_taptr_test_hook(self, "clear-points");
   GST_OBJECT_LOCK(self);
   if (self->state->session) self->state->session->clear_points();
   GST_OBJECT_UNLOCK(self);
@@ -1191,6 +1246,25 @@ static void gst_taptr_class_init(GstTaptrClass* klass) {
   gst_taptr_signals[SIGNAL_CLEAR_POINTS] = g_signal_new_class_handler(
       "clear-points", G_TYPE_FROM_CLASS(klass), static_cast<GSignalFlags>(G_SIGNAL_RUN_LAST | G_SIGNAL_ACTION),
       G_CALLBACK(gst_taptr_clear_points), nullptr, nullptr, nullptr, G_TYPE_NONE, 0);
+  /**
+   * GstTaptr::test-hook:
+   * @taptr: the element
+   * @where: "CALLBACK" at the start of a callback (an event or query type
+   *   name such as "caps", "segment", "eos", "flush-stop", "allocation",
+   *   "drain", "latency"; "buffer" for the chain function; "add-point",
+   *   "remove-point", "clear-points"; a state change such as
+   *   "READY_TO_PAUSED"), or "CALLBACK:STAGE" at a stage boundary of the
+   *   tracker inside it ("frame-encode", "frame-encoded", "window-decode",
+   *   "window-decoded"), on the thread that runs it
+   *
+   * For tests only, not a stable interface: lets a test act at a known
+   * point (send FLUSH_START from "buffer:window-decode", say) or make the
+   * element throw there. Returns: 0 to go on, 1 to throw a tracker error,
+   * 2 a tracker interrupt (as after a flush), 3 std::bad_alloc.
+   */
+  gst_taptr_signals[SIGNAL_TEST_HOOK] =
+      g_signal_new("test-hook", G_TYPE_FROM_CLASS(klass), G_SIGNAL_RUN_LAST, 0, nullptr, nullptr, nullptr, G_TYPE_INT,
+                   1, G_TYPE_STRING);
 
   element_class->change_state = GST_DEBUG_FUNCPTR(gst_taptr_change_state);
   gst_element_class_add_static_pad_template(element_class, &sink_template);

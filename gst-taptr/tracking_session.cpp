@@ -97,12 +97,15 @@ std::vector<std::string> TrackingSession::take_warnings() {
 
 void TrackingSession::set_frame_size(int width, int height) {
   if (width == width_ && height == height_) return;
-  if (width_ > 0 && running_) cut();  // the held frames leave at their own size
+  const bool was_sized = width_ > 0;
   width_ = width;
   height_ = height;
-  std::lock_guard<std::mutex> lock(mutex_);
-  known_w_ = width;
-  known_h_ = height;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    known_w_ = width;
+    known_h_ = height;
+  }
+  if (was_sized && running_) cut();  // the held frames leave at their own size
 }
 
 /* The configured points, once the first frame's size is known. */

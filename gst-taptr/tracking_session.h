@@ -92,7 +92,9 @@ class TrackingSession {
 
   /* --- streaming thread --- */
 
-  /* The size of the frames that follow. A new size is a cut (see cut()). */
+  /* The size of the frames that follow. A new size is a cut (see cut()); the
+   * size is taken first, so it holds even when the cut throws (an interrupt:
+   * the held frames go with the flush, which keep their own size). */
   void set_frame_size(int width, int height);
   /* Applies the pending edits; true when the next frame is tracked (there
    * are points): give it to push_frame(), else to pass_frame(). */
@@ -120,6 +122,10 @@ class TrackingSession {
   std::vector<HeldItem> take_all();
   /* Points refused since the last call, one message each. */
   std::vector<std::string> take_warnings();
+
+  /* For tests: called on the streaming thread at each stage boundary of the
+   * tracker (taptr::OnlineTracker::set_stage_hook). */
+  void set_stage_hook(taptr::OnlineTracker::StageHook hook) { tracker_->set_stage_hook(std::move(hook)); }
 
   bool tracking() const { return running_; }
   size_t held() const { return items_.size(); }

@@ -104,7 +104,8 @@ void OnlineTracker::reset() {
   last_position_.clear();
 }
 
-void OnlineTracker::check_interrupt() const {
+void OnlineTracker::check_interrupt(const char* stage) const {
+  if (stage_hook_) stage_hook_(stage);
   if (interrupt_ && interrupt_->load()) throw Interrupted("interrupted");
 }
 
@@ -296,7 +297,7 @@ std::vector<FrameResult> OnlineTracker::push(const torch::Tensor& frame, int64_t
                 std::string(c10::toString(detail.scalar_type())) + " " + c10::str(detail.sizes()));
   if (length_known() && next_index_ >= options_.stream_length)
     throw Error("the stream was declared " + std::to_string(options_.stream_length) + " frames long");
-  check_interrupt();
+  check_interrupt("frame-encode");
   auto t0 = Clock::now();
   auto x = prepare_frames(frame.unsqueeze(0).to(options_.device), input_h_, input_w_);
   timings_.preprocess_s += elapsed(t0, options_.device);
@@ -316,7 +317,7 @@ std::vector<FrameResult> OnlineTracker::push(const torch::Tensor& frame, int64_t
   f->features = model_->transformer->decoder->frame_features(memory, levels_);
   timings_.frame_features_s += elapsed(t0, options_.device);
   ++timings_.frames;
-  check_interrupt();
+  check_interrupt("frame-encoded");
   if (options_.subpixel_refinement) {
     const auto tg = Clock::now();
     const torch::Tensor gray = prepare_gray(frame, f->height, f->width);
@@ -484,7 +485,7 @@ void OnlineTracker::decode_window(int64_t head, int64_t window_id, bool is_last,
     return;
   }
 
-  check_interrupt();
+  check_interrupt("window-decode");
   auto t0 = Clock::now();
   std::vector<torch::Tensor> locs, viss, contents;
   WindowFeatures features;
@@ -508,7 +509,7 @@ void OnlineTracker::decode_window(int64_t head, int64_t window_id, bool is_last,
   auto dec = model_->transformer->decoder->forward(in.content, in.loc_logits.back(), update, tracking, features, levels_,
                                                    options_.official_hw_swap);
   timings_.decoder_s += elapsed(t0, dev);
-  check_interrupt();
+  check_interrupt("window-decoded");
   t0 = Clock::now();
   WindowBuffers res = updated_window_buffers(model_, in, dec, update, false);
   if (provisional) {

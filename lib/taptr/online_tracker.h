@@ -32,6 +32,7 @@
 
 #include <atomic>
 #include <deque>
+#include <functional>
 #include <map>
 #include <memory>
 #include <string>
@@ -161,6 +162,14 @@ class OnlineTracker {
   // for the decode in progress. The tracker must then be reset() before it
   // is used again. nullptr: never interrupted.
   void set_interrupt_flag(const std::atomic<bool>* flag) { interrupt_ = flag; }
+  // Called at each of those stage boundaries, before the flag is checked,
+  // with the stage's name: "frame-encode" (before a frame's encoding),
+  // "frame-encoded" (after it), "window-decode" (before a window's decoder
+  // pass), "window-decoded" (after it). For tests: a hook may raise the
+  // interrupt flag (a flush arriving at a known stage) or throw (a tracker
+  // error there). Empty: none.
+  using StageHook = std::function<void(const char* stage)>;
+  void set_stage_hook(StageHook hook) { stage_hook_ = std::move(hook); }
 
   // Frames held back, at most, in the current mode (for latency queries).
   int64_t latency_frames() const;
@@ -192,11 +201,12 @@ class OnlineTracker {
   void select_columns(const std::vector<int64_t>& columns);
   void add_edit(int64_t id, int64_t frame, double x, double y, int64_t width, int64_t height);
 
-  void check_interrupt() const;
+  void check_interrupt(const char* stage) const;
 
   TaptrModel model_;
   OnlineOptions options_;
   const std::atomic<bool>* interrupt_ = nullptr;
+  StageHook stage_hook_;
   FeatureLevels levels_;
   int64_t input_h_, input_w_;
   int64_t S_, K_, D_, C_;

@@ -1862,6 +1862,194 @@ GST_START_TEST (test_threads_per_element)
 }
 GST_END_TEST;
 
+
+/* ------------------------------------------------------------------------ */
+/* C++ exceptions in the callbacks (the test-hook signal) */
+
+#define HOOK_FLUSH (-1)         /* the hook sends FLUSH_START: the tracker throws its interrupt */
+
+typedef struct
+{
+  const gchar *at;              /* the test-hook point */
+  gint action;                  /* the hook's answer there, or HOOK_FLUSH */
+  GstMessageType expect;        /* the message the element posts: ERROR, WARNING, or 0 for none */
+} FaultCase;
+
+/* Each callback with C++ inside, made to throw where the tracker or the
+ * callback would: a tracker error (1), an interrupt (2), std::bad_alloc (3),
+ * or a real FLUSH_START arriving during the window decode of a cut (a new
+ * frame size, a segment, EOS), which makes the tracker throw
+ * taptr::Interrupted. */
+static const FaultCase fault_cases[] = {
+  {"caps:window-decode", HOOK_FLUSH, 0},
+  {"caps:window-decode", 1, GST_MESSAGE_ERROR},
+  {"segment:window-decode", HOOK_FLUSH, 0},
+  {"segment:window-decode", 1, GST_MESSAGE_ERROR},
+  {"eos:window-decode", HOOK_FLUSH, 0},
+  {"eos:window-decode", 3, GST_MESSAGE_ERROR},
+  {"buffer:window-decode", 1, GST_MESSAGE_ERROR},
+  {"buffer:frame-encode", 3, GST_MESSAGE_ERROR},
+  {"caps", 3, GST_MESSAGE_ERROR},
+  {"tag", 3, GST_MESSAGE_ERROR},
+  {"flush-stop", 1, GST_MESSAGE_ERROR},
+  {"drain", 1, GST_MESSAGE_ERROR},
+  {"drain:window-decode", 2, 0},
+  {"allocation", 3, GST_MESSAGE_WARNING},
+  {"latency", 1, GST_MESSAGE_WARNING},
+  {"add-point", 1, GST_MESSAGE_WARNING},
+  {"remove-point", 3, GST_MESSAGE_WARNING},
+  {"clear-points", 2, GST_MESSAGE_WARNING},
+  {"PAUSED_TO_PLAYING", 1, GST_MESSAGE_ERROR},
+};
+
+typedef struct
+{
+  const FaultCase *c;
+  GstHarness *h;
+  guint hits;
+} FaultHook;
+
+static gint
+fault_hook (GstElement * e, const gchar * where, gpointer user_data)
+{
+  FaultHook *k = user_data;
+  if (!g_str_equal (where, k->c->at) || k->hits++ > 0)
+    return 0;
+  if (k->c->action != HOOK_FLUSH)
+    return k->c->action;
+  /* On the streaming thread, inside the tracker's work: FLUSH_START only
+   * raises the interrupt flag and goes downstream. */
+  fail_unless (gst_harness_push_event (k->h, gst_event_new_flush_start ()));
+  return 0;
+}
+
+/* Nothing aborts: the element turns each exception into the case's message
+ * (an error, or a warning where the stream can go on), and after a flush
+ * the element tracks again, in the new frame size where the caps changed.
+ * Catches the old behaviour: taptr::Interrupted or a tracker error from the
+ * cut of a new frame size (gst_taptr_set_caps) unwound into GStreamer and
+ * the process aborted, as any exception outside the chain function's and
+ * the cuts' try blocks did. */
+GST_START_TEST (test_exceptions_do_not_escape)
+{
+  const FaultCase *c = &fault_cases[__i__];
+  const gboolean new_size = g_str_has_prefix (c->at, "caps");
+  const guint w = new_size ? 48 : 64;
+  GstBus *bus;
+  GstHarness *h = harness_for (make_taptr ("points", "20,20;40,30", NULL), &bus);
+  FaultHook k = { c, h, 0 };
+  GstMessage *msg;
+  GstSegment segment;
+  guint i;
+
+  gst_segment_init (&segment, GST_FORMAT_TIME);
+  push_frames (h, 0, 5);
+  g_signal_connect (h->element, "test-hook", G_CALLBACK (fault_hook), &k);
+  GST_INFO ("case %s, action %d", c->at, c->action);
+  if (new_size) {
+    gst_harness_push_event (h, gst_event_new_caps (gst_caps_from_string
+            ("video/x-raw,format=RGB,width=48,height=48,framerate=30/1")));
+  } else if (g_str_has_prefix (c->at, "segment")) {
+    gst_harness_push_event (h, gst_event_new_segment (&segment));
+  } else if (g_str_has_prefix (c->at, "eos")) {
+    gst_harness_push_event (h, gst_event_new_eos ());
+  } else if (g_str_has_prefix (c->at, "buffer")) {
+    for (i = 5; i < 8; i++)
+      gst_harness_push (h, make_frame (i));
+  } else if (g_str_equal (c->at, "tag")) {
+    gst_harness_push_event (h, gst_event_new_tag (gst_tag_list_new (GST_TAG_TITLE, "x", NULL)));
+  } else if (g_str_equal (c->at, "flush-stop")) {
+    gst_harness_push_event (h, gst_event_new_flush_start ());
+    gst_harness_push_event (h, gst_event_new_flush_stop (TRUE));
+  } else if (g_str_has_prefix (c->at, "drain")) {
+    GstQuery *q = gst_query_new_drain ();
+    gst_pad_peer_query (h->srcpad, q);
+    gst_query_unref (q);
+  } else if (g_str_equal (c->at, "allocation")) {
+    GstCaps *caps = gst_caps_from_string (CAPS_64);
+    GstQuery *q = gst_query_new_allocation (caps, TRUE);
+    fail_if (gst_pad_peer_query (h->srcpad, q));
+    gst_query_unref (q);
+    gst_caps_unref (caps);
+  } else if (g_str_equal (c->at, "latency")) {
+    GstQuery *q = gst_query_new_latency ();
+    fail_if (gst_pad_peer_query (h->sinkpad, q));
+    gst_query_unref (q);
+  } else if (g_str_equal (c->at, "add-point")) {
+    gint id = 0;
+    g_signal_emit_by_name (h->element, "add-point", 10.0, 10.0, &id);
+    fail_unless_equals_int (id, -1);
+  } else if (g_str_equal (c->at, "remove-point")) {
+    gboolean ok = TRUE;
+    g_signal_emit_by_name (h->element, "remove-point", (guint) 0, &ok);
+    fail_if (ok);
+  } else if (g_str_equal (c->at, "clear-points")) {
+    g_signal_emit_by_name (h->element, "clear-points");
+  } else if (g_str_equal (c->at, "PAUSED_TO_PLAYING")) {
+    gst_element_set_state (h->element, GST_STATE_PAUSED);
+    fail_unless_equals_int (gst_element_set_state (h->element, GST_STATE_PLAYING), GST_STATE_CHANGE_FAILURE);
+  }
+  fail_unless (k.hits >= 1, "%s: the hook was not called there", c->at);
+
+  msg = pop_message (bus, GST_MESSAGE_ERROR | GST_MESSAGE_WARNING);
+  if (c->expect) {
+    GError *err = NULL;
+    gchar *debug = NULL;
+    fail_unless (msg != NULL, "%s: no message", c->at);
+    fail_unless_equals_int (GST_MESSAGE_TYPE (msg), c->expect);
+    fail_unless (GST_MESSAGE_SRC (msg) == GST_OBJECT (h->element));
+    if (c->expect == GST_MESSAGE_ERROR)
+      gst_message_parse_error (msg, &err, &debug);
+    else
+      gst_message_parse_warning (msg, &err, &debug);
+    GST_INFO ("%s: %s (%s)", c->at, err->message, debug);
+    fail_unless (strstr (err->message, c->action == 3 ? "bad_alloc" : "test hook") != NULL, "%s: message %s",
+        c->at, err->message);
+    g_error_free (err);
+    g_free (debug);
+    gst_message_unref (msg);
+  } else {
+    fail_unless (msg == NULL, "%s: unexpected %" GST_PTR_FORMAT, c->at, msg);
+  }
+  if (c->expect == GST_MESSAGE_WARNING || c->expect == 0) {
+    /* The stream goes on (after a flush: from frame 0, in the new size). */
+    const gboolean flushed = c->action == HOOK_FLUSH || c->action == 2;
+    guint first = 0, out, n_points = 2;     /* the edits threw before they were made */
+    if (flushed) {
+      gst_harness_push_event (h, gst_event_new_flush_start ());
+      fail_unless (gst_harness_push_event (h, gst_event_new_flush_stop (TRUE)));
+      fail_unless (gst_harness_push_event (h, gst_event_new_segment (&segment)));
+      while ((msg = gst_harness_try_pull (h)))
+        gst_buffer_unref ((GstBuffer *) msg);
+    } else {
+      first = 5;
+    }
+    for (i = first; i < first + 8; i++)
+      fail_unless_equals_int (gst_harness_push (h, make_frame_sized (i, w * w * 3)), GST_FLOW_OK);
+    fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+    out = gst_harness_buffers_received (h);
+    for (i = 0; i < out; i++) {
+      GstBuffer *b = gst_harness_pull (h);
+      GstTaptrPointsMeta *meta = gst_buffer_get_taptr_points_meta (b);
+      fail_unless (meta != NULL, "%s: buffer %u has no meta", c->at, i);
+      fail_unless_equals_int (gst_taptr_points_meta_get_n_points (meta), n_points);
+      if (flushed)
+        fail_unless_equals_int (meta->width, w);
+      gst_buffer_unref (b);
+    }
+    fail_unless (out >= 8, "%s: %u buffers out", c->at, out);
+    if (new_size) {
+      GstCaps *caps = gst_pad_get_current_caps (h->sinkpad);
+      GstVideoInfo info;
+      fail_unless (caps && gst_video_info_from_caps (&info, caps));
+      fail_unless_equals_int (GST_VIDEO_INFO_WIDTH (&info), 48);
+      gst_caps_unref (caps);
+    }
+  }
+  teardown_with_bus (h, bus);
+}
+GST_END_TEST;
+
 static Suite *
 taptr_element_suite (void)
 {
@@ -1902,6 +2090,7 @@ taptr_element_suite (void)
   tcase_add_test (tc, test_allocation_query_pools);
   tcase_add_test (tc, test_add_point_ids_and_before_start);
   tcase_add_test (tc, test_threads_per_element);
+  tcase_add_loop_test (tc, test_exceptions_do_not_escape, 0, G_N_ELEMENTS (fault_cases));
   return s;
 }
 
