@@ -169,6 +169,9 @@ struct GstTaptrState {
   GstSegment segment;
   gsttaptr::TracksCsvWriter csv;
   int tuner_switches = 0;
+  // Flushes since the start: frame numbers start again at 0 after each, so
+  // (segment, frame) names a frame in the CSV and the messages.
+  guint64 segment_number = 0;
   // The streaming-thread callback running (for the test hook): "buffer", or
   // the name of the serialized event or query.
   const char* context = "none";
@@ -314,7 +317,7 @@ static void gst_taptr_post_points_message(GstTaptr* self, const gsttaptr::HeldIt
       "taptr-points", "frame", G_TYPE_UINT64, it.frame, "timestamp", G_TYPE_UINT64, GST_BUFFER_PTS(held.buffer),
       "stream-time", G_TYPE_UINT64, held.stream_time, "running-time", G_TYPE_UINT64, held.running_time, "duration",
       G_TYPE_UINT64, GST_BUFFER_DURATION(held.buffer), "width", G_TYPE_INT, it.width, "height", G_TYPE_INT,
-      it.height, nullptr);
+      it.height, "segment", G_TYPE_UINT64, self->state->segment_number, nullptr);
   gst_structure_take_value(st, "points", &array);
   gst_element_post_message(GST_ELEMENT(self), gst_message_new_element(GST_OBJECT(self), st));
 }
@@ -342,7 +345,8 @@ static void gst_taptr_attach_points(GstTaptr* self, const gsttaptr::HeldItem& it
     out.push_back(p);
     if (s.csv.is_open() && fp.tracking)
       s.csv.write_row(it.frame, GST_CLOCK_TIME_IS_VALID(pts) ? static_cast<int64_t>(pts) : -1, p.id, p.x, p.y,
-                      p.visible, p.visibility);
+                      p.visible, p.visibility, s.segment_number,
+                      GST_CLOCK_TIME_IS_VALID(held.stream_time) ? static_cast<int64_t>(held.stream_time) : -1);
   }
   if (post) gst_taptr_post_points_message(self, it, held, out);
 }
@@ -415,13 +419,54 @@ static void gst_taptr_post_warnings(GstTaptr* self) {
     GST_ELEMENT_WARNING(self, RESOURCE, SETTINGS, ("%s", w.c_str()), (nullptr));
 }
 
-/* An error of the tracker ends the stream; what was processed still leaves. */
-static GstFlowReturn gst_taptr_tracking_failed(GstTaptr* self, const std::exception& e) {
-  if (dynamic_cast<const taptr::Interrupted*>(&e)) return GST_FLOW_FLUSHING;
-  GST_ELEMENT_ERROR(self, STREAM, FAILED, ("Tracking failed: %s", e.what()), (nullptr));
-  gst_taptr_push_ready(self);
+/* C++ exceptions must not unwind into GStreamer: every callback catches
+ * them and calls one of these from its catch block. */
+
+/* An exception that ends the stream: an interrupt (a flush is under way) is
+ * FLUSHING and nothing more; anything else (a tracker error, no memory) is
+ * an element error naming the callback, and what was processed still
+ * leaves. */
+static GstFlowReturn gst_taptr_failed(GstTaptr* self, const char* callback) {
+  try {
+    throw;
+  } catch (const taptr::Interrupted& e) {
+    GST_DEBUG_OBJECT(self, "%s: %s (a flush is under way)", callback, e.what());
+    return GST_FLOW_FLUSHING;
+  } catch (const std::exception& e) {
+    GST_ELEMENT_ERROR(self, STREAM, FAILED, ("Tracking failed: %s", e.what()), ("in the %s handler", callback));
+  } catch (...) {
+    GST_ELEMENT_ERROR(self, STREAM, FAILED, ("Tracking failed: an unknown exception"), ("in the %s handler", callback));
+  }
+  if (self->state->session) {
+    try {
+      gst_taptr_push_ready(self);
+    } catch (...) {
+      GST_WARNING_OBJECT(self, "could not push the finished frames after the error");
+    }
+  }
   return GST_FLOW_ERROR;
 }
+
+/* An exception after which the stream goes on (an edit, a query): a
+ * warning naming the callback. */
+static void gst_taptr_failed_warning(GstTaptr* self, const char* callback) {
+  try {
+    throw;
+  } catch (const std::exception& e) {
+    GST_ELEMENT_WARNING(self, STREAM, FAILED, ("%s failed: %s", callback, e.what()), (nullptr));
+  } catch (...) {
+    GST_ELEMENT_WARNING(self, STREAM, FAILED, ("%s failed: an unknown exception", callback), (nullptr));
+  }
+}
+
+/* The object lock for a scope (released when an exception leaves it). */
+struct ObjectLock {
+  GstObject* object;
+  explicit ObjectLock(gpointer o) : object(GST_OBJECT(o)) { GST_OBJECT_LOCK(object); }
+  ~ObjectLock() { GST_OBJECT_UNLOCK(object); }
+  ObjectLock(const ObjectLock&) = delete;
+  ObjectLock& operator=(const ObjectLock&) = delete;
+};
 
 /* A cut in the stream (end, gap, new segment, new size): decodes what is
  * held and pushes it; tracking goes on from the last positions. */
@@ -434,8 +479,8 @@ static GstFlowReturn gst_taptr_cut(GstTaptr* self) {
     s.session->cut();
     if (was_tracking)
       gst_taptr_update_processing_estimate(self, std::chrono::duration<double>(Clock::now() - t0).count());
-  } catch (const std::exception& e) {
-    return gst_taptr_tracking_failed(self, e);
+  } catch (...) {
+    return gst_taptr_failed(self, s.context);
   }
   return gst_taptr_push_ready(self);
 }
@@ -484,36 +529,41 @@ static GstFlowReturn gst_taptr_process(GstTaptr* self, GstBuffer* buffer) {
 static GstFlowReturn gst_taptr_chain(GstPad* pad, GstObject* parent, GstBuffer* buffer) {
   GstTaptr* self = GST_TAPTR(parent);
   GstTaptrState& s = *self->state;
-  HookContext context(self, "buffer");
-  if (!s.session || !s.converter->configured()) {
-    gst_buffer_unref(buffer);
-    GST_ELEMENT_ERROR(self, CORE, NEGOTIATION, ("Received a buffer before the caps"), (nullptr));
-    return GST_FLOW_NOT_NEGOTIATED;
-  }
-  if (GST_BUFFER_IS_DISCONT(buffer)) {
-    GST_DEBUG_OBJECT(self, "discontinuity: %zu items held", s.session->held());
-    const GstFlowReturn ret = gst_taptr_cut(self);
-    if (ret != GST_FLOW_OK) {
-      gst_buffer_unref(buffer);
-      return ret;
-    }
-  }
   try {
+    HookContext context(self, "buffer");
+    if (!s.session || !s.converter->configured()) {
+      gst_buffer_unref(buffer);
+      GST_ELEMENT_ERROR(self, CORE, NEGOTIATION, ("Received a buffer before the caps"), (nullptr));
+      return GST_FLOW_NOT_NEGOTIATED;
+    }
+    if (GST_BUFFER_IS_DISCONT(buffer)) {
+      GST_DEBUG_OBJECT(self, "discontinuity: %zu items held", s.session->held());
+      const GstFlowReturn ret = gst_taptr_cut(self);
+      if (ret != GST_FLOW_OK) {
+        gst_buffer_unref(buffer);
+        return ret;
+      }
+    }
     c10::InferenceMode guard;
-    return gst_taptr_process(self, buffer);
-  } catch (const std::exception& e) {
-    return gst_taptr_tracking_failed(self, e);
+    // Takes the buffer: held (also when the tracker throws), or unreffed.
+    GstBuffer* taken = std::exchange(buffer, nullptr);
+    return gst_taptr_process(self, taken);
+  } catch (...) {
+    if (buffer) gst_buffer_unref(buffer);
+    return gst_taptr_failed(self, "buffer");
   }
 }
 
 /* ------------------------------------------------------------------------ */
 /* Events and queries */
 
-/* Serialized events keep their place behind held buffers. */
-static gboolean gst_taptr_queue_event(GstTaptr* self, GstEvent* event) {
+/* Serialized events keep their place behind held buffers. Takes the event
+ * (event is set to nullptr once it is held or pushed). */
+static gboolean gst_taptr_queue_event(GstTaptr* self, GstEvent*& event) {
   GstTaptrState& s = *self->state;
-  if (!s.session || s.session->held() == 0) return gst_pad_push_event(self->srcpad, event);
+  if (!s.session || s.session->held() == 0) return gst_pad_push_event(self->srcpad, std::exchange(event, nullptr));
   s.session->push_event(event);
+  event = nullptr;
   return gst_taptr_push_ready(self) != GST_FLOW_ERROR;
 }
 
@@ -526,7 +576,16 @@ static gboolean gst_taptr_set_caps(GstTaptr* self, GstCaps* caps) {
   }
   if (s.converter->configured() && gst_video_info_is_equal(&info, &s.converter->input())) return TRUE;
   // Another size is a cut: the held frames leave with the caps they came with.
-  s.session->set_frame_size(GST_VIDEO_INFO_WIDTH(&info), GST_VIDEO_INFO_HEIGHT(&info));
+  try {
+    c10::InferenceMode guard;
+    s.session->set_frame_size(GST_VIDEO_INFO_WIDTH(&info), GST_VIDEO_INFO_HEIGHT(&info));
+  } catch (const taptr::Interrupted& e) {
+    // A flush is under way and takes the held frames; the new size holds.
+    GST_DEBUG_OBJECT(self, "the cut at the new caps was interrupted: %s", e.what());
+  } catch (...) {
+    gst_taptr_failed(self, "caps");
+    return FALSE;
+  }
   gst_taptr_push_ready(self);
   try {
     s.converter->configure(info, s.refine);
@@ -544,46 +603,97 @@ static gboolean gst_taptr_set_caps(GstTaptr* self, GstCaps* caps) {
   return TRUE;
 }
 
-static gboolean gst_taptr_sink_event(GstPad* pad, GstObject* parent, GstEvent* event) {
-  GstTaptr* self = GST_TAPTR(parent);
+/* FLUSH_STOP: the held frames and events are dropped and the tracker starts
+ * again, but the sticky events among them (CAPS, TAG, STREAM_START, ...;
+ * not EOS or SEGMENT, which a flush ends) still describe the stream that
+ * follows: the sink pad has taken them, so upstream will not send them
+ * again. They are stored on the src pad as not yet sent, and GstPad pushes
+ * them, in their order, before the next buffer or serialized event. */
+static gboolean gst_taptr_flush_stop(GstTaptr* self, GstEvent*& event) {
   GstTaptrState& s = *self->state;
-  GST_LOG_OBJECT(self, "event %" GST_PTR_FORMAT, event);
-  std::optional<HookContext> context;
-  if (GST_EVENT_IS_SERIALIZED(event))
-    context.emplace(self, GST_EVENT_TYPE_NAME(event));
-  else
-    gst_taptr_test_hook(self, GST_EVENT_TYPE_NAME(event));  // another thread: no context
-  if (!s.session) return gst_pad_event_default(pad, parent, event);
+  std::vector<gsttaptr::HeldItem> dropped = s.session->flush();
+  std::vector<GstEvent*> sticky;
+  sticky.reserve(dropped.size());
+  for (gsttaptr::HeldItem& it : dropped) {
+    auto* ev = it.is_frame ? nullptr : static_cast<GstEvent*>(it.payload);
+    if (ev && GST_EVENT_IS_STICKY(ev) && GST_EVENT_TYPE(ev) != GST_EVENT_EOS && GST_EVENT_TYPE(ev) != GST_EVENT_SEGMENT) {
+      sticky.push_back(ev);
+      it.payload = nullptr;
+    } else {
+      gst_taptr_release(it);
+    }
+  }
+  gst_segment_init(&s.segment, GST_FORMAT_UNDEFINED);
+  ++s.segment_number;
+  const gboolean ret = gst_pad_push_event(self->srcpad, std::exchange(event, nullptr));
+  for (GstEvent* ev : sticky) {
+    GST_DEBUG_OBJECT(self, "keeping %" GST_PTR_FORMAT " across the flush", ev);
+    const GstFlowReturn stored = gst_pad_store_sticky_event(self->srcpad, ev);
+    if (stored != GST_FLOW_OK)
+      GST_WARNING_OBJECT(self, "could not keep a %s event across the flush: %s", GST_EVENT_TYPE_NAME(ev),
+                         gst_flow_get_name(stored));
+    gst_event_unref(ev);
+  }
+  return ret;
+}
+
+/* The sink pad's event handler; takes the event (sets it to nullptr once
+ * it is passed on, held or dropped). */
+static gboolean gst_taptr_handle_sink_event(GstTaptr* self, GstPad* pad, GstEvent*& event) {
+  GstTaptrState& s = *self->state;
+  if (!s.session) return gst_pad_event_default(pad, GST_OBJECT(self), std::exchange(event, nullptr));
   switch (GST_EVENT_TYPE(event)) {
     case GST_EVENT_CAPS: {
       GstCaps* caps;
       gst_event_parse_caps(event, &caps);
       if (!gst_taptr_set_caps(self, caps)) {
-        gst_event_unref(event);
+        gst_event_unref(std::exchange(event, nullptr));
         return FALSE;
       }
       return gst_taptr_queue_event(self, event);
     }
     case GST_EVENT_EOS:
     case GST_EVENT_STREAM_START:
-      gst_taptr_cut(self);
+      if (gst_taptr_cut(self) == GST_FLOW_ERROR) {
+        gst_event_unref(std::exchange(event, nullptr));
+        return FALSE;
+      }
       return gst_taptr_queue_event(self, event);
     case GST_EVENT_SEGMENT:
       // A new segment without a flush is a cut too (an edit, a gap).
-      gst_taptr_cut(self);
+      if (gst_taptr_cut(self) == GST_FLOW_ERROR) {
+        gst_event_unref(std::exchange(event, nullptr));
+        return FALSE;
+      }
       gst_event_copy_segment(event, &s.segment);
       return gst_taptr_queue_event(self, event);
     case GST_EVENT_FLUSH_START:
       // The window decode in progress stops at its next stage.
       s.session->interrupt();
-      return gst_pad_push_event(self->srcpad, event);
+      return gst_pad_push_event(self->srcpad, std::exchange(event, nullptr));
     case GST_EVENT_FLUSH_STOP:
-      for (gsttaptr::HeldItem& it : s.session->flush()) gst_taptr_release(it);
-      gst_segment_init(&s.segment, GST_FORMAT_UNDEFINED);
-      return gst_pad_push_event(self->srcpad, event);
+      return gst_taptr_flush_stop(self, event);
     default:
       if (GST_EVENT_IS_SERIALIZED(event)) return gst_taptr_queue_event(self, event);
-      return gst_pad_event_default(pad, parent, event);
+      return gst_pad_event_default(pad, GST_OBJECT(self), std::exchange(event, nullptr));
+  }
+}
+
+static gboolean gst_taptr_sink_event(GstPad* pad, GstObject* parent, GstEvent* event) {
+  GstTaptr* self = GST_TAPTR(parent);
+  const char* name = GST_EVENT_TYPE_NAME(event);
+  GST_LOG_OBJECT(self, "event %" GST_PTR_FORMAT, event);
+  try {
+    std::optional<HookContext> context;
+    if (GST_EVENT_IS_SERIALIZED(event))
+      context.emplace(self, name);
+    else
+      gst_taptr_test_hook(self, name);  // maybe another thread: no context
+    return gst_taptr_handle_sink_event(self, pad, event);
+  } catch (...) {
+    if (event) gst_event_unref(event);
+    gst_taptr_failed(self, name);
+    return FALSE;
   }
 }
 
@@ -592,6 +702,14 @@ static gboolean gst_taptr_sink_event(GstPad* pad, GstObject* parent, GstEvent* e
  * hold them is dropped (its pool would run dry) rather than changed. */
 static gboolean gst_taptr_propose_allocation(GstTaptr* self, GstQuery* query) {
   GstTaptrState& s = *self->state;
+  // A serialized query: downstream answers it for the stream as it has it,
+  // so the events held before it (a new CAPS above all) must reach it
+  // first. Held buffers alone do not change the answer and stay held.
+  if (s.session && s.session->held_events() > 0) {
+    GST_DEBUG_OBJECT(self, "ALLOCATION query behind %zu held events: a cut first", s.session->held_events());
+    const GstFlowReturn ret = gst_taptr_cut(self);
+    if (ret != GST_FLOW_OK) return FALSE;
+  }
   const gboolean answered = gst_pad_peer_query(self->srcpad, query);
   const guint extra = static_cast<guint>(s.session ? s.session->config().sliding_window_size : 8) + 1;
   for (guint i = gst_query_get_n_allocation_pools(query); i > 0; --i) {
@@ -618,25 +736,34 @@ static gboolean gst_taptr_propose_allocation(GstTaptr* self, GstQuery* query) {
 
 static gboolean gst_taptr_sink_query(GstPad* pad, GstObject* parent, GstQuery* query) {
   GstTaptr* self = GST_TAPTR(parent);
-  std::optional<HookContext> context;
-  if (GST_QUERY_IS_SERIALIZED(query))
-    context.emplace(self, GST_QUERY_TYPE_NAME(query));
-  else
-    gst_taptr_test_hook(self, GST_QUERY_TYPE_NAME(query));
-  switch (GST_QUERY_TYPE(query)) {
-    case GST_QUERY_ALLOCATION:
-      return gst_taptr_propose_allocation(self, query);
-    case GST_QUERY_DRAIN:
-      // Upstream wants its buffers back (e.g. to reconfigure its pool).
-      if (self->state->session) gst_taptr_cut(self);
-      return gst_pad_query_default(pad, parent, query);
-    default:
-      return gst_pad_query_default(pad, parent, query);
+  const char* name = GST_QUERY_TYPE_NAME(query);
+  try {
+    std::optional<HookContext> context;
+    if (GST_QUERY_IS_SERIALIZED(query))
+      context.emplace(self, name);
+    else
+      gst_taptr_test_hook(self, name);
+    switch (GST_QUERY_TYPE(query)) {
+      case GST_QUERY_ALLOCATION:
+        return gst_taptr_propose_allocation(self, query);
+      case GST_QUERY_DRAIN:
+        // Upstream wants its buffers back (e.g. to reconfigure its pool).
+        if (self->state->session && gst_taptr_cut(self) == GST_FLOW_ERROR) return FALSE;
+        return gst_pad_query_default(pad, parent, query);
+      default:
+        return gst_pad_query_default(pad, parent, query);
+    }
+  } catch (...) {
+    // A drain that fails leaves frames undecoded: the stream cannot go on.
+    if (GST_QUERY_TYPE(query) == GST_QUERY_DRAIN)
+      gst_taptr_failed(self, name);
+    else
+      gst_taptr_failed_warning(self, name);
+    return FALSE;
   }
 }
 
-static gboolean gst_taptr_src_query(GstPad* pad, GstObject* parent, GstQuery* query) {
-  GstTaptr* self = GST_TAPTR(parent);
+static gboolean gst_taptr_handle_src_query(GstTaptr* self, GstPad* pad, GstQuery* query) {
   gst_taptr_test_hook(self, GST_QUERY_TYPE_NAME(query));
   if (GST_QUERY_TYPE(query) == GST_QUERY_LATENCY) {
     if (!gst_pad_peer_query(self->sinkpad, query)) return FALSE;
@@ -653,7 +780,17 @@ static gboolean gst_taptr_src_query(GstPad* pad, GstObject* parent, GstQuery* qu
     gst_query_set_latency(query, live, min, max);
     return TRUE;
   }
-  return gst_pad_query_default(pad, parent, query);
+  return gst_pad_query_default(pad, GST_OBJECT(self), query);
+}
+
+static gboolean gst_taptr_src_query(GstPad* pad, GstObject* parent, GstQuery* query) {
+  GstTaptr* self = GST_TAPTR(parent);
+  try {
+    return gst_taptr_handle_src_query(self, pad, query);
+  } catch (...) {
+    gst_taptr_failed_warning(self, GST_QUERY_TYPE_NAME(query));
+    return FALSE;
+  }
 }
 
 /* ------------------------------------------------------------------------ */
@@ -677,7 +814,7 @@ static Config gst_taptr_read_config(GstTaptr* self) {
   return c;
 }
 
-static bool gst_taptr_start(GstTaptr* self) {
+static bool gst_taptr_start_unguarded(GstTaptr* self) {
   GstTaptrState& s = *self->state;
   const Config c = gst_taptr_read_config(self);
 
@@ -728,6 +865,7 @@ static bool gst_taptr_start(GstTaptr* self) {
   s.converter = std::make_unique<gsttaptr::FrameConverter>(model_w, model_h);
   s.refine = c.refine;
   s.tuner_switches = 0;
+  s.segment_number = 0;
   gst_segment_init(&s.segment, GST_FORMAT_UNDEFINED);
   auto session = std::make_unique<gsttaptr::TrackingSession>(std::move(tracker), model_w, model_h, points, c.threads,
                                                               options.device.is_cpu());
@@ -744,15 +882,31 @@ static bool gst_taptr_start(GstTaptr* self) {
   return true;
 }
 
+static bool gst_taptr_start(GstTaptr* self) {
+  try {
+    return gst_taptr_start_unguarded(self);
+  } catch (const std::exception& e) {
+    GST_ELEMENT_ERROR(self, RESOURCE, FAILED, ("Cannot start: %s", e.what()), (nullptr));
+  } catch (...) {
+    GST_ELEMENT_ERROR(self, RESOURCE, FAILED, ("Cannot start: an unknown exception"), (nullptr));
+  }
+  return false;
+}
+
+/* Drops everything the element holds; never throws. */
 static void gst_taptr_stop(GstTaptr* self) {
   GstTaptrState& s = *self->state;
   GST_OBJECT_LOCK(self);
   std::unique_ptr<gsttaptr::TrackingSession> session = std::move(s.session);
   GST_OBJECT_UNLOCK(self);
-  if (session)
-    for (gsttaptr::HeldItem& it : session->take_all()) gst_taptr_release(it);
-  session.reset();
-  s.converter.reset();
+  try {
+    if (session)
+      for (gsttaptr::HeldItem& it : session->take_all()) gst_taptr_release(it);
+    session.reset();
+    s.converter.reset();
+  } catch (...) {
+    gst_taptr_failed_warning(self, "stop");
+  }
   try {
     s.csv.close();
   } catch (const std::exception& e) {
@@ -767,9 +921,16 @@ static void gst_taptr_stop(GstTaptr* self) {
 
 static GstStateChangeReturn gst_taptr_change_state(GstElement* element, GstStateChange transition) {
   GstTaptr* self = GST_TAPTR(element);
-  gst_taptr_test_hook(self, gst_state_change_get_name(transition));
-  if (transition == GST_STATE_CHANGE_READY_TO_PAUSED && !gst_taptr_start(self)) {
-    gst_taptr_stop(self);
+  const char* name = gst_state_change_get_name(transition);
+  try {
+    gst_taptr_test_hook(self, name);
+    if (transition == GST_STATE_CHANGE_READY_TO_PAUSED && !gst_taptr_start(self)) {
+      gst_taptr_stop(self);
+      return GST_STATE_CHANGE_FAILURE;
+    }
+  } catch (...) {
+    gst_taptr_failed(self, name);
+    if (transition == GST_STATE_CHANGE_READY_TO_PAUSED) gst_taptr_stop(self);
     return GST_STATE_CHANGE_FAILURE;
   }
   const GstStateChangeReturn ret = GST_ELEMENT_CLASS(parent_class)->change_state(element, transition);
@@ -781,12 +942,16 @@ static GstStateChangeReturn gst_taptr_change_state(GstElement* element, GstState
 /* Action signals */
 
 static gint gst_taptr_add_point(GstTaptr* self, gdouble x, gdouble y) {
-  gst_taptr_test_hook(self, "add-point");
   std::string why = "the element is not started (PAUSED or PLAYING): use the points property before";
   gint64 id = -1;
-  GST_OBJECT_LOCK(self);
-  if (self->state->session) id = self->state->session->add_point(x, y, &why);
-  GST_OBJECT_UNLOCK(self);
+  try {
+    gst_taptr_test_hook(self, "add-point");
+    ObjectLock lock(self);
+    if (self->state->session) id = self->state->session->add_point(x, y, &why);
+  } catch (...) {
+    gst_taptr_failed_warning(self, "add-point");
+    return -1;
+  }
   if (id < 0 || id > G_MAXINT) {
     GST_WARNING_OBJECT(self, "add-point (%g, %g): %s", x, y, id < 0 ? why.c_str() : "no ids left");
     return -1;
@@ -796,19 +961,27 @@ static gint gst_taptr_add_point(GstTaptr* self, gdouble x, gdouble y) {
 }
 
 static gboolean gst_taptr_remove_point(GstTaptr* self, guint id) {
-  gst_taptr_test_hook(self, "remove-point");
-  GST_OBJECT_LOCK(self);
-  const bool known = self->state->session && self->state->session->remove_point(id);
-  GST_OBJECT_UNLOCK(self);
+  bool known = false;
+  try {
+    gst_taptr_test_hook(self, "remove-point");
+    ObjectLock lock(self);
+    known = self->state->session && self->state->session->remove_point(id);
+  } catch (...) {
+    gst_taptr_failed_warning(self, "remove-point");
+    return FALSE;
+  }
   if (!known) GST_WARNING_OBJECT(self, "remove-point: no point with id %u", id);
   return known;
 }
 
 static void gst_taptr_clear_points(GstTaptr* self) {
-  gst_taptr_test_hook(self, "clear-points");
-  GST_OBJECT_LOCK(self);
-  if (self->state->session) self->state->session->clear_points();
-  GST_OBJECT_UNLOCK(self);
+  try {
+    gst_taptr_test_hook(self, "clear-points");
+    ObjectLock lock(self);
+    if (self->state->session) self->state->session->clear_points();
+  } catch (...) {
+    gst_taptr_failed_warning(self, "clear-points");
+  }
 }
 
 /* ------------------------------------------------------------------------ */
@@ -827,96 +1000,99 @@ static void gst_taptr_replace_string(gchar** field, const gchar* value) {
 
 static void gst_taptr_set_property(GObject* object, guint prop_id, const GValue* value, GParamSpec* pspec) {
   GstTaptr* self = GST_TAPTR(object);
-  GST_OBJECT_LOCK(self);
-  switch (prop_id) {
-    case PROP_MODEL: {
-      const gchar* v = g_value_get_string(value);
-      if (!v || !*v) {
-        g_warning("taptr: model must be a file or \"default\"; keeping \"%s\"", self->model);
+  try {
+    ObjectLock lock(self);
+    switch (prop_id) {
+      case PROP_MODEL: {
+        const gchar* v = g_value_get_string(value);
+        if (!v || !*v) {
+          g_warning("taptr: model must be a file or \"default\"; keeping \"%s\"", self->model);
+          break;
+        }
+        gst_taptr_replace_string(&self->model, v);
+        gst_taptr_note_if_running(self, "model");
         break;
       }
-      gst_taptr_replace_string(&self->model, v);
-      gst_taptr_note_if_running(self, "model");
-      break;
-    }
-    case PROP_DEVICE: {
-      const gchar* v = g_value_get_string(value);
-      if (!v || !taptr::is_device_name(v)) {
-        g_warning("taptr: device \"%s\" is not cpu, cuda, cuda:N or auto; keeping \"%s\"", v ? v : "(null)", self->device);
+      case PROP_DEVICE: {
+        const gchar* v = g_value_get_string(value);
+        if (!v || !taptr::is_device_name(v)) {
+          g_warning("taptr: device \"%s\" is not cpu, cuda, cuda:N or auto; keeping \"%s\"", v ? v : "(null)", self->device);
+          break;
+        }
+        gst_taptr_replace_string(&self->device, v);
+        gst_taptr_note_if_running(self, "device");
         break;
       }
-      gst_taptr_replace_string(&self->device, v);
-      gst_taptr_note_if_running(self, "device");
-      break;
-    }
-    case PROP_THREADS:
-      self->threads = g_value_get_int(value);
-      gst_taptr_note_if_running(self, "threads");
-      break;
-    case PROP_INPUT_SIZE: {
-      const guint v = g_value_get_uint(value);
-      if (v != 0 && v < 32) {
-        g_warning("taptr: input-size %u is below 32 (0 = the model's own); keeping %u", v, self->input_size);
+      case PROP_THREADS:
+        self->threads = g_value_get_int(value);
+        gst_taptr_note_if_running(self, "threads");
+        break;
+      case PROP_INPUT_SIZE: {
+        const guint v = g_value_get_uint(value);
+        if (v != 0 && v < 32) {
+          g_warning("taptr: input-size %u is below 32 (0 = the model's own); keeping %u", v, self->input_size);
+          break;
+        }
+        self->input_size = v;
+        gst_taptr_note_if_running(self, "input-size");
         break;
       }
-      self->input_size = v;
-      gst_taptr_note_if_running(self, "input-size");
-      break;
-    }
-    case PROP_POINTS: {
-      const gchar* v = g_value_get_string(value);
-      try {
-        gsttaptr::parse_points(v ? v : "");
-        gst_taptr_replace_string(&self->points, v);
-        gst_taptr_note_if_running(self, "points");
-      } catch (const std::exception& e) {
-        g_warning("taptr: points: %s; keeping \"%s\"", e.what(), self->points ? self->points : "");
+      case PROP_POINTS: {
+        const gchar* v = g_value_get_string(value);
+        try {
+          gsttaptr::parse_points(v ? v : "");
+          gst_taptr_replace_string(&self->points, v);
+          gst_taptr_note_if_running(self, "points");
+        } catch (const std::exception& e) {
+          g_warning("taptr: points: %s; keeping \"%s\"", e.what(), self->points ? self->points : "");
+        }
+        break;
       }
-      break;
-    }
-    case PROP_GRID_SIZE:
-      self->grid_size = g_value_get_uint(value);
-      gst_taptr_note_if_running(self, "grid-size");
-      break;
-    case PROP_GRID_REGION: {
-      const gchar* v = g_value_get_string(value);
-      gsttaptr::Region r;
-      try {
-        gsttaptr::parse_region(v ? v : "", &r);
-        gst_taptr_replace_string(&self->grid_region, v);
-        gst_taptr_note_if_running(self, "grid-region");
-      } catch (const std::exception& e) {
-        g_warning("taptr: grid-region: %s; keeping \"%s\"", e.what(), self->grid_region ? self->grid_region : "");
+      case PROP_GRID_SIZE:
+        self->grid_size = g_value_get_uint(value);
+        gst_taptr_note_if_running(self, "grid-size");
+        break;
+      case PROP_GRID_REGION: {
+        const gchar* v = g_value_get_string(value);
+        gsttaptr::Region r;
+        try {
+          gsttaptr::parse_region(v ? v : "", &r);
+          gst_taptr_replace_string(&self->grid_region, v);
+          gst_taptr_note_if_running(self, "grid-region");
+        } catch (const std::exception& e) {
+          g_warning("taptr: grid-region: %s; keeping \"%s\"", e.what(), self->grid_region ? self->grid_region : "");
+        }
+        break;
       }
-      break;
+      case PROP_QUERY_FILE:
+        gst_taptr_replace_string(&self->query_file, g_value_get_string(value));
+        gst_taptr_note_if_running(self, "query-file");
+        break;
+      case PROP_LATENCY_MODE:
+        self->latency_mode = static_cast<GstTaptrLatencyMode>(g_value_get_enum(value));
+        gst_taptr_note_if_running(self, "latency-mode");
+        break;
+      case PROP_REFINE:
+        self->refine = g_value_get_boolean(value);
+        gst_taptr_note_if_running(self, "refine");
+        break;
+      case PROP_VISIBILITY_THRESHOLD:
+        self->visibility_threshold = g_value_get_double(value);
+        break;
+      case PROP_TRACKS_LOCATION:
+        gst_taptr_replace_string(&self->tracks_location, g_value_get_string(value));
+        gst_taptr_note_if_running(self, "tracks-location");
+        break;
+      case PROP_POST_MESSAGES:
+        self->post_messages = g_value_get_boolean(value);
+        break;
+      default:
+        G_OBJECT_WARN_INVALID_PROPERTY_ID(object, prop_id, pspec);
+        break;
     }
-    case PROP_QUERY_FILE:
-      gst_taptr_replace_string(&self->query_file, g_value_get_string(value));
-      gst_taptr_note_if_running(self, "query-file");
-      break;
-    case PROP_LATENCY_MODE:
-      self->latency_mode = static_cast<GstTaptrLatencyMode>(g_value_get_enum(value));
-      gst_taptr_note_if_running(self, "latency-mode");
-      break;
-    case PROP_REFINE:
-      self->refine = g_value_get_boolean(value);
-      gst_taptr_note_if_running(self, "refine");
-      break;
-    case PROP_VISIBILITY_THRESHOLD:
-      self->visibility_threshold = g_value_get_double(value);
-      break;
-    case PROP_TRACKS_LOCATION:
-      gst_taptr_replace_string(&self->tracks_location, g_value_get_string(value));
-      gst_taptr_note_if_running(self, "tracks-location");
-      break;
-    case PROP_POST_MESSAGES:
-      self->post_messages = g_value_get_boolean(value);
-      break;
-    default:
-      G_OBJECT_WARN_INVALID_PROPERTY_ID(object, prop_id, pspec);
-      break;
+  } catch (const std::exception& e) {
+    g_warning("taptr: setting %s failed: %s", pspec->name, e.what());
   }
-  GST_OBJECT_UNLOCK(self);
 }
 
 static void gst_taptr_get_property(GObject* object, guint prop_id, GValue* value, GParamSpec* pspec) {
@@ -1165,15 +1341,18 @@ static void gst_taptr_class_init(GstTaptrClass* klass) {
    * GstTaptr:tracks-location:
    *
    * CSV file the tracks are written to as frames are output, with the header
-   * "frame,pts_ns,id,x,y,visible,visibility": one row per point and frame
-   * from the point's query frame on (x, y in pixels of that frame; pts_ns -1
-   * when the buffer has no timestamp). Flushed after every decoded window.
+   * "frame,pts_ns,id,x,y,visible,visibility,segment,stream_time_ns": one
+   * row per point and frame from the point's query frame on (x, y in pixels
+   * of that frame; pts_ns -1 when the buffer has no timestamp; segment the
+   * flushes since the start, so that (segment, frame, id) is unique in the
+   * file; stream_time_ns the frame's stream time, -1 without one). Flushed
+   * after every decoded window.
    */
   g_object_class_install_property(
       gobject_class, PROP_TRACKS_LOCATION,
       g_param_spec_string("tracks-location", "Tracks location",
-                          "Write the tracks to this CSV file (frame,pts_ns,id,x,y,visible,visibility), flushed after "
-                          "every window; empty = none",
+                          "Write the tracks to this CSV file (frame,pts_ns,id,x,y,visible,visibility,segment,"
+                          "stream_time_ns; segment = flushes since the start), flushed after every window; empty = none",
                           nullptr, conf));
   /**
    * GstTaptr:post-messages:
@@ -1185,7 +1364,8 @@ static void gst_taptr_class_init(GstTaptrClass* klass) {
       gobject_class, PROP_POST_MESSAGES,
       g_param_spec_boolean("post-messages", "Post messages",
                            "Post a \"taptr-points\" element message per output frame: fields frame (guint64), "
-                           "timestamp, stream-time, running-time, duration (guint64 ns), width, height (gint), points "
+                           "timestamp, stream-time, running-time, duration (guint64 ns), width, height (gint), segment "
+                           "(guint64, flushes since the start), points "
                            "(array of \"point\" structures: id (guint), x, y (gdouble, pixels), visible (gboolean), "
                            "visibility (gdouble), status (\"tracking\" or \"not-started\"))",
                            DEFAULT_POST_MESSAGES, live));
@@ -1253,7 +1433,7 @@ static void gst_taptr_class_init(GstTaptrClass* klass) {
    *   name such as "caps", "segment", "eos", "flush-stop", "allocation",
    *   "drain", "latency"; "buffer" for the chain function; "add-point",
    *   "remove-point", "clear-points"; a state change such as
-   *   "READY_TO_PAUSED"), or "CALLBACK:STAGE" at a stage boundary of the
+   *   "READY->PAUSED"), or "CALLBACK:STAGE" at a stage boundary of the
    *   tracker inside it ("frame-encode", "frame-encoded", "window-decode",
    *   "window-decoded"), on the thread that runs it
    *

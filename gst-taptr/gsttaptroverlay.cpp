@@ -53,6 +53,9 @@
 #include "gsttaptroverlay.h"
 
 #include <exception>
+#include <new>
+#include <stdexcept>
+#include <string>
 #include <vector>
 
 #include <opencv2/imgcodecs.hpp>
@@ -97,6 +100,9 @@ static GstStaticPadTemplate sink_template =
 static GstStaticPadTemplate src_template =
     GST_STATIC_PAD_TEMPLATE("src", GST_PAD_SRC, GST_PAD_ALWAYS, GST_STATIC_CAPS(OVERLAY_CAPS));
 
+enum { SIGNAL_TEST_HOOK, LAST_SIGNAL };
+static guint gst_taptr_overlay_signals[LAST_SIGNAL];
+
 struct _GstTaptrOverlay {
   GstVideoFilter parent;
 
@@ -139,33 +145,68 @@ GType gst_taptr_overlay_mode_get_type(void) {
   return type;
 }
 
+/* For tests (the test-hook signal, as taptr's): "frame", "set-info" (new caps),
+ * "start", "stop", the event type name, "set-property"; throws what the
+ * handler asks for (1 an error, 3 std::bad_alloc). */
+static void gst_taptr_overlay_test_hook(GstTaptrOverlay* self, const char* where) {
+  if (!g_signal_has_handler_pending(self, gst_taptr_overlay_signals[SIGNAL_TEST_HOOK], 0, FALSE)) return;
+  gint action = 0;
+  g_signal_emit(self, gst_taptr_overlay_signals[SIGNAL_TEST_HOOK], 0, where, &action);
+  if (action == 1) throw std::runtime_error(std::string("error injected by the test hook at ") + where);
+  if (action == 3) throw std::bad_alloc();
+}
+
+/* C++ exceptions must not unwind into GStreamer: each callback catches
+ * them and reports them from its catch block with one of these. */
+static void gst_taptr_overlay_failed(GstTaptrOverlay* self, const char* callback) {
+  try {
+    throw;
+  } catch (const std::exception& e) {
+    GST_ELEMENT_ERROR(self, STREAM, FAILED, ("Overlay failed: %s", e.what()), ("in the %s handler", callback));
+  } catch (...) {
+    GST_ELEMENT_ERROR(self, STREAM, FAILED, ("Overlay failed: an unknown exception"), ("in the %s handler", callback));
+  }
+}
+
+/* Where the video can go on (a frame left undrawn). */
+static void gst_taptr_overlay_failed_warning(GstTaptrOverlay* self, const char* callback) {
+  try {
+    throw;
+  } catch (const std::exception& e) {
+    GST_ELEMENT_WARNING(self, STREAM, FAILED, ("Overlay: %s failed: %s", callback, e.what()), (nullptr));
+  } catch (...) {
+    GST_ELEMENT_WARNING(self, STREAM, FAILED, ("Overlay: %s failed: an unknown exception", callback), (nullptr));
+  }
+}
+
 /* Reads an image as 8-bit BGRA. Returns an empty Mat when it cannot. */
 static cv::Mat load_texture(const char* path) {
   cv::Mat img;
   if (!g_file_test(path, G_FILE_TEST_IS_REGULAR)) return img;
   try {
     img = cv::imread(path, cv::IMREAD_UNCHANGED);
+    if (img.empty()) return img;
+    if (img.depth() == CV_16U)
+      img.convertTo(img, CV_8U, 1.0 / 257);
+    else if (img.depth() != CV_8U)
+      img.convertTo(img, CV_8U);
+    cv::Mat bgra;
+    switch (img.channels()) {
+      case 1: cv::cvtColor(img, bgra, cv::COLOR_GRAY2BGRA); break;
+      case 3: cv::cvtColor(img, bgra, cv::COLOR_BGR2BGRA); break;
+      case 4: bgra = img; break;
+      default: return cv::Mat();
+    }
+    return bgra;
   } catch (const cv::Exception&) {
     return cv::Mat();
   }
-  if (img.empty()) return img;
-  if (img.depth() == CV_16U)
-    img.convertTo(img, CV_8U, 1.0 / 257);
-  else if (img.depth() != CV_8U)
-    img.convertTo(img, CV_8U);
-  cv::Mat bgra;
-  switch (img.channels()) {
-    case 1: cv::cvtColor(img, bgra, cv::COLOR_GRAY2BGRA); break;
-    case 3: cv::cvtColor(img, bgra, cv::COLOR_BGR2BGRA); break;
-    case 4: bgra = img; break;
-    default: return cv::Mat();
-  }
-  return bgra;
 }
 
-static void gst_taptr_overlay_set_property(GObject* object, guint prop_id, const GValue* value,
-                                           GParamSpec* pspec) {
-  GstTaptrOverlay* self = GST_TAPTR_OVERLAY(object);
+static void gst_taptr_overlay_set_property_impl(GstTaptrOverlay* self, guint prop_id, const GValue* value,
+                                                GParamSpec* pspec) {
+  GObject* object = G_OBJECT(self);
+  gst_taptr_overlay_test_hook(self, "set-property");
 
   switch (prop_id) {
     case PROP_MODE:
@@ -246,6 +287,20 @@ static void gst_taptr_overlay_set_property(GObject* object, guint prop_id, const
   }
 }
 
+/* Locks are taken only around plain stores there: an exception (from
+ * reading an image) leaves none held. */
+static void gst_taptr_overlay_set_property(GObject* object, guint prop_id, const GValue* value,
+                                           GParamSpec* pspec) {
+  GstTaptrOverlay* self = GST_TAPTR_OVERLAY(object);
+  try {
+    gst_taptr_overlay_set_property_impl(self, prop_id, value, pspec);
+  } catch (const std::exception& e) {
+    g_warning("taptroverlay: setting %s failed: %s", pspec->name, e.what());
+  } catch (...) {
+    g_warning("taptroverlay: setting %s failed", pspec->name);
+  }
+}
+
 static void gst_taptr_overlay_get_property(GObject* object, guint prop_id, GValue* value, GParamSpec* pspec) {
   GstTaptrOverlay* self = GST_TAPTR_OVERLAY(object);
 
@@ -265,8 +320,8 @@ static void gst_taptr_overlay_get_property(GObject* object, guint prop_id, GValu
   GST_OBJECT_UNLOCK(self);
 }
 
-static gboolean gst_taptr_overlay_start(GstBaseTransform* trans) {
-  GstTaptrOverlay* self = GST_TAPTR_OVERLAY(trans);
+static gboolean gst_taptr_overlay_start_impl(GstTaptrOverlay* self) {
+  gst_taptr_overlay_test_hook(self, "start");
 
   /* set_property() loads the image only once started: one set while this
    * loads is loaded next, until the loaded one is the property's. */
@@ -304,8 +359,18 @@ static gboolean gst_taptr_overlay_start(GstBaseTransform* trans) {
   }
 }
 
-static gboolean gst_taptr_overlay_stop(GstBaseTransform* trans) {
+static gboolean gst_taptr_overlay_start(GstBaseTransform* trans) {
   GstTaptrOverlay* self = GST_TAPTR_OVERLAY(trans);
+  try {
+    return gst_taptr_overlay_start_impl(self);
+  } catch (...) {
+    gst_taptr_overlay_failed(self, "start");
+    return FALSE;
+  }
+}
+
+static gboolean gst_taptr_overlay_stop_impl(GstTaptrOverlay* self) {
+  gst_taptr_overlay_test_hook(self, "stop");
 
   GST_OBJECT_LOCK(self);
   self->started = FALSE;
@@ -317,13 +382,29 @@ static gboolean gst_taptr_overlay_stop(GstBaseTransform* trans) {
   return TRUE;
 }
 
+static gboolean gst_taptr_overlay_stop(GstBaseTransform* trans) {
+  GstTaptrOverlay* self = GST_TAPTR_OVERLAY(trans);
+  try {
+    return gst_taptr_overlay_stop_impl(self);
+  } catch (...) {
+    gst_taptr_overlay_failed_warning(self, "stop");
+    return TRUE;
+  }
+}
+
 static gboolean gst_taptr_overlay_sink_event(GstBaseTransform* trans, GstEvent* event) {
   GstTaptrOverlay* self = GST_TAPTR_OVERLAY(trans);
 
-  /* After a flush (a seek) the trails and the triangulation are stale. */
-  if (GST_EVENT_TYPE(event) == GST_EVENT_FLUSH_STOP) {
-    self->renderer->reset();
-    self->have_frame_index = FALSE;
+  try {
+    gst_taptr_overlay_test_hook(self, GST_EVENT_TYPE_NAME(event));
+    /* After a flush (a seek) the trails and the triangulation are stale. */
+    if (GST_EVENT_TYPE(event) == GST_EVENT_FLUSH_STOP) {
+      self->have_frame_index = FALSE;
+      self->renderer->reset();
+    }
+  } catch (...) {
+    /* The event goes on; the drawing starts over at the next frame. */
+    gst_taptr_overlay_failed_warning(self, GST_EVENT_TYPE_NAME(event));
   }
   return GST_BASE_TRANSFORM_CLASS(gst_taptr_overlay_parent_class)->sink_event(trans, event);
 }
@@ -332,11 +413,17 @@ static gboolean gst_taptr_overlay_set_info(GstVideoFilter* filter, GstCaps* inca
                                            GstCaps* outcaps, GstVideoInfo* out_info) {
   GstTaptrOverlay* self = GST_TAPTR_OVERLAY(filter);
 
-  /* Trails and triangles are in pixels of the old size. */
-  if (GST_VIDEO_INFO_WIDTH(in_info) != self->width || GST_VIDEO_INFO_HEIGHT(in_info) != self->height) {
-    self->renderer->reset();
-    self->width = GST_VIDEO_INFO_WIDTH(in_info);
-    self->height = GST_VIDEO_INFO_HEIGHT(in_info);
+  try {
+    gst_taptr_overlay_test_hook(self, "set-info");
+    /* Trails and triangles are in pixels of the old size. */
+    if (GST_VIDEO_INFO_WIDTH(in_info) != self->width || GST_VIDEO_INFO_HEIGHT(in_info) != self->height) {
+      self->renderer->reset();
+      self->width = GST_VIDEO_INFO_WIDTH(in_info);
+      self->height = GST_VIDEO_INFO_HEIGHT(in_info);
+    }
+  } catch (...) {
+    gst_taptr_overlay_failed(self, "set-info");
+    return FALSE;
   }
   return TRUE;
 }
@@ -356,8 +443,8 @@ static GstFlowReturn gst_taptr_overlay_transform_ip(GstBaseTransform* trans, Gst
   return GST_BASE_TRANSFORM_CLASS(gst_taptr_overlay_parent_class)->transform_ip(trans, buf);
 }
 
-static GstFlowReturn gst_taptr_overlay_transform_frame_ip(GstVideoFilter* filter, GstVideoFrame* frame) {
-  GstTaptrOverlay* self = GST_TAPTR_OVERLAY(filter);
+static GstFlowReturn gst_taptr_overlay_draw(GstTaptrOverlay* self, GstVideoFrame* frame) {
+  gst_taptr_overlay_test_hook(self, "frame");
   const GstTaptrPointsMeta* meta = gst_buffer_get_taptr_points_meta(frame->buffer);
   if (!meta) return GST_FLOW_OK;
 
@@ -415,13 +502,20 @@ static GstFlowReturn gst_taptr_overlay_transform_frame_ip(GstVideoFilter* filter
     points.push_back(q);
   }
 
-  try {
-    self->renderer->render(f, points, meta->frame_index, s);
-  } catch (const std::exception& e) {
-    /* A drawing failure must not stop the video. */
-    GST_WARNING_OBJECT(self, "drawing frame %" G_GUINT64_FORMAT " failed: %s", meta->frame_index, e.what());
-  }
+  self->renderer->render(f, points, meta->frame_index, s);
   return GST_FLOW_OK;
+}
+
+static GstFlowReturn gst_taptr_overlay_transform_frame_ip(GstVideoFilter* filter, GstVideoFrame* frame) {
+  GstTaptrOverlay* self = GST_TAPTR_OVERLAY(filter);
+  try {
+    return gst_taptr_overlay_draw(self, frame);
+  } catch (...) {
+    /* A drawing failure must not stop the video: the frame leaves undrawn
+     * (or drawn in part), with a warning. */
+    gst_taptr_overlay_failed_warning(self, "frame");
+    return GST_FLOW_OK;
+  }
 }
 
 static void gst_taptr_overlay_finalize(GObject* object) {
@@ -564,6 +658,19 @@ static void gst_taptr_overlay_class_init(GstTaptrOverlayClass* klass) {
   trans_class->transform_ip = GST_DEBUG_FUNCPTR(gst_taptr_overlay_transform_ip);
   filter_class->set_info = GST_DEBUG_FUNCPTR(gst_taptr_overlay_set_info);
   filter_class->transform_frame_ip = GST_DEBUG_FUNCPTR(gst_taptr_overlay_transform_frame_ip);
+
+  /**
+   * GstTaptrOverlay::test-hook:
+   * @overlay: the element
+   * @where: "frame", "set-info" (new caps), "start", "stop", an event type name
+   *   ("flush-stop", ...) or "set-property"
+   *
+   * For tests only, not a stable interface: returns 0 to go on, 1 to make
+   * the element throw an error there, 3 std::bad_alloc.
+   */
+  gst_taptr_overlay_signals[SIGNAL_TEST_HOOK] =
+      g_signal_new("test-hook", G_TYPE_FROM_CLASS(klass), G_SIGNAL_RUN_LAST, 0, nullptr, nullptr, nullptr, G_TYPE_INT,
+                   1, G_TYPE_STRING);
 
   gst_type_mark_as_plugin_api(GST_TYPE_TAPTR_OVERLAY_MODE, static_cast<GstPluginAPIFlags>(0));
 }

@@ -349,6 +349,10 @@ std::vector<HeldItem> TrackingSession::take_ready() {
   return out;
 }
 
+size_t TrackingSession::held_events() const {
+  return static_cast<size_t>(std::count_if(items_.begin(), items_.end(), [](const HeldItem& it) { return !it.is_frame; }));
+}
+
 std::vector<HeldItem> TrackingSession::take_all() { return std::exchange(items_, {}); }
 
 }  // namespace gsttaptr

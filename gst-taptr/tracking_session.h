@@ -129,6 +129,7 @@ class TrackingSession {
 
   bool tracking() const { return running_; }
   size_t held() const { return items_.size(); }
+  size_t held_events() const;  // of held(): the items that are not frames
   int64_t latency_frames() const { return tracker_->latency_frames(); }
   const taptr::ModelConfig& config() const { return tracker_->config(); }
   /* Thread count switches of the automatic setting, for the log. */

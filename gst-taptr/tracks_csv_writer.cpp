@@ -26,11 +26,11 @@ void TracksCsvWriter::open(const std::string& path) {
   file_ = std::fopen(path.c_str(), "w");
   check(file_ != nullptr, "cannot create the tracks file");
   errno = 0;
-  check(std::fputs("frame,pts_ns,id,x,y,visible,visibility\n", file_) >= 0, "cannot write the tracks file");
+  check(std::fputs("frame,pts_ns,id,x,y,visible,visibility,segment,stream_time_ns\n", file_) >= 0, "cannot write the tracks file");
 }
 
 void TracksCsvWriter::write_row(uint64_t frame, int64_t pts_ns, unsigned id, double x, double y, bool visible,
-                                double visibility) {
+                                double visibility, uint64_t segment, int64_t stream_time_ns) {
   if (!file_) return;
   // g_ascii_formatd: a '.' decimal separator whatever the application's locale.
   char xs[G_ASCII_DTOSTR_BUF_SIZE], ys[G_ASCII_DTOSTR_BUF_SIZE], vs[G_ASCII_DTOSTR_BUF_SIZE];
@@ -38,8 +38,9 @@ void TracksCsvWriter::write_row(uint64_t frame, int64_t pts_ns, unsigned id, dou
   g_ascii_formatd(ys, sizeof ys, "%.3f", y);
   g_ascii_formatd(vs, sizeof vs, "%.4f", visibility);
   errno = 0;
-  check(std::fprintf(file_, "%" PRIu64 ",%" PRId64 ",%u,%s,%s,%d,%s\n", frame, pts_ns < 0 ? int64_t{-1} : pts_ns, id,
-                     xs, ys, visible ? 1 : 0, vs) >= 0,
+  check(std::fprintf(file_, "%" PRIu64 ",%" PRId64 ",%u,%s,%s,%d,%s,%" PRIu64 ",%" PRId64 "\n", frame,
+                     pts_ns < 0 ? int64_t{-1} : pts_ns, id, xs, ys, visible ? 1 : 0, vs, segment,
+                     stream_time_ns < 0 ? int64_t{-1} : stream_time_ns) >= 0,
         "cannot write the tracks file");
 }
 

@@ -1,6 +1,6 @@
 #!/bin/bash
 # Tracks points through a video file and writes their tracks to a CSV file
-# (frame,pts_ns,id,x,y,visible,visibility), nothing else.
+# (frame,pts_ns,id,x,y,visible,visibility,segment,stream_time_ns), nothing else.
 #
 #   file-to-tracks-csv.sh [INPUT [OUTPUT.csv]]
 #

@@ -25,7 +25,7 @@ csv_rows() {
   if [ -r "$1" ]; then echo $(($(wc -l < "$1") - 1)); else echo -1; fi
 }
 header_ok() {
-  [ "$(head -n 1 "$1")" = "frame,pts_ns,id,x,y,visible,visibility" ]
+  [ "$(head -n 1 "$1")" = "frame,pts_ns,id,x,y,visible,visibility,segment,stream_time_ns" ]
 }
 step() {
   echo "=== $*" >&2

@@ -833,7 +833,7 @@ GST_START_TEST (test_tracks_csv)
   push_frames (h, 0, 8);
   /* Written and flushed as soon as the first window is decoded. */
   text = read_text (path);
-  fail_unless (g_str_has_prefix (text, "frame,pts_ns,id,x,y,visible,visibility\n"), "%s", text);
+  fail_unless (g_str_has_prefix (text, "frame,pts_ns,id,x,y,visible,visibility,segment,stream_time_ns\n"), "%s", text);
   fail_unless_equals_int (count_lines (text), 1 + 4);
   g_free (text);
 
@@ -847,9 +847,12 @@ GST_START_TEST (test_tracks_csv)
     gchar **f = g_strsplit (lines[i], ",", -1);
     guint64 frame;
     gdouble vis;
-    fail_unless_equals_int (g_strv_length (f), 7);
+    fail_unless_equals_int (g_strv_length (f), 9);
     frame = g_ascii_strtoull (f[0], NULL, 10);
     fail_unless_equals_uint64 (g_ascii_strtoull (f[1], NULL, 10), pts_of (frame));
+    fail_unless_equals_string (f[7], "0");      /* no flush */
+    /* The harness's segment starts at 0: stream time = PTS. */
+    fail_unless_equals_uint64 (g_ascii_strtoull (f[8], NULL, 10), pts_of (frame));
     fail_unless (strcmp (f[2], "0") == 0 || (strcmp (f[2], "1") == 0 && frame >= 6), "%s", lines[i]);
     vis = g_ascii_strtod (f[6], NULL);
     fail_unless (vis >= 0 && vis <= 1);
@@ -860,6 +863,69 @@ GST_START_TEST (test_tracks_csv)
   g_strfreev (lines);
   g_free (text);
   gst_harness_teardown (h);
+  g_free (path);
+}
+GST_END_TEST;
+
+/* Across a flushing seek the frame numbers start again at 0 (as the meta's
+ * frame_index), so the CSV tells the frames apart by its segment column
+ * (flushes since the start): (segment, frame, id) is unique in the file,
+ * and stream_time_ns gives each row's place in the stream (here the seek
+ * goes 1 s on: segment time 1 s). The messages carry the same segment.
+ * Catches the old behaviour: after the flush the file held frames 0..3
+ * twice under the same keys, with other timestamps. */
+GST_START_TEST (test_tracks_csv_across_flush)
+{
+  gchar *path = g_build_filename (scratch_dir, "tracks-flush.csv", NULL);
+  GstBus *bus;
+  GstHarness *h = harness_for (make_taptr ("points", "10,10;30,30", "tracks-location", path, "post-messages", TRUE,
+          NULL), &bus);
+  GHashTable *keys = g_hash_table_new_full (g_str_hash, g_str_equal, g_free, NULL);
+  GstSegment segment;
+  GstMessage *msg;
+  gchar *text, **lines;
+  guint i, rows = 0, seg1 = 0, msgs1 = 0;
+
+  push_frames (h, 0, 8);        /* frames 0..3 written */
+  fail_unless (gst_harness_push_event (h, gst_event_new_flush_start ()));
+  fail_unless (gst_harness_push_event (h, gst_event_new_flush_stop (TRUE)));
+  gst_segment_init (&segment, GST_FORMAT_TIME);
+  segment.time = GST_SECOND;
+  fail_unless (gst_harness_push_event (h, gst_event_new_segment (&segment)));
+  push_frames (h, 0, 8);
+  fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+  text = read_text (path);
+  lines = g_strsplit (text, "\n", -1);
+  for (i = 1; lines[i] && *lines[i]; i++, rows++) {
+    gchar **f = g_strsplit (lines[i], ",", -1);
+    gchar *key;
+    guint64 frame;
+    fail_unless_equals_int (g_strv_length (f), 9);
+    key = g_strdup_printf ("%s/%s/%s", f[7], f[0], f[2]);
+    fail_unless (g_hash_table_add (keys, key), "row %u: (segment, frame, id) %s twice", i, key);
+    frame = g_ascii_strtoull (f[0], NULL, 10);
+    if (strcmp (f[7], "1") == 0) {
+      seg1++;
+      fail_unless_equals_uint64 (g_ascii_strtoull (f[8], NULL, 10), GST_SECOND + pts_of (frame));
+    } else {
+      fail_unless_equals_string (f[7], "0");
+      fail_unless (frame < 4);
+    }
+    g_strfreev (f);
+  }
+  fail_unless_equals_int (rows, 2 * (4 + 8));
+  fail_unless_equals_int (seg1, 2 * 8);
+  while ((msg = pop_message (bus, GST_MESSAGE_ELEMENT))) {
+    guint64 seg = 99;
+    fail_unless (gst_structure_get_uint64 (gst_message_get_structure (msg), "segment", &seg));
+    msgs1 += seg == 1;
+    gst_message_unref (msg);
+  }
+  fail_unless_equals_int (msgs1, 8);
+  g_strfreev (lines);
+  g_free (text);
+  g_hash_table_unref (keys);
+  teardown_with_bus (h, bus);
   g_free (path);
 }
 GST_END_TEST;
@@ -1341,41 +1407,6 @@ GST_START_TEST (test_cuts_continue_tracking)
 }
 GST_END_TEST;
 
-/* Signals when a given buffer reaches the element's sink pad (the chain
- * function is called right after: the pad's flushing check is behind). */
-typedef struct
-{
-  GMutex lock;
-  GCond cond;
-  GstClockTime pts;
-  gboolean entered;
-  GstHarness *h;
-  GstFlowReturn ret;
-  gint64 returned_us;
-} InterruptedPush;
-
-static GstPadProbeReturn
-entered_probe (GstPad * pad, GstPadProbeInfo * info, gpointer user_data)
-{
-  InterruptedPush *t = user_data;
-  if (GST_BUFFER_PTS (GST_PAD_PROBE_INFO_BUFFER (info)) == t->pts) {
-    g_mutex_lock (&t->lock);
-    t->entered = TRUE;
-    g_cond_signal (&t->cond);
-    g_mutex_unlock (&t->lock);
-  }
-  return GST_PAD_PROBE_OK;
-}
-
-static gpointer
-push_frame_7 (gpointer data)
-{
-  InterruptedPush *t = data;
-  t->ret = gst_harness_push (t->h, make_frame (7));
-  t->returned_us = g_get_monotonic_time ();
-  return NULL;
-}
-
 static guint
 count_point_messages (GstBus * bus)
 {
@@ -1388,57 +1419,56 @@ count_point_messages (GstBus * bus)
   return n;
 }
 
-/* FLUSH_START stops the window decode in progress: the push that decodes
- * the first window returns GST_FLOW_FLUSHING from inside the tracker, and
+/* The tracker stages at which a FLUSH_START is sent (test-hook), during the
+ * push of frame 7, which completes the first window. */
+static const gchar *flush_stages[] = {
+  "buffer:frame-encode", "buffer:frame-encoded", "buffer:window-decode", "buffer:window-decoded"
+};
+
+typedef struct
+{
+  const gchar *at;
+  GstHarness *h;
+  guint sent;
+} FlushAt;
+
+static gint
+flush_at_stage (GstElement * e, const gchar * where, gpointer user_data)
+{
+  FlushAt *f = user_data;
+  if (g_str_equal (where, f->at) && f->sent++ == 0)
+    fail_unless (gst_harness_push_event (f->h, gst_event_new_flush_start ()));
+  return 0;
+}
+
+/* FLUSH_START stops the tracker's work at its next stage: a FLUSH_START
+ * sent from the test hook at each stage boundary of the push that decodes
+ * the first window (before and after frame 7's encoding, before and after
+ * the window's decoder pass) makes that push return GST_FLOW_FLUSHING, and
  * none of its frames is finished: no "taptr-points" message is posted (the
  * element posts one per finished frame before it pushes it, whatever the
- * src pad then answers). The flushing return alone would not tell: the src
- * pad is flushing too, so a decode that ran to its end returns FLUSHING as
- * well when it pushes. A slow configuration leaves the flush time to come
- * during the decode: 2025 points (grid 45) at input 64, where a frame's
- * encoding takes about 15 ms and the push of frame 7 about 2.7 s here (the
- * decoder's pass about 0.9 s, then the updates and the refinement of every
- * point). The flush comes 100 ms after frame 7 reached the element, during
- * the decoder's pass, and the tracker stops at its end (the push returned
- * about 0.8 s after the flush). After the flush the element tracks again
- * from frame 0. Catches the old behaviour: FLUSH_START was only forwarded,
- * the decode ran to its end and the window's first frames were posted. */
+ * src pad then answers; the flushing return alone would not tell, as the
+ * src pad is flushing too). After the flush the element tracks again from
+ * frame 0. The flush comes at a known stage, not after a sleep, so the test
+ * does not depend on the machine's speed. Catches the old behaviour:
+ * FLUSH_START was only forwarded, the decode ran to its end and the window's
+ * first frames were posted. */
 GST_START_TEST (test_flush_start_interrupts_decode)
 {
   GstBus *bus;
-  GstHarness *h = harness_for (make_taptr ("grid-size", 45, "post-messages", TRUE, NULL), &bus);
-  InterruptedPush t;
-  GstPad *sink = gst_element_get_static_pad (h->element, "sink");
+  GstHarness *h = harness_for (make_taptr ("points", "20,20;40,30", "post-messages", TRUE, NULL), &bus);
+  FlushAt f = { flush_stages[__i__], h, 0 };
   GstSegment segment;
-  GThread *thread;
-  gint64 flushed_us;
   guint i;
-
-  g_mutex_init (&t.lock);
-  g_cond_init (&t.cond);
-  t.pts = pts_of (7);
-  t.entered = FALSE;
-  t.h = h;
-  t.ret = GST_FLOW_OK;
-  gst_pad_add_probe (sink, GST_PAD_PROBE_TYPE_BUFFER, entered_probe, &t, NULL);
-  gst_object_unref (sink);
 
   push_frames (h, 0, 7);
   fail_unless_equals_int (count_point_messages (bus), 0);
+  g_signal_connect (h->element, "test-hook", G_CALLBACK (flush_at_stage), &f);
   /* Frame 7 completes the first window: its push decodes it. */
-  thread = g_thread_new ("push", push_frame_7, &t);
-  g_mutex_lock (&t.lock);
-  while (!t.entered)
-    g_cond_wait (&t.cond, &t.lock);
-  g_mutex_unlock (&t.lock);
-  g_usleep (100 * G_TIME_SPAN_MILLISECOND);     /* into the window decode */
-  flushed_us = g_get_monotonic_time ();
-  fail_unless (gst_harness_push_event (h, gst_event_new_flush_start ()));
-  g_thread_join (thread);
-  fail_unless_equals_int (t.ret, GST_FLOW_FLUSHING);
+  fail_unless_equals_int (gst_harness_push (h, make_frame (7)), GST_FLOW_FLUSHING);
+  fail_unless_equals_int (f.sent, 1);
   fail_unless_equals_int (count_point_messages (bus), 0);
   fail_unless_equals_int (gst_harness_buffers_received (h), 0);
-  GST_INFO ("the push returned %" G_GINT64_FORMAT " ms after FLUSH_START", (t.returned_us - flushed_us) / 1000);
 
   fail_unless (gst_harness_push_event (h, gst_event_new_flush_stop (TRUE)));
   gst_segment_init (&segment, GST_FORMAT_TIME);
@@ -1447,13 +1477,11 @@ GST_START_TEST (test_flush_start_interrupts_decode)
   fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
   fail_unless_equals_int (gst_harness_buffers_received (h), 2);
   for (i = 0; i < 2; i++) {
-    GstBuffer *b = pull_checked (h, i, i, 45 * 45, 64, 64);
+    GstBuffer *b = pull_checked (h, i, i, 2, 64, 64);
     expect_point (b, 0, -1, -1, GST_TAPTR_POINT_STATUS_TRACKING);
     gst_buffer_unref (b);
   }
   fail_unless_equals_int (count_point_messages (bus), 2);
-  g_mutex_clear (&t.lock);
-  g_cond_clear (&t.cond);
   teardown_with_bus (h, bus);
 }
 GST_END_TEST;
@@ -1863,6 +1891,129 @@ GST_START_TEST (test_threads_per_element)
 GST_END_TEST;
 
 
+
+/* ------------------------------------------------------------------------ */
+/* Sticky events across a flush; serialized queries behind held items */
+
+/* As record_probe, and the serialized queries going downstream
+ * ("[q:allocation]", "[q:drain]"). */
+static GstPadProbeReturn
+record_with_queries_probe (GstPad * pad, GstPadProbeInfo * info, gpointer user_data)
+{
+  if (info->type & GST_PAD_PROBE_TYPE_QUERY_DOWNSTREAM) {
+    GstQuery *q = GST_PAD_PROBE_INFO_QUERY (info);
+    if (GST_QUERY_TYPE (q) == GST_QUERY_ALLOCATION || GST_QUERY_TYPE (q) == GST_QUERY_DRAIN)
+      g_string_append_printf ((GString *) user_data, "[q:%s]", GST_QUERY_TYPE_NAME (q));
+    return GST_PAD_PROBE_OK;
+  }
+  return record_probe (pad, info, user_data);
+}
+
+static GString *
+record_output_with_queries (GstHarness * h)
+{
+  GString *log = g_string_new ("");
+  GstPad *src = gst_element_get_static_pad (h->element, "src");
+  gst_pad_add_probe (src, GST_PAD_PROBE_TYPE_BUFFER | GST_PAD_PROBE_TYPE_EVENT_DOWNSTREAM |
+      GST_PAD_PROBE_TYPE_QUERY_DOWNSTREAM | GST_PAD_PROBE_TYPE_PUSH, record_with_queries_probe, log, NULL);
+  gst_object_unref (src);
+  return log;
+}
+
+/* A same-size CAPS (held by design) and a TAG held behind buffers when a
+ * flush comes: the buffers go, the sticky events stay and leave after
+ * FLUSH_STOP, before the next buffer, so downstream has the format the
+ * buffers are in. Catches the old behaviour: FLUSH_STOP dropped every held
+ * item, and downstream kept RGB caps while BGR buffers came. */
+GST_START_TEST (test_flush_keeps_sticky_events)
+{
+  GstHarness *h = harness_for (make_taptr ("points", "20,20", NULL), NULL);
+  GString *log = record_output (h);
+  GstSegment segment;
+  GstCaps *caps;
+  GstTagList *tags = NULL;
+  GstEvent *tag;
+  gchar *title = NULL;
+  guint i;
+
+  push_frames (h, 0, 5);
+  push_caps_str (h, "video/x-raw,format=BGR,width=64,height=64,framerate=30/1");
+  fail_unless (gst_harness_push_event (h, gst_event_new_tag (gst_tag_list_new (GST_TAG_TITLE, "kept", NULL))));
+  fail_unless_equals_int (gst_harness_buffers_received (h), 0);
+  fail_unless (gst_harness_push_event (h, gst_event_new_flush_start ()));
+  fail_unless (gst_harness_push_event (h, gst_event_new_flush_stop (TRUE)));
+  gst_segment_init (&segment, GST_FORMAT_TIME);
+  fail_unless (gst_harness_push_event (h, gst_event_new_segment (&segment)));
+  for (i = 0; i < 8; i++)
+    fail_unless_equals_int (gst_harness_push (h, make_frame_bgr (i)), GST_FLOW_OK);
+  fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
+  fail_unless (g_str_equal (log->str, "[caps][tag]BBBBBBBB[eos]"), "output order %s",
+      log->str);
+  caps = gst_pad_get_current_caps (h->sinkpad);
+  fail_unless (caps != NULL);
+  fail_unless_equals_string (gst_structure_get_string (gst_caps_get_structure (caps, 0), "format"), "BGR");
+  gst_caps_unref (caps);
+  tag = gst_pad_get_sticky_event (h->sinkpad, GST_EVENT_TAG, 0);
+  fail_unless (tag != NULL);
+  gst_event_parse_tag (tag, &tags);
+  fail_unless (gst_tag_list_get_string (tags, GST_TAG_TITLE, &title));
+  fail_unless_equals_string (title, "kept");
+  g_free (title);
+  gst_event_unref (tag);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 8);
+  for (i = 0; i < 8; i++) {
+    GstBuffer *b = gst_harness_pull (h);
+    GstTaptrPointsMeta *meta = gst_buffer_get_taptr_points_meta (b);
+    fail_unless_equals_uint64 (GST_BUFFER_PTS (b), pts_of (i));
+    fail_unless (meta != NULL && meta->frame_index == i && gst_taptr_points_meta_get_n_points (meta) == 1);
+    gst_buffer_unref (b);
+  }
+  g_string_free (log, TRUE);
+  gst_harness_teardown (h);
+}
+GST_END_TEST;
+
+/* An ALLOCATION query behind a held CAPS waits for it: the held buffers are
+ * decoded (a cut) and pushed, the caps go, then the query; with buffers
+ * alone held it goes at once and they stay held. A DRAIN query drains
+ * (a cut) before it goes on. Catches the old behaviour: the ALLOCATION
+ * query was answered at once, ahead of the held buffers and CAPS. */
+GST_START_TEST (test_serialized_queries_wait)
+{
+  GstHarness *h = harness_for (make_taptr ("points", "20,20", NULL), NULL);
+  GString *log = record_output_with_queries (h);
+  GstCaps *bgr = gst_caps_from_string ("video/x-raw,format=BGR,width=64,height=64,framerate=30/1");
+  GstQuery *q;
+
+  push_frames (h, 0, 3);
+  q = gst_query_new_allocation (bgr, TRUE);
+  fail_unless (gst_pad_peer_query (h->srcpad, q));
+  gst_query_unref (q);
+  fail_unless (g_str_equal (log->str, "[q:allocation]"), "buffers only held: %s", log->str);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 0);
+
+  push_frames (h, 3, 2);
+  fail_unless (gst_harness_push_event (h, gst_event_new_caps (gst_caps_ref (bgr))));
+  q = gst_query_new_allocation (bgr, TRUE);
+  fail_unless (gst_pad_peer_query (h->srcpad, q));
+  gst_query_unref (q);
+  fail_unless (g_str_equal (log->str, "[q:allocation]BBBBB[caps][q:allocation]"), "behind a caps: %s", log->str);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 5);
+
+  g_string_truncate (log, 0);
+  fail_unless_equals_int (gst_harness_push (h, make_frame_bgr (5)), GST_FLOW_OK);
+  fail_unless_equals_int (gst_harness_push (h, make_frame_bgr (6)), GST_FLOW_OK);
+  q = gst_query_new_drain ();
+  gst_pad_peer_query (h->srcpad, q);
+  gst_query_unref (q);
+  fail_unless (g_str_equal (log->str, "BB[q:drain]"), "drain: %s", log->str);
+  fail_unless_equals_int (gst_harness_buffers_received (h), 7);
+  gst_caps_unref (bgr);
+  g_string_free (log, TRUE);
+  gst_harness_teardown (h);
+}
+GST_END_TEST;
+
 /* ------------------------------------------------------------------------ */
 /* C++ exceptions in the callbacks (the test-hook signal) */
 
@@ -1899,7 +2050,7 @@ static const FaultCase fault_cases[] = {
   {"add-point", 1, GST_MESSAGE_WARNING},
   {"remove-point", 3, GST_MESSAGE_WARNING},
   {"clear-points", 2, GST_MESSAGE_WARNING},
-  {"PAUSED_TO_PLAYING", 1, GST_MESSAGE_ERROR},
+  {"PAUSED->PLAYING", 1, GST_MESSAGE_ERROR},
 };
 
 typedef struct
@@ -1985,7 +2136,7 @@ GST_START_TEST (test_exceptions_do_not_escape)
     fail_if (ok);
   } else if (g_str_equal (c->at, "clear-points")) {
     g_signal_emit_by_name (h->element, "clear-points");
-  } else if (g_str_equal (c->at, "PAUSED_TO_PLAYING")) {
+  } else if (g_str_equal (c->at, "PAUSED->PLAYING")) {
     gst_element_set_state (h->element, GST_STATE_PAUSED);
     fail_unless_equals_int (gst_element_set_state (h->element, GST_STATE_PLAYING), GST_STATE_CHANGE_FAILURE);
   }
@@ -2019,8 +2170,9 @@ GST_START_TEST (test_exceptions_do_not_escape)
       gst_harness_push_event (h, gst_event_new_flush_start ());
       fail_unless (gst_harness_push_event (h, gst_event_new_flush_stop (TRUE)));
       fail_unless (gst_harness_push_event (h, gst_event_new_segment (&segment)));
-      while ((msg = gst_harness_try_pull (h)))
-        gst_buffer_unref ((GstBuffer *) msg);
+      GstBuffer *stale;
+      while ((stale = gst_harness_try_pull (h)))
+        gst_buffer_unref (stale);
     } else {
       first = 5;
     }
@@ -2076,6 +2228,7 @@ taptr_element_suite (void)
   tcase_add_test (tc, test_edit_points_playing);
   tcase_add_test (tc, test_edit_points_from_another_thread);
   tcase_add_test (tc, test_tracks_csv);
+  tcase_add_test (tc, test_tracks_csv_across_flush);
   tcase_add_test (tc, test_post_messages);
   tcase_add_test (tc, test_allocation_query);
   tcase_add_test (tc, test_invalid_properties);
@@ -2085,12 +2238,19 @@ taptr_element_suite (void)
   tcase_add_test (tc, test_automatic_threads);
   tcase_add_test (tc, test_flush_requeries_added_points);
   tcase_add_test (tc, test_cuts_continue_tracking);
-  tcase_add_test (tc, test_flush_start_interrupts_decode);
   tcase_add_test (tc, test_caps_change_same_size);
   tcase_add_test (tc, test_allocation_query_pools);
   tcase_add_test (tc, test_add_point_ids_and_before_start);
   tcase_add_test (tc, test_threads_per_element);
+  tcase_add_test (tc, test_flush_keeps_sticky_events);
+  tcase_add_test (tc, test_serialized_queries_wait);
   tcase_add_loop_test (tc, test_exceptions_do_not_escape, 0, G_N_ELEMENTS (fault_cases));
+  /* A case of its own, to run alone (CK_RUN_CASE=flush-start) for the
+   * repeated runs of docs/hardening.md. */
+  tc = tcase_create ("flush-start");
+  suite_add_tcase (s, tc);
+  tcase_set_timeout (tc, 600);
+  tcase_add_loop_test (tc, test_flush_start_interrupts_decode, 0, G_N_ELEMENTS (flush_stages));
   return s;
 }
 

@@ -810,6 +810,101 @@ GST_START_TEST (test_qos_disabled)
 
 GST_END_TEST;
 
+
+/* The test-hook signal makes the overlay throw at a callback: a C++
+ * exception never unwinds into GStreamer. A drawing failure is a warning and
+ * the frame goes on; a failure at the caps or at start is an element error.
+ * Catches the old behaviour: only the drawing itself was in a try block. */
+typedef struct
+{
+  const gchar *at;
+  gint action;
+  GstMessageType expect;
+} OverlayFault;
+
+static const OverlayFault overlay_faults[] = {
+  {"frame", 1, GST_MESSAGE_WARNING},
+  {"frame", 3, GST_MESSAGE_WARNING},
+  {"flush-stop", 3, GST_MESSAGE_WARNING},
+  {"set-info", 1, GST_MESSAGE_ERROR},
+  {"start", 3, GST_MESSAGE_ERROR},
+};
+
+static gint
+overlay_fault_hook (GstElement * e, const gchar * where, gpointer user_data)
+{
+  const OverlayFault *c = user_data;
+  return g_str_equal (where, c->at) ? c->action : 0;
+}
+
+GST_START_TEST (test_exceptions_do_not_escape)
+{
+  const OverlayFault *c = &overlay_faults[__i__];
+  GstElement *e = gst_element_factory_make ("taptroverlay", NULL);
+  GstBus *bus = gst_bus_new ();
+  GstMessage *msg;
+  GError *err = NULL;
+  gchar *debug = NULL;
+
+  gst_object_ref_sink (e);
+  gst_element_set_bus (e, bus);
+  if (g_str_equal (c->at, "start")) {
+    g_signal_connect (e, "test-hook", G_CALLBACK (overlay_fault_hook), (gpointer) c);
+    fail_unless_equals_int (gst_element_set_state (e, GST_STATE_PAUSED), GST_STATE_CHANGE_FAILURE);
+    gst_element_set_state (e, GST_STATE_NULL);
+  } else {
+    GstHarness *h;
+    GstBuffer *out;
+
+    h = harness_for (e, "RGB");
+    g_signal_connect (e, "test-hook", G_CALLBACK (overlay_fault_hook), (gpointer) c);
+    if (g_str_equal (c->at, "set-info")) {
+      gchar *caps = caps_for ("BGR");
+      gst_harness_set_sink_caps_str (h, caps);
+      gst_harness_set_src_caps_str (h, caps);
+      g_free (caps);
+      gst_harness_push (h, blank_frame ("BGR"));
+    } else if (g_str_equal (c->at, "flush-stop")) {
+      fail_unless (gst_harness_push_event (h, gst_event_new_flush_start ()));
+      fail_unless (gst_harness_push_event (h, gst_event_new_flush_stop (TRUE)));
+    } else {
+      /* The frame leaves, undrawn; the next one is drawn. */
+      Pixels px;
+      out = push_two_points (h, "RGB");
+      fail_unless (out != NULL);
+      pixels_map (&px, out, "RGB");
+      fail_unless (is_bg (pixel_at (&px, 8, 8)));
+      pixels_unmap (&px);
+      gst_buffer_unref (out);
+      g_signal_handlers_disconnect_by_func (e, overlay_fault_hook, (gpointer) c);
+      out = push_two_points (h, "RGB");
+      pixels_map (&px, out, "RGB");
+      fail_if (is_bg (pixel_at (&px, 8, 8)));
+      pixels_unmap (&px);
+      gst_buffer_unref (out);
+    }
+    gst_harness_teardown (h);
+  }
+  msg = gst_bus_pop_filtered (bus, GST_MESSAGE_ERROR | GST_MESSAGE_WARNING);
+  fail_unless (msg != NULL, "%s: no message", c->at);
+  fail_unless_equals_int (GST_MESSAGE_TYPE (msg), c->expect);
+  if (c->expect == GST_MESSAGE_ERROR)
+    gst_message_parse_error (msg, &err, &debug);
+  else
+    gst_message_parse_warning (msg, &err, &debug);
+  fail_unless (strstr (err->message, c->action == 3 ? "bad_alloc" : "test hook") != NULL, "%s: %s", c->at,
+      err->message);
+  g_clear_error (&err);
+  g_free (debug);
+  gst_message_unref (msg);
+  gst_bus_set_flushing (bus, TRUE);
+  gst_element_set_bus (e, NULL);
+  gst_object_unref (bus);
+  gst_object_unref (e);
+}
+
+GST_END_TEST;
+
 static Suite *
 taptr_overlay_suite (void)
 {
@@ -842,6 +937,7 @@ taptr_overlay_suite (void)
   tcase_add_test (tc, test_missing_image_error);
   tcase_add_test (tc, test_invalid_properties);
   tcase_add_test (tc, test_qos_disabled);
+  tcase_add_loop_test (tc, test_exceptions_do_not_escape, 0, G_N_ELEMENTS (overlay_faults));
   return s;
 }
 
