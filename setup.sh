@@ -12,12 +12,13 @@ cd "$(dirname "$0")"
 packages="g++ pkg-config cmake meson ninja-build check libtorch-dev libgloo-dev libopenblas0-pthread python3-torch python3-numpy
   python3-pil python3-matplotlib"
 # GStreamer plugin, point metadata (with GObject introspection), overlay and baselines (OpenCV),
-# pipelines (encoders, RTP, decoders) and the evaluation videos of opencv-doc.
+# pipelines (encoders, RTP, decoders), the evaluation videos of opencv-doc and ges-launch-1.0
+# (ges1.0-tools: the element under a GES timeline, tests/gst/test-ges.sh).
 packages="$packages libgstreamer1.0-dev libgstreamer-plugins-base1.0-dev gstreamer1.0-tools
   gstreamer1.0-plugins-base gstreamer1.0-plugins-good gstreamer1.0-plugins-ugly gstreamer1.0-libav
   gobject-introspection libgirepository1.0-dev gir1.2-gstreamer-1.0 gir1.2-gst-plugins-base-1.0
   python3-gi python3-gst-1.0 libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev
-  libopencv-video-dev opencv-doc"
+  libopencv-video-dev opencv-doc ges1.0-tools"
 # Real photographs for the training texture bank (tools/make-texture-bank, docs/training.md):
 # only when asked for, as they are large and no test needs them.
 if [ "${TAPTR_TRAINING_TEXTURES:-0}" = 1 ]; then

@@ -67,3 +67,13 @@ test('examples', find_program('test-examples.sh'), args : [print_points], env : 
 # A long run with edits, printing resident memory (docs/hardening.md); not a test.
 taptr_soak = executable('taptr-soak', 'taptr-soak.c',
   c_args : ['-Wno-unused-parameter'], dependencies : [gsttaptrmeta_dep, gst_dep])
+
+# The element under a video editor: a GES timeline of two clips with
+# in-points (ges-launch-1.0, ges1.0-tools), the default model; SKIP without
+# ges-launch-1.0 or opencv-doc's vtest.avi.
+ges_env = element_test_env
+ges_env.set('GST_REGISTRY_1_0', meson.current_build_dir() / 'registry-ges.bin')
+test('ges-timeline', find_program('/usr/bin/python3', 'python3'),
+  args : [files('test-ges.py'), meson.current_build_dir() / 'scratch' / 'ges',
+          meson.project_source_root() / 'models' / default_model_name],
+  env : ges_env, timeout : 300, is_parallel : false, depends : gsttaptr_plugin)
