@@ -232,6 +232,7 @@ Tracks run_library(int64_t T, int frame_w, int frame_h, const PointSources& src,
 struct Difference {
   double median = 0, p90 = 0, p99 = 0, max = 0, visibility = 0;
   size_t entries = 0;
+  double pixel_error = 0;  // the converted frames against the clip's, mean absolute levels of 255
 };
 
 // Position differences on entries the library calls visible; the largest
@@ -299,20 +300,143 @@ Difference check_format(const char* format, int width, int height) {
   std::printf("%s: the conversion differs from the library's input by %.3f levels (mean absolute, 0..255)\n",
               name.c_str(), pixel_error);
   print((name + ", library on the RGB frames").c_str(), d);
-  return d;
+  Difference out = d;
+  out.pixel_error = pixel_error;
+  return out;
+}
+
+// `frame` (in `in`) through videoconvert ! videoscale (bilinear) to RGB at
+// the model size: GStreamer's own elements, converting then scaling.
+torch::Tensor videoconvert_videoscale(GstBuffer* frame, const GstVideoInfo& in) {
+  GstElement* pipeline = gst_parse_launch(
+      "appsrc name=src format=time ! videoconvert dither=none ! videoscale method=bilinear ! "
+      "video/x-raw,format=RGB,width=256,height=256 ! appsink name=sink sync=false",
+      nullptr);
+  fail_unless(pipeline != nullptr);
+  GstElement* src = gst_bin_get_by_name(GST_BIN(pipeline), "src");
+  GstElement* sink = gst_bin_get_by_name(GST_BIN(pipeline), "sink");
+  GstCaps* caps = gst_video_info_to_caps(&in);
+  g_object_set(src, "caps", caps, nullptr);
+  gst_caps_unref(caps);
+  gst_element_set_state(pipeline, GST_STATE_PLAYING);
+  GstFlowReturn ret = GST_FLOW_ERROR;
+  g_signal_emit_by_name(src, "push-buffer", frame, &ret);
+  fail_unless_equals_int(ret, GST_FLOW_OK);
+  g_signal_emit_by_name(src, "end-of-stream", &ret);
+  GstSample* sample = nullptr;
+  g_signal_emit_by_name(sink, "pull-sample", &sample);
+  fail_unless(sample != nullptr, "videoconvert ! videoscale gave no frame");
+  GstVideoInfo out;
+  fail_unless(gst_video_info_from_caps(&out, gst_sample_get_caps(sample)));
+  GstVideoFrame vf;
+  fail_unless(gst_video_frame_map(&vf, &out, gst_sample_get_buffer(sample), GST_MAP_READ));
+  torch::Tensor t = torch::from_blob(GST_VIDEO_FRAME_PLANE_DATA(&vf, 0), {kModel, kModel, 3},
+                                     {GST_VIDEO_FRAME_PLANE_STRIDE(&vf, 0), 3, 1}, torch::kUInt8)
+                        .clone();
+  gst_video_frame_unmap(&vf);
+  gst_sample_unref(sample);
+  gst_element_set_state(pipeline, GST_STATE_NULL);
+  gst_object_unref(src);
+  gst_object_unref(sink);
+  gst_object_unref(pipeline);
+  return t;
+}
+
+struct LevelError {
+  double mean = 0, p99 = 0;
+};
+
+LevelError level_error(const torch::Tensor& a, const torch::Tensor& b) {
+  const torch::Tensor d = (a.to(torch::kFloat32) - b.to(torch::kFloat32)).abs().flatten();
+  const torch::Tensor sorted = std::get<0>(d.sort());
+  return {d.mean().item<double>(), sorted[static_cast<int64_t>(0.99 * (sorted.size(0) - 1))].item<double>()};
+}
+
+// FrameConverter's RGB at the model size against videoconvert ! videoscale
+// on frames of the clip in `format`. `as`: FrameConverter reads the bytes as
+// another format (swapped chroma planes, a converter with that bug), to show
+// that the bound sees it.
+LevelError converter_against_gstreamer(const char* format, int width, int height, const char* as = nullptr) {
+  const torch::Tensor video = clip(width, height).narrow(0, 0, 3);
+  const std::vector<GstBuffer*> frames = buffers(video, format);
+  const GstVideoInfo info = info_of(format, width, height);
+  gsttaptr::FrameConverter converter(kModel, kModel);
+  converter.configure(info_of(as ? as : format, width, height), false);
+  LevelError worst;
+  for (GstBuffer* b : frames) {
+    const LevelError e = level_error(converter.rgb(b), videoconvert_videoscale(b, info));
+    worst.mean = std::max(worst.mean, e.mean);
+    worst.p99 = std::max(worst.p99, e.p99);
+    gst_buffer_unref(b);
+  }
+  std::printf("FrameConverter against videoconvert ! videoscale, %s %dx%d%s%s: mean %.3f, p99 %.1f levels of 255\n",
+              format, width, height, as ? " read as " : "", as ? as : "", worst.mean, worst.p99);
+  std::fflush(stdout);
+  return worst;
 }
 
 }  // namespace
 
+// The element's conversion (one GstVideoConverter pass: colour and bilinear
+// scale together) against GStreamer's elements (videoconvert, then
+// videoscale), so that a wrong colour matrix, swapped chroma planes or a bad
+// resize in FrameConverter shows. At the model size (no scaling) they are
+// the same arithmetic: measured 0 levels of 255 (bound: mean 0.5, p99 2).
+// At other sizes the one pass scales the planes before it converts, the
+// elements after: measured means 1.1 (NV12 320x240), 1.5 (RGB 199x301), 1.6
+// (BGRx 321x241), 4.5 (I420 321x241, whose 4:2:0 chroma of an odd size
+// and sharp coloured textures differ most), p99 7 to 28 (bound: mean 6, p99
+// 40). FrameConverter reading the I420 or NV12 bytes as YV12 or NV21 (its
+// chroma swapped) is far beyond the bound.
+#define SAME_SIZE_MEAN_LEVELS 0.5
+#define SAME_SIZE_P99_LEVELS 2.0
+#define SCALED_MEAN_LEVELS 6.0
+#define SCALED_P99_LEVELS 40.0
+GST_START_TEST(test_converter_equals_videoconvert_videoscale) {
+  const struct {
+    const char* format;
+    int width, height;
+  } cases[] = {{"I420", 256, 256}, {"NV12", 256, 256}, {"BGRx", 256, 256}, {"RGB", 256, 256},
+               {"I420", 321, 241}, {"NV12", 320, 240}, {"BGRx", 321, 241}, {"RGB", 199, 301}};
+  for (const auto& c : cases) {
+    const LevelError e = converter_against_gstreamer(c.format, c.width, c.height);
+    const bool scaled = c.width != kModel || c.height != kModel;
+    fail_unless(e.mean <= (scaled ? SCALED_MEAN_LEVELS : SAME_SIZE_MEAN_LEVELS) &&
+                    e.p99 <= (scaled ? SCALED_P99_LEVELS : SAME_SIZE_P99_LEVELS),
+                "%s %dx%d: FrameConverter differs from videoconvert ! videoscale by %.3f levels (p99 %.1f)", c.format,
+                c.width, c.height, e.mean, e.p99);
+  }
+  const LevelError swapped = converter_against_gstreamer("I420", 256, 256, "YV12");
+  fail_unless(swapped.mean > 2 * SCALED_MEAN_LEVELS, "swapped chroma planes within the bound (%.3f)", swapped.mean);
+  const LevelError nv21 = converter_against_gstreamer("NV12", 256, 256, "NV21");
+  fail_unless(nv21.mean > 2 * SCALED_MEAN_LEVELS, "swapped chroma within the bound (%.3f)", nv21.mean);
+  const LevelError odd = converter_against_gstreamer("I420", 321, 241, "YV12");
+  fail_unless(odd.mean > SCALED_MEAN_LEVELS, "swapped chroma planes within the bound (%.3f)", odd.mean);
+}
+GST_END_TEST;
+
+namespace {
+
+}  // namespace
+
+// The frames the model sees against the clip's (pixel_error): the same at
+// the model size in RGB and BGRx (up to the normalisation's rounding),
+// within the 4:2:0 chroma loss of this clip through I420 and NV12 (measured
+// 7.4 levels), within the resamplers' difference at another size (1.1).
+#define SAME_FRAMES_LEVELS 0.01
+#define CHROMA_420_LEVELS 9.0
+#define RESIZE_LEVELS 1.5
 GST_START_TEST(test_rgb_at_the_model_size) {
   const Difference d = check_format("RGB", kModel, kModel);
   fail_unless(d.max <= 0.01 && d.visibility <= 1e-4, "RGB: the element differs from the library");
+  fail_unless(d.pixel_error <= SAME_FRAMES_LEVELS, "RGB: the frames differ by %.3f levels", d.pixel_error);
 }
 GST_END_TEST;
 
 GST_START_TEST(test_bgrx_at_the_model_size) {
   const Difference d = check_format("BGRx", kModel, kModel);
   fail_unless(d.max <= 0.01 && d.visibility <= 1e-4, "BGRx: the element differs from the library");
+  fail_unless(d.pixel_error <= SAME_FRAMES_LEVELS, "BGRx: the frames differ by %.3f levels", d.pixel_error);
 }
 GST_END_TEST;
 
@@ -327,18 +451,21 @@ GST_END_TEST;
 GST_START_TEST(test_i420_at_the_model_size) {
   const Difference d = check_format("I420", kModel, kModel);
   fail_unless(d.median <= 0.5 && d.p90 <= 5.0, "I420: beyond the conversion's bound");
+  fail_unless(d.pixel_error <= CHROMA_420_LEVELS, "I420: the frames differ by %.3f levels", d.pixel_error);
 }
 GST_END_TEST;
 
 GST_START_TEST(test_nv12_at_the_model_size) {
   const Difference d = check_format("NV12", kModel, kModel);
   fail_unless(d.median <= 0.5 && d.p90 <= 5.0, "NV12: beyond the conversion's bound");
+  fail_unless(d.pixel_error <= CHROMA_420_LEVELS, "NV12: the frames differ by %.3f levels", d.pixel_error);
 }
 GST_END_TEST;
 
 GST_START_TEST(test_rgb_at_another_size) {
   const Difference d = check_format("RGB", 320, 240);
   fail_unless(d.median <= 0.5 && d.p90 <= 2.5, "320x240: beyond the resize's bound");
+  fail_unless(d.pixel_error <= RESIZE_LEVELS, "320x240: the frames differ by %.3f levels", d.pixel_error);
 }
 GST_END_TEST;
 
@@ -352,6 +479,11 @@ static Suite* element_equals_library_suite(void) {
   tcase_add_test(tc, test_i420_at_the_model_size);
   tcase_add_test(tc, test_nv12_at_the_model_size);
   tcase_add_test(tc, test_rgb_at_another_size);
+  // A case of its own: it needs no model (CK_RUN_CASE=converter).
+  TCase* conv = tcase_create("converter");
+  tcase_set_timeout(conv, 300);
+  suite_add_tcase(s, conv);
+  tcase_add_test(conv, test_converter_equals_videoconvert_videoscale);
   return s;
 }
 
