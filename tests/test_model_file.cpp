@@ -3,6 +3,7 @@
 // against the config, dtypes, aliased heads, configs) and TAP clips. Every
 // error must be a taptr::Error (JsonError for the bare parser) whose message
 // names the file and, where there is one, the tensor, key or query row.
+#include <chrono>
 #include <clocale>
 #include <cmath>
 #include <cstdint>
@@ -315,7 +316,9 @@ START_TEST(test_json_numbers_ignore_locale) {
   const double x = Json::parse("[0.6]").as_array()[0].as_number();
   const std::string text = Json(0.25).dump();
   std::setlocale(LC_NUMERIC, "C");
-  if (!comma) std::fprintf(stderr, "test_json_numbers_ignore_locale: no locale with a decimal comma installed\n");
+  if (!comma)
+    taptr_test::skip("test_json_numbers_ignore_locale: no locale with a decimal comma installed (de_DE, fr_FR, "
+                     "nl_NL, ru_RU, it_IT): numbers were read and written in the C locale only");
   ck_assert(x == 0.6);
   ck_assert_str_eq(text.c_str(), "0.25");
 }
@@ -1185,19 +1188,55 @@ START_TEST(test_model_config_out_of_range_numbers) {
 }
 END_TEST
 
+// A tiny file (one 2-value tensor, about 1 KB with its config) declaring
+// the largest config: it fails before the model is built (which would
+// allocate and initialise about 1e11 values), in well under a second, with
+// one line that names the file and says why. Catches the old behaviour: the
+// model of the config was built first, then the tensors compared with it.
+START_TEST(test_tiny_file_with_a_huge_config_fails_fast) {
+  SafetensorsFile f;
+  f.tensors["backbone.0.body.conv1.weight"] = torch::ones({2});
+  ModelConfig c = ModelConfig::named("full");
+  c.hidden_dim = 4096;
+  c.dim_feedforward = 65536;
+  c.enc_layers = 64;
+  c.dec_layers = 64;
+  f.metadata["taptr.config"] = c.to_json().dump();
+  const std::string path = write_weights("huge-config", f);
+  struct stat st;
+  ck_assert(::stat(path.c_str(), &st) == 0 && st.st_size < 2048);
+  const auto t0 = std::chrono::steady_clock::now();
+  const std::string msg = expect_error("huge config", [&] { load_model_file(path); });
+  const double took = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  ck_assert_msg(took < 0.5, "took %g s", took);
+  expect_has(msg, {path, "at least", "hidden_dim 4096", "not that model's weights"});
+  ck_assert_msg(msg.find('\n') == std::string::npos, "more than one line: %s", msg.c_str());
+  // The bound is below every real model: the test model still loads.
+  load_model_file(std::string(std::getenv("TAPTR_TEST_DATA") ? std::getenv("TAPTR_TEST_DATA") : "tests/data") +
+                  "/official-v1/tiny-r18.weights.safetensors");
+  std::remove(path.c_str());
+}
+END_TEST
+
 int main() {
   taptr::prefer_avx512_kernels();  // as the tools and the element do
   taptr::set_cpu_threads(2);
   Suite* s = suite_create("model-file");
+  // Its own case (meson test model-file-locale), as it needs a locale that
+  // may not be installed: it reports SKIP without one.
+  TCase* locale = tcase_create("locale");
+  tcase_set_tags(locale, "locale");
+  tcase_add_test(locale, test_json_numbers_ignore_locale);
+  suite_add_tcase(s, locale);
   TCase* json = tcase_create("json");
   tcase_add_checked_fixture(json, taptr_test::restore_grad_mode, nullptr);
   tcase_add_test(json, test_json_round_trip);
+  tcase_add_test(json, test_tiny_file_with_a_huge_config_fails_fast);
   tcase_add_test(json, test_json_trailing_comma);
   tcase_add_test(json, test_json_unterminated_string);
   tcase_add_test(json, test_json_duplicate_key);
   tcase_add_test(json, test_json_bad_escape);
   tcase_add_test(json, test_json_other_malformed);
-  tcase_add_test(json, test_json_numbers_ignore_locale);
   suite_add_tcase(s, json);
 
   TCase* st = tcase_create("safetensors");

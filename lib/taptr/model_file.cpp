@@ -1,5 +1,6 @@
 #include "taptr/model_file.h"
 
+#include <cstdio>
 #include <cstdlib>
 
 #include <set>
@@ -34,6 +35,19 @@ std::vector<std::pair<std::string, torch::Tensor>> state_entries(torch::nn::Modu
   return out;
 }
 
+// A lower bound of the values a model of `c` holds: the weights of the
+// linear layers of its encoder and decoder layers alone (every model has
+// them; the backbone, norms and heads come on top). A double: the largest
+// configs reach 1e11.
+double minimum_values(const ModelConfig& c) {
+  const double d = c.hidden_dim, ff = c.dim_feedforward, h = c.nheads, levels = c.num_feature_levels;
+  // deformable attention: value and output projections, sampling offsets (x, y) and weights
+  const double enc_layer = 2 * d * d + 3 * d * h * levels * c.enc_n_points + 2 * d * ff;
+  // deformable cross-attention, spatial and temporal self-attention (in and out projections), FFN
+  const double dec_layer = 2 * d * d + 3 * d * h * levels * c.dec_n_points + 2 * 4 * d * d + 2 * d * ff;
+  return c.enc_layers * enc_layer + c.dec_layers * dec_layer;
+}
+
 }  // namespace
 
 TaptrModel load_model_file(const std::string& path) {
@@ -42,6 +56,22 @@ TaptrModel load_model_file(const std::string& path) {
   if (it == file.metadata.end())
     throw Error(path + ": not a TAPTR model file: metadata \"taptr.config\" is missing");
   ModelConfig config = ModelConfig::from_json_text(it->second, path);
+
+  // Before the model is built (allocated and initialised: minutes and
+  // gigabytes for the largest configs): a file too small for its config
+  // fails at once. The tensors' byte ranges are checked by the reader, their
+  // names and shapes against the built model below.
+  double values = 0;
+  for (const auto& t : file.tensors) values += static_cast<double>(t.second.numel());
+  const double needed = minimum_values(config);
+  if (values < needed) {
+    char buf[512];
+    std::snprintf(buf, sizeof buf,
+                  ": taptr.config describes a model of at least %.0f values (hidden_dim %d, dim_feedforward %d, "
+                  "%d encoder and %d decoder layers), but the file's tensors hold %.0f: not that model's weights",
+                  needed, config.hidden_dim, config.dim_feedforward, config.enc_layers, config.dec_layers, values);
+    throw Error(path + buf);
+  }
 
   TaptrModel model(config);
   torch::NoGradGuard no_grad;
