@@ -24,7 +24,12 @@ test('convert-official-checkpoint', python3,
 
 test_model_file = executable('test_model_file', 'test_model_file.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
-test('model-file', test_model_file, env : test_env, timeout : 300)
+model_file_env = test_env
+model_file_env.set('CK_EXCLUDE_TAGS', 'locale')
+test('model-file', test_model_file, env : model_file_env, timeout : 300)
+model_file_locale_env = test_env
+model_file_locale_env.set('CK_INCLUDE_TAGS', 'locale')
+test('model-file-locale', test_model_file, env : model_file_locale_env, timeout : 60)
 
 test_model_blocks = executable('test_model_blocks', 'test_model_blocks.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
@@ -99,7 +104,12 @@ synth_env.set('MAKE_TEXTURE_BANK', meson.project_source_root() / 'tools' / 'make
 test('synthetic-video', test_synthetic_video, env : synth_env, timeout : 300, depends : taptr_synth)
 test_synthetic_real_effects = executable('test_synthetic_real_effects', 'test_synthetic_real_effects.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
-test('synthetic-real-effects', test_synthetic_real_effects, env : test_env, timeout : 300)
+real_effects_env = test_env
+real_effects_env.set('CK_EXCLUDE_TAGS', 'golden')
+test('synthetic-real-effects', test_synthetic_real_effects, env : real_effects_env, timeout : 300)
+real_effects_golden_env = test_env
+real_effects_golden_env.set('CK_INCLUDE_TAGS', 'golden')
+test('synthetic-real-effects-golden', test_synthetic_real_effects, env : real_effects_golden_env, timeout : 120)
 
 test_data_parallel = executable('test_data_parallel', 'test_data_parallel.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])

@@ -29,6 +29,7 @@ import numpy as np
 from PIL import Image
 
 FAILURES = []
+SKIPPED = []  # checks that could not run here, with the reason
 T, S, N = 14, 96, 64
 
 
@@ -189,13 +190,17 @@ def test_cli(tool, src, build, tmp, photos):
     check((out / "params.json").is_file(), "params.json missing")
     tool.write_safetensors(str(tmp / "pred.safetensors"), {"tracks": t["gt.tracks"], "occluded": t["gt.occluded"]}, {})
     ev = Path(build) / "tools" / "taptr-eval"
-    if ev.exists():
+    if not ev.exists():
+        SKIPPED.append(f"taptr-eval on the clip: {ev} is not built")
+    else:
         r = subprocess.run([str(ev), "--gt", str(clip), "--pred", str(tmp / "pred.safetensors")],
                            capture_output=True, text=True)
         check(r.returncode == 0 and "AJ=100.0 DAVG=100.0 OA=100.0" in r.stdout, f"taptr-eval: {r.stdout} {r.stderr}")
     tr = Path(build) / "tools" / "taptr-track"
     model = Path(src) / "models" / "taptr-default.safetensors"
-    if tr.exists() and model.exists():
+    if not (tr.exists() and model.exists()):
+        SKIPPED.append(f"taptr-track on the clip: {tr if not tr.exists() else model} is missing")
+    else:
         r = subprocess.run([str(tr), "--model", str(model), "--clip", str(clip), "--out", str(tmp / "track.safetensors"),
                             "--threads", "1"], capture_output=True, text=True)
         check(r.returncode == 0, f"taptr-track refused the clip: {r.stderr[-500:]}")
@@ -224,6 +229,10 @@ def main():
     if FAILURES:
         print(f"{len(FAILURES)} failure(s)")
         return 1
+    if SKIPPED:
+        for s in SKIPPED:
+            print(f"SKIP: {s}")
+        return 77  # meson: SKIP
     print("all checks passed")
     return 0
 

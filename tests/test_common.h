@@ -11,7 +11,9 @@
 #include <cstdlib>
 #include <fstream>
 #include <sstream>
+#include <cstdio>
 #include <string>
+#include <vector>
 
 namespace taptr_test {
 
@@ -82,13 +84,29 @@ inline ToolRun run_tool(const std::string& tool, const std::string& args, const 
 inline void restore_grad_mode() { torch::GradMode::set_enabled(true); }
 
 // Runs a suite without forking (LibTorch thread pools do not survive fork).
+// A check that cannot run here says why; run_suite() then exits with 77,
+// which meson reports as SKIP (the reasons are printed), unless a test failed.
+inline std::vector<std::string>& skipped_checks() {
+  static std::vector<std::string> reasons;
+  return reasons;
+}
+inline void skip(const std::string& reason) {
+  std::fprintf(stderr, "SKIP: %s\n", reason.c_str());
+  skipped_checks().push_back(reason);
+}
+
 inline int run_suite(Suite* s) {
   SRunner* sr = srunner_create(s);
   srunner_set_fork_status(sr, CK_NOFORK);
   srunner_run_all(sr, CK_NORMAL);
   int failed = srunner_ntests_failed(sr);
   srunner_free(sr);
-  return failed == 0 ? EXIT_SUCCESS : EXIT_FAILURE;
+  if (failed != 0) return EXIT_FAILURE;
+  if (!skipped_checks().empty()) {
+    for (const std::string& r : skipped_checks()) std::printf("SKIP: %s\n", r.c_str());
+    return 77;
+  }
+  return EXIT_SUCCESS;
 }
 
 }  // namespace taptr_test

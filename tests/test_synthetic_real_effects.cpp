@@ -75,6 +75,13 @@ START_TEST(test_defaults_give_the_old_clips) {
 #if defined(TORCH_VERSION_MAJOR) && TORCH_VERSION_MAJOR == 1 && TORCH_VERSION_MINOR == 13
   constexpr uint64_t kOldClipsHash = 0xc5bbfb1a3f8b9845ull;
   ck_assert_msg(h == kOldClipsHash, "clips with default options changed: hash 0x%016llx", (unsigned long long)h);
+#else
+  taptr_test::skip("test_defaults_give_the_old_clips: the golden hash is of Debian's LibTorch 1.13 (its random "
+                   "generators); this is LibTorch " TORCH_VERSION ", hash 0x" + [&] {
+                     char b[17];
+                     std::snprintf(b, sizeof b, "%016llx", (unsigned long long)h);
+                     return std::string(b);
+                   }() + " not compared");
 #endif
 }
 END_TEST
@@ -256,7 +263,13 @@ int main() {
   Suite* s = suite_create("synthetic-real-effects");
   TCase* tc = tcase_create("core");
   tcase_set_timeout(tc, 120);
-  tcase_add_test(tc, test_defaults_give_the_old_clips);
+  // Its own case (meson test synthetic-real-effects-golden): SKIP on
+  // another LibTorch than the hash's.
+  TCase* golden = tcase_create("golden");
+  tcase_set_tags(golden, "golden");
+  tcase_set_timeout(golden, 120);
+  tcase_add_test(golden, test_defaults_give_the_old_clips);
+  suite_add_tcase(s, golden);
   tcase_add_test(tc, test_first_visible_queries);
   tcase_add_test(tc, test_motion_blur);
   tcase_add_test(tc, test_jpeg_artefacts);

@@ -105,6 +105,7 @@ int
 main (int argc, char **argv)
 {
   guint frames = 10000, every = 100, report = 500, input_size = 128;
+  double max_growth_mb = 20;    /* the bound on resident memory's growth from the first report on */
   const gchar *model = "default";
   Soak s = { 0 };
   GstElement *pipeline, *sink;
@@ -127,13 +128,15 @@ main (int argc, char **argv)
       model = argv[i + 1];
     else if (!strcmp (argv[i], "--input-size"))
       input_size = (guint) atoi (argv[i + 1]);
+    else if (!strcmp (argv[i], "--max-growth-mb"))
+      max_growth_mb = g_ascii_strtod (argv[i + 1], NULL);
     else {
       g_printerr ("unknown argument %s\n", argv[i]);
       return 2;
     }
   }
   if (i != argc || every == 0 || report == 0 || frames == 0) {
-    g_printerr ("usage: %s [--frames N] [--every K] [--report R] [--model M] [--input-size S]\n", argv[0]);
+    g_printerr ("usage: %s [--frames N] [--every K] [--report R] [--model M] [--input-size S] [--max-growth-mb MB]\n", argv[0]);
     return 2;
   }
   s.every = every;
@@ -184,6 +187,13 @@ main (int argc, char **argv)
         (s.rss_last - s.rss_first) / 1024.0);
   if (s.frames_out != s.frames)
     status = 1;
+  /* The largest resident memory after the first report, against it: the
+   * caches that fill in the first frames are in the first report already. */
+  if (s.rss_first >= 0 && (s.rss_max - s.rss_first) / 1024.0 > max_growth_mb) {
+    g_printerr ("FAIL: resident memory grew by %.1f MB, more than %.1f MB (--max-growth-mb)\n",
+        (s.rss_max - s.rss_first) / 1024.0, max_growth_mb);
+    status = 1;
+  }
   gst_deinit ();
   return status;
 }
