@@ -5,7 +5,10 @@
 // that says so, leaving a checkpoint that resumes.
 #include <torch/torch.h>
 
+#include <arpa/inet.h>
 #include <dirent.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -82,14 +85,31 @@ struct Background {
   std::string out, err;
 };
 
+// Process groups of the commands started, killed whatever a test's end.
+std::vector<pid_t>& started_groups() {
+  static std::vector<pid_t> groups;
+  return groups;
+}
+
+void kill_started() {
+  for (pid_t g : started_groups()) ::kill(-g, SIGKILL);
+  for (pid_t g : started_groups()) ::waitpid(g, nullptr, WNOHANG);
+  started_groups().clear();
+}
+
+// In a process group of its own (the launcher and its ranks), so that a
+// failed test leaves nothing running (kill_started(), the teardown).
 Background start(const std::string& cmd, const std::string& dir, const std::string& name) {
   Background b{-1, dir + "/" + name + ".out", dir + "/" + name + ".err"};
   b.pid = ::fork();
   if (b.pid == 0) {
+    ::setpgid(0, 0);
     const std::string full = "exec " + cmd + " > '" + b.out + "' 2> '" + b.err + "'";
     ::execl("/bin/sh", "sh", "-c", full.c_str(), static_cast<char*>(nullptr));
     ::_exit(127);
   }
+  ::setpgid(b.pid, b.pid);  // also here: no race with the child's own call
+  started_groups().push_back(b.pid);
   return b;
 }
 
@@ -101,39 +121,23 @@ int wait_for(const Background& b, double seconds) {
     if (::waitpid(b.pid, &status, WNOHANG) == b.pid) return WIFEXITED(status) ? WEXITSTATUS(status) : 128;
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
-  ::kill(b.pid, SIGKILL);
+  ::kill(-b.pid, SIGKILL);  // the launcher's ranks too
   ::waitpid(b.pid, &status, 0);
   return -1;
 }
 
-// The pid of the child of `parent` whose environment has RANK=<rank>
-// (from /proc: no process tools needed).
-pid_t rank_pid(pid_t parent, int rank) {
-  const std::string want = "RANK=" + std::to_string(rank);
-  for (int tries = 0; tries < 200; ++tries) {
-    DIR* proc = ::opendir("/proc");
-    pid_t found = -1;
-    while (proc != nullptr && found < 0) {
-      const dirent* e = ::readdir(proc);
-      if (e == nullptr) break;
-      const pid_t pid = static_cast<pid_t>(std::atol(e->d_name));
-      if (pid <= 0) continue;
-      // /proc/<pid>/stat: "pid (comm) state ppid ..."
-      const std::string stat = taptr_test::slurp("/proc/" + std::to_string(pid) + "/stat");
-      const auto close = stat.rfind(')');
-      if (close == std::string::npos) continue;
-      long ppid = -1;
-      if (std::sscanf(stat.c_str() + close + 1, " %*c %ld", &ppid) != 1 || ppid != parent) continue;
-      std::stringstream env(taptr_test::slurp("/proc/" + std::to_string(pid) + "/environ"));
-      std::string entry;
-      while (std::getline(env, entry, '\0'))
-        if (entry == want) found = pid;
-    }
-    if (proc != nullptr) ::closedir(proc);
-    if (found > 0) return found;
-    std::this_thread::sleep_for(std::chrono::milliseconds(50));
-  }
-  return -1;
+// A port the kernel had free a moment ago (bound to port 0, then closed).
+int free_port() {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  ck_assert(fd >= 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  socklen_t len = sizeof a;
+  ck_assert(::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0 &&
+            ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len) == 0);
+  ::close(fd);
+  return ntohs(a.sin_port);
 }
 
 }  // namespace
@@ -202,39 +206,40 @@ START_TEST(test_resume_with_two_ranks_and_with_another_world_size) {
 }
 END_TEST
 
+// Rank 1 kills itself (SIGKILL) once step 3 is done, through the test hook
+// TAPTR_TRAIN_TEST_KILL: rank 0 fails the exchange of step 4 at once (its
+// Gloo peer's socket closes), names rank 1 as gone, saves the checkpoint of
+// step 3, and the launcher reports rank 1's signal. Time limits come from
+// --dist-timeout: rank 0 must stop before it would have timed out, and the
+// launcher ends within its grace (dist-timeout + 10 s) after that.
 START_TEST(test_a_killed_rank_stops_the_others) {
   torch::GradMode::set_enabled(true);
   const std::string root = taptr_test::scratch_dir("data-parallel-fault");
-  const std::string cmd = tool() + " --out '" + root + "/run' --steps 100000 --accumulate 1 --checkpoint-every 1 --nproc 2 " +
-                          run_flags(write_config(root));
-  auto run = start(cmd, root, "run");
-  for (int i = 0; i < 1200 && checkpoint_step(root + "/run") < 2; ++i)
-    std::this_thread::sleep_for(std::chrono::milliseconds(50));
-  ck_assert_msg(checkpoint_step(root + "/run") >= 2, "no checkpoint after 60 s: %s",
-                taptr_test::slurp(run.err).c_str());
-  const pid_t rank1 = rank_pid(run.pid, 1);
-  ck_assert_msg(rank1 > 0, "rank 1 not found");
-  ::kill(rank1, SIGKILL);
+  const double dist_timeout = 20;
+  const std::string flags = run_flags(write_config(root)) + "--dist-timeout " + std::to_string(static_cast<int>(dist_timeout)) + " ";
+  const std::string cmd = "env TAPTR_TRAIN_TEST_KILL=1:3 " + tool() + " --out '" + root +
+                          "/run' --steps 8 --accumulate 1 --checkpoint-every 1 --nproc 2 " + flags;
   const auto t0 = std::chrono::steady_clock::now();
-  const int status = wait_for(run, 60);
+  auto run = start(cmd, root, "run");
+  const int status = wait_for(run, 2 * dist_timeout + 10 + 5 + 120);  // the steps, the grace, SIGKILL after SIGTERM
   const double took = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   const std::string err = taptr_test::slurp(run.err);
-  ck_assert_msg(status > 0, "status %d after %g s, stderr: %s", status, took, err.c_str());
-  ck_assert_msg(took < 30, "the other rank took %g s to stop", took);
-  ck_assert_msg(err.find("taptr-train: rank 1 of 2 was killed by signal 9") != std::string::npos, "stderr: %s",
-                err.c_str());
-  ck_assert_msg(err.find("rank 0: the exchange of step") != std::string::npos &&
-                    err.find("failed: rank 1 (pid ") != std::string::npos && err.find(") is gone") != std::string::npos,
-                "rank 0 does not name rank 1: %s", err.c_str());
+  ck_assert_msg(status == 128 + 9, "status %d after %g s, stderr: %s", status, took, err.c_str());
+  ck_assert_msg(err.find("taptr-train: rank 1 of 2 was killed by signal 9") != std::string::npos &&
+                    err.find("the other ranks stopped") != std::string::npos,
+                "stderr: %s", err.c_str());
+  ck_assert_msg(err.find("rank 0: the exchange of step 4 failed: rank 1 (pid ") != std::string::npos &&
+                    err.find(") is gone; checkpoint of step 3 saved") != std::string::npos,
+                "rank 0 does not name rank 1 at step 4: %s", err.c_str());
+  // Rank 0 stopped on the lost peer, not on its timeout (the launcher did
+  // not have to terminate it either: "the other ranks stopped").
+  ck_assert_msg(err.find("imed out") == std::string::npos, "rank 0 waited for its timeout: %s", err.c_str());
   // The checkpoint on disk resumes.
-  const int64_t at = checkpoint_step(root + "/run");
-  ck_assert_msg(at >= 2, "checkpoint step %lld", (long long)at);
-  auto again = taptr_test::run_tool(tool(), "--out '" + root + "/run' --steps " + std::to_string(at + 1) +
-                                                " --accumulate 1 --checkpoint-every 1 --nproc 2 " +
-                                                run_flags(write_config(root)),
+  ck_assert_int_eq(checkpoint_step(root + "/run"), 3);
+  auto again = taptr_test::run_tool(tool(), "--out '" + root + "/run' --steps 4 --accumulate 1 --checkpoint-every 1 --nproc 2 " + flags,
                                     root);
   ck_assert_msg(again.status == 0, "status %d, stderr: %s", again.status, again.err.c_str());
-  ck_assert_int_eq(checkpoint_step(root + "/run"), at + 1);
+  ck_assert_int_eq(checkpoint_step(root + "/run"), 4);
 }
 END_TEST
 
@@ -265,7 +270,7 @@ START_TEST(test_bad_rendezvous_and_mismatched_options) {
                 both.err.c_str());
   ck_assert(!taptr_test::exists(root + "/bad"));
   // Two ranks started by hand with different clip lengths.
-  const std::string port = "MASTER_PORT=" + std::to_string(29700 + ::getpid() % 200) + " MASTER_ADDR=127.0.0.1 WORLD_SIZE=2 ";
+  const std::string port = "MASTER_PORT=" + std::to_string(free_port()) + " MASTER_ADDR=127.0.0.1 WORLD_SIZE=2 ";
   auto r0 = start("env RANK=0 " + port + tool() + " --out '" + root + "/mixed' " + flags, root, "r0");
   auto r1 = start("env RANK=1 " + port + tool() + " --out '" + root + "/mixed' " + flags + "--frames 9", root, "r1");
   const int s0 = wait_for(r0, 60), s1 = wait_for(r1, 60);
@@ -295,15 +300,25 @@ int main() {
   Suite* s = suite_create("data-parallel");
   TCase* tc = tcase_create("core");
   tcase_set_timeout(tc, 600);
+  tcase_add_checked_fixture(tc, nullptr, kill_started);
   tcase_add_test(tc, test_checksum_sees_bytes_and_shapes);
   if (taptr::data_parallel_available()) {
     tcase_add_test(tc, test_two_ranks_equal_one_rank_accumulating);
     tcase_add_test(tc, test_resume_with_two_ranks_and_with_another_world_size);
-    tcase_add_test(tc, test_a_killed_rank_stops_the_others);
     tcase_add_test(tc, test_bad_rendezvous_and_mismatched_options);
   } else {
-    std::fprintf(stderr, "test_data_parallel: this build has no Gloo: only the checksum test runs\n");
+    taptr_test::skip("test_data_parallel: this LibTorch has no Gloo (c10d ProcessGroupGloo): only the checksum "
+                     "test ran, not the four data-parallel runs");
   }
   suite_add_tcase(s, tc);
+  if (taptr::data_parallel_available()) {
+    // A case of its own, to run alone (CK_RUN_CASE=killed-rank) for the
+    // repeated runs of docs/hardening.md.
+    TCase* killed = tcase_create("killed-rank");
+    tcase_set_timeout(killed, 600);
+    tcase_add_checked_fixture(killed, nullptr, kill_started);
+    tcase_add_test(killed, test_a_killed_rank_stops_the_others);
+    suite_add_tcase(s, killed);
+  }
   return taptr_test::run_suite(s);
 }

@@ -17,6 +17,8 @@
 #include <string>
 #include <vector>
 
+#include <signal.h>
+
 #include "cli_common.h"
 #include "rank_launcher.h"
 #include "taptr/error.h"
@@ -328,10 +330,29 @@ int main(int argc, char** argv) {
       if (!log) throw taptr::Error("cannot write the training log " + log_path);
       if (new_log) log << taptr::kTrainingLogHeader << '\n';
     };
+    // For tests: TAPTR_TRAIN_TEST_KILL=R:S makes rank R kill itself with
+    // SIGKILL once step S is done (before the exchange of step S + 1), a
+    // rank lost at a known step.
+    int kill_rank = -1;
+    int64_t kill_step = -1;
+    if (const char* k = std::getenv("TAPTR_TRAIN_TEST_KILL"); k && *k) {
+      long long r = -1, st = -1;
+      if (std::sscanf(k, "%lld:%lld", &r, &st) != 2 || r < 0 || st < 0)
+        throw taptr::Error(std::string("TAPTR_TRAIN_TEST_KILL=\"") + k + "\": expected RANK:STEP");
+      kill_rank = static_cast<int>(r);
+      kill_step = st;
+    }
     while (trainer.step() < opt.steps) {
+      if (env.rank == kill_rank && trainer.step() == kill_step) ::raise(SIGKILL);
       taptr::StepStats s;
+      bool stop_for_time = false;
       try {
         s = trainer.train_step();
+        // Inside the guarded region too: a rank lost during this exchange
+        // is named as in the step's.
+        const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+        stop_for_time = max_minutes > 0 && elapsed > 60 * max_minutes;
+        if (group) stop_for_time = group->broadcast_flag(stop_for_time);  // rank 0's clock decides
       } catch (const taptr::Error&) {
         throw;
       } catch (const std::exception& e) {
@@ -351,8 +372,6 @@ int main(int argc, char** argv) {
                            taptr_cli::one_line(e.what()) + ")");
       }
       const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
-      bool stop_for_time = max_minutes > 0 && elapsed > 60 * max_minutes;
-      if (group) stop_for_time = group->broadcast_flag(stop_for_time);  // rank 0's clock decides
       if (!root) {
         if (stop_for_time) break;
         continue;

@@ -5,6 +5,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <map>
+#include <chrono>
 #include <thread>
 
 #include "taptr/error.h"
@@ -368,7 +369,14 @@ std::string DataParallelGroup::describe_lost_ranks(int64_t step) {
       const auto space = where.rfind(' ');
       if (space != std::string::npos && where.substr(0, space) == here) {
         const long pid = std::stol(where.substr(space + 1));
-        if (process_gone(static_cast<pid_t>(pid))) {
+        // The kernel closes a killed process's sockets (the exchange sees
+        // the end) before the process is a zombie: look again for a while.
+        bool is_gone = process_gone(static_cast<pid_t>(pid));
+        for (int tries = 0; !is_gone && tries < 40; ++tries) {
+          std::this_thread::sleep_for(std::chrono::milliseconds(50));
+          is_gone = process_gone(static_cast<pid_t>(pid));
+        }
+        if (is_gone) {
           gone += std::string(gone.empty() ? "" : ", ") + "rank " + id + " (pid " + std::to_string(pid) + ")";
           continue;
         }
