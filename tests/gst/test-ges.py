@@ -92,6 +92,7 @@ def main():
         header = open(tracks).readline().strip()
         if header != "frame,pts_ns,id,x,y,visible,visibility,segment,stream_time_ns":
             failures.append(f"{tracks.name}: header {header}")
+            continue
         keys = [(r["segment"], r["frame"], r["id"]) for r in rows]
         if len(set(keys)) != len(keys):
             failures.append(f"{tracks.name}: {len(keys) - len(set(keys))} duplicate (segment, frame, id) keys")
