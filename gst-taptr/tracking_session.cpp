@@ -97,12 +97,15 @@ std::vector<std::string> TrackingSession::take_warnings() {
 
 void TrackingSession::set_frame_size(int width, int height) {
   if (width == width_ && height == height_) return;
-  if (width_ > 0 && running_) cut();  // the held frames leave at their own size
+  const bool was_sized = width_ > 0;
   width_ = width;
   height_ = height;
-  std::lock_guard<std::mutex> lock(mutex_);
-  known_w_ = width;
-  known_h_ = height;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    known_w_ = width;
+    known_h_ = height;
+  }
+  if (was_sized && running_) cut();  // the held frames leave at their own size
 }
 
 /* The configured points, once the first frame's size is known. */
@@ -344,6 +347,10 @@ std::vector<HeldItem> TrackingSession::take_ready() {
   std::vector<HeldItem> out(std::make_move_iterator(items_.begin()), std::make_move_iterator(items_.begin() + n));
   items_.erase(items_.begin(), items_.begin() + n);
   return out;
+}
+
+size_t TrackingSession::held_events() const {
+  return static_cast<size_t>(std::count_if(items_.begin(), items_.end(), [](const HeldItem& it) { return !it.is_frame; }));
 }
 
 std::vector<HeldItem> TrackingSession::take_all() { return std::exchange(items_, {}); }

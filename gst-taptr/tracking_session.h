@@ -92,7 +92,9 @@ class TrackingSession {
 
   /* --- streaming thread --- */
 
-  /* The size of the frames that follow. A new size is a cut (see cut()). */
+  /* The size of the frames that follow. A new size is a cut (see cut()); the
+   * size is taken first, so it holds even when the cut throws (an interrupt:
+   * the held frames go with the flush, which keep their own size). */
   void set_frame_size(int width, int height);
   /* Applies the pending edits; true when the next frame is tracked (there
    * are points): give it to push_frame(), else to pass_frame(). */
@@ -121,8 +123,13 @@ class TrackingSession {
   /* Points refused since the last call, one message each. */
   std::vector<std::string> take_warnings();
 
+  /* For tests: called on the streaming thread at each stage boundary of the
+   * tracker (taptr::OnlineTracker::set_stage_hook). */
+  void set_stage_hook(taptr::OnlineTracker::StageHook hook) { tracker_->set_stage_hook(std::move(hook)); }
+
   bool tracking() const { return running_; }
   size_t held() const { return items_.size(); }
+  size_t held_events() const;  // of held(): the items that are not frames
   int64_t latency_frames() const { return tracker_->latency_frames(); }
   const taptr::ModelConfig& config() const { return tracker_->config(); }
   /* Thread count switches of the automatic setting, for the log. */
