@@ -19,7 +19,8 @@
 #   KEY_INT      frames between key frames (default 30): how soon a client that joins
 #                late gets a picture
 # LATENCY_MODE defaults to final for a file, low-latency for a camera or an
-# RTSP input. Other settings (MODEL, POINTS, GRID, ...): see common.sh.
+# RTSP input; THREADS to the cores - 1 (one core for decoding and encoding).
+# Other settings (MODEL, POINTS, GRID, ...): see common.sh.
 #
 # The URL to open is printed on stdout once the server listens, e.g.
 # "rtsp://127.0.0.1:8554/taptr" (open it with any RTSP player, or
@@ -30,6 +31,8 @@
 # stream. The server runs until Ctrl-C, then prints "wrote TRACKS".
 set -euo pipefail
 USAGE="rtsp-serve.sh [FILE | /dev/videoN | rtsp://URL]"
+# One core is left to decoding (and encoding): THREADS defaults to the cores - 1.
+: "${THREADS:=$(($(nproc) > 1 ? $(nproc) - 1 : 1))}"
 # shellcheck source=pipelines/common.sh
 . "$(dirname "$0")/common.sh"
 

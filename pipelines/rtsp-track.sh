@@ -20,7 +20,9 @@
 #              network cut), open it again after SECONDS, until Ctrl-C. Each connection is a new
 #              stream for taptr (ids and frame numbers start again) and writes files of its own:
 #              NAME-2.csv, OUTPUT-2.mkv, ... (a try that got no frame leaves none). Not with FRAMES.
-# LATENCY_MODE defaults to low-latency (3 frames held instead of 7). Other
+# LATENCY_MODE defaults to low-latency (3 frames held instead of 7), THREADS
+# to the cores - 1 (one core for decoding: on 2 cores, 1 thread kept up with a
+# 10 frames/s stream where 2 dropped half of it, docs/pipelines.md). Other
 # settings (MODEL, POINTS, GRID, ...): see common.sh. One line "wrote FILE"
 # per file written goes to stdout.
 #
@@ -33,6 +35,8 @@
 # 25-30 s here. RECONNECT=SECONDS re-opens the stream in all these cases.
 set -euo pipefail
 USAGE="rtsp-track.sh URL [OUTPUT.mkv|OUTPUT.mp4]"
+# One core is left to decoding (and encoding): THREADS defaults to the cores - 1.
+: "${THREADS:=$(($(nproc) > 1 ? $(nproc) - 1 : 1))}"
 # shellcheck source=pipelines/common.sh
 . "$(dirname "$0")/common.sh"
 
