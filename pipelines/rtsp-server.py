@@ -180,13 +180,13 @@ def main():
     loop.run()
     log("stopping")
     # Ends the clients and sessions, so the pipelines stop: an EOS first, so that their elements
-    # finish their files (up to 10 s).
+    # finish their files (up to UNPREPARE_WAIT_S + 5 s: the watch above ends a stuck stop first).
     global stopping
     stopping = GLib.MainLoop()
     server.client_filter(lambda srv, client, data: GstRtspServer.RTSPFilterResult.REMOVE, None)
     server.get_session_pool().filter(lambda pool, session, data: GstRtspServer.RTSPFilterResult.REMOVE, None)
     if running:
-        GLib.timeout_add_seconds(10, lambda: (stopping.quit(), False)[1])
+        GLib.timeout_add_seconds(UNPREPARE_WAIT_S + 5, lambda: (stopping.quit(), False)[1])
         stopping.run()
 
 

@@ -117,7 +117,7 @@ class Server:
     def alive(self):
         return self.proc.poll() is None
 
-    def stop(self, sig=signal.SIGINT, grace=15):
+    def stop(self, sig=signal.SIGINT, grace=25):
         """Stops the whole group: sig, then SIGKILL after grace seconds. Returns the exit status."""
         if self.proc.poll() is None:
             try:
