@@ -10,8 +10,9 @@ PORT 0 takes a free port. Once the server listens, the URL to open is printed on
 line, "rtsp://ADDR:PORT/PATH"), so a caller may read it; everything else goes to stderr.
 
 The pipeline is shared: all clients see the same one, started when the first client asks for the
-stream and stopped (with an EOS first, so that files it writes are finished) when the last one
-leaves; the next client starts it again from the beginning. A file source plays once (its EOS
+stream and stopped (with an EOS first, so that files it writes are finished; without it if it has
+not gone through in 10 s) when the last one leaves; the next client starts it again from the
+beginning. A file source plays once (its EOS
 ends the stream, clients get an RTCP BYE); a live source plays as long as clients watch.
 SIGINT or SIGTERM stops the server, its pipeline too.
 """
