@@ -33,7 +33,7 @@ SKIP = 77
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 DATA = os.environ.get("TAPTR_TEST_DATA", os.path.join(ROOT, "tests", "data"))
 MODEL = os.path.join(DATA, "official-v1", "tiny-r18.weights.safetensors")
-HEADER = ["frame", "pts_ns", "id", "x", "y", "visible", "visibility"]
+HEADER = ["frame", "pts_ns", "id", "x", "y", "visible", "visibility", "segment", "stream_time_ns"]
 WIDTH, HEIGHT, RATE = 96, 64, 15
 TEST_STREAM = ["videotestsrc", "is-live=true", "pattern=ball", "!",
                f"video/x-raw,width={WIDTH},height={HEIGHT},framerate={RATE}/1", "!",
@@ -162,9 +162,11 @@ def read_tracks(path):
     if not rows or rows[0] != HEADER:
         raise AssertionError(f"{path}: header {rows[0] if rows else 'missing'}")
     for n, row in enumerate(rows[1:], 2):
-        if len(row) != 7:
+        if len(row) != len(HEADER):
             raise AssertionError(f"{path}:{n}: {len(row)} fields")
-        frame, pts, pid, x, y, visible, visibility = row
+        frame, pts, pid, x, y, visible, visibility, segment, _stream_time = row
+        if segment != "0":
+            raise AssertionError(f"{path}:{n}: segment {segment} in a stream without a flush")
         x, y, visibility = float(x), float(y), float(visibility)
         if not (math.isfinite(x) and math.isfinite(y) and 0 <= visibility <= 1 and visible in ("0", "1")):
             raise AssertionError(f"{path}:{n}: bad values {row}")
