@@ -22,7 +22,8 @@
 #
 # OUTDIR keeps the .deb files and the build log (default: a temporary
 # directory, removed at the end). KEEP_INSTALLED=1 leaves the packages
-# installed (step 5 is skipped). Needs root or sudo. Whatever happens, the
+# installed (step 5 is skipped). DEBS=DIR checks the .deb files of an earlier
+# run kept in DIR instead of building them (steps 1 and 2 are skipped). Needs root or sudo. Whatever happens, the
 # packages are purged at the end unless KEEP_INSTALLED=1; the tools and build
 # dependencies it installed stay. It refuses to run when a gst-taptr package is
 # installed already. The build takes as long as a build of the project.
@@ -70,6 +71,12 @@ for p in "${packages[@]}"; do
   ! installed "$p" || die "$p is installed already: remove it first (apt-get purge ${packages[*]})"
 done
 
+if [ -n "${DEBS:-}" ]; then
+  for p in "${packages[@]}"; do
+    cp "$DEBS/${p}_"*.deb "$work/" 2> /dev/null || die "DEBS=$DEBS has no ${p}_*.deb"
+  done
+  step "1, 2. not built: the packages of $DEBS ($(cd "$DEBS" && ls -l --time-style=+%F\ %T "${packages[0]}_"*.deb | awk '{ print $6, $7 }'))"
+else
 step "1. packaging tools and build dependencies"
 missing=()
 for p in dpkg-dev debhelper; do
@@ -100,19 +107,21 @@ if ! (cd "$work/src" && DEB_BUILD_OPTIONS="parallel=$jobs" dpkg-buildpackage -us
   tail -40 "$work/build.log" >&2
   die "dpkg-buildpackage failed (the end of its log is above)"
 fi
+ok "built in $(($(date +%s) - start)) s"
+# The build also compiles in its source tree's models/ as a fallback for model=default:
+# gone, only the installed model can be found.
+rm -rf "$work/src"
+fi
 for p in "${packages[@]}"; do
   deb=$(ls "$work/${p}_"*.deb 2> /dev/null | head -n 1)
-  [ -n "$deb" ] || die "no ${p}_*.deb was built"
+  [ -n "$deb" ] || die "no ${p}_*.deb"
   echo "$(basename "$deb"): $(du -h "$deb" | cut -f1), $(dpkg-deb -c "$deb" | grep -vc '/$') files"
 done
 dpkg-deb -c "$work"/gstreamer1.0-taptr_*.deb | awk '{ print $6 }' | grep -E 'gstreamer-1.0/libgsttaptr.so$|/models/taptr-default.safetensors$|bin/taptr-track$' ||
   die "the plugin package lacks the plugin, the default model or taptr-track"
 dpkg-deb -c "$work"/gstreamer1.0-taptr-dev_*.deb | awk '{ print $6 }' | grep -E 'gsttaptrmeta.h$|gsttaptrmeta-1.0.pc$|GstTaptr-1.0.gir$' ||
   die "the -dev package lacks the header, the pkg-config file or the GIR"
-ok "built in $(($(date +%s) - start)) s"
-# The build also compiles in its source tree's models/ as a fallback for model=default:
-# gone, only the installed model can be found.
-rm -rf "$work/src"
+ok "the plugin, the default model and the tools in gstreamer1.0-taptr; header, pkg-config file and GIR in gstreamer1.0-taptr-dev"
 
 step "3. install"
 purge_on_exit=1
@@ -132,9 +141,9 @@ mkdir -p "$work/home" "$work/run"
 clean=(env -i "PATH=/usr/sbin:/usr/bin:/sbin:/bin" "HOME=$work/home" LANG=C.UTF-8)
 "${clean[@]}" gst-inspect-1.0 taptr > "$work/inspect.txt" 2>&1 || { cat "$work/inspect.txt" >&2; die "gst-inspect-1.0 taptr"; }
 plugin_file=$(sed -n 's/^ *Filename *//p' "$work/inspect.txt")
-echo "gst-inspect-1.0 taptr: $(sed -n 's/^ *Description *//p' "$work/inspect.txt"); $plugin_file"
-grep -q "^ *Filename */usr/lib/.*/gstreamer-1.0/libgsttaptr.so$" "$work/inspect.txt" || die "taptr found elsewhere: $plugin_file"
-grep -A3 '^ *taptr' "$work/inspect.txt" | head -n 4 || true
+echo "gst-inspect-1.0 taptr: plugin $(sed -n 's/^ *Version *//p' "$work/inspect.txt" | head -n 1), $plugin_file"
+# The system plugin directory (/lib is /usr/lib on a merged-/usr system).
+[[ $plugin_file =~ ^(/usr)?/lib/[^/]+/gstreamer-1.0/libgsttaptr.so$ ]] || die "taptr found elsewhere: $plugin_file"
 "${clean[@]}" gst-inspect-1.0 taptroverlay > /dev/null 2>&1 || die "gst-inspect-1.0 taptroverlay"
 ok "gst-inspect-1.0 finds taptr and taptroverlay"
 (cd "$work/run" && "${clean[@]}" gst-launch-1.0 -q videotestsrc pattern=ball num-buffers=12 ! \
