@@ -92,6 +92,9 @@ const char* kUsage =
     "  MASTER_PORT (and LOCAL_RANK) set as torchrun sets them; rank 0 writes DIR.\n"
     "  --device D           cpu | cuda | cuda:N (default cpu)\n"
     "  --max-minutes M      stop (with a checkpoint) after M minutes of training\n"
+    "  --step-profile FILE  write the seconds of each step's phases (clip generation,\n"
+    "                       backbone, encoder, query, windows, loss, backward, all-reduce,\n"
+    "                       update; rank 0's) to FILE as CSV, one line per step\n"
     "  --export MODEL       write the EMA weights as a model file when done\n"
     "  --validate-only      score the checkpoint's EMA weights on the validation sets\n"
     "                       (with --val-long-clips/--val-long-frames if given) and exit\n";
@@ -115,7 +118,7 @@ std::string format_duration(double s) {
 
 int main(int argc, char** argv) {
   try {
-    std::string out_dir, config_spec = "small", export_path, device_name = "cpu", drops;
+    std::string out_dir, config_spec = "small", export_path, step_profile_path, device_name = "cpu", drops;
     bool config_given = false;
     int dec_layers = 0;
     taptr::TrainOptions o;
@@ -139,7 +142,7 @@ int main(int argc, char** argv) {
       };
       static const char* kResumable[] = {"--out",      "--steps",       "--lr-drops",          "--frames",
                                          "--points",   "--input-size",  "--matching-loss",     "--textures",
-                                         "--threads",  "--device",      "--max-minutes",       "--export",
+                                         "--threads",  "--device",      "--max-minutes",       "--export",  "--step-profile",
                                          "--val-long-clips",            "--val-long-frames",           "--validate-only",
                                          "--paste-probability",         "--blur-probability",
                                          "--panning-probability",       "--official-augmentation", "--nproc",
@@ -205,6 +208,7 @@ int main(int argc, char** argv) {
       else if (f == "--device") device_name = value();
       else if (f == "--max-minutes") max_minutes = taptr_cli::parse_number(f, value(), 0, 1e6);
       else if (f == "--export") export_path = value();
+      else if (f == "--step-profile") step_profile_path = value();
       else if (f == "--validate-only") validate_only = true;
       else if (f == "--dist-timeout") dist_timeout = taptr_cli::parse_number(f, value(), 1, 1e6);
       else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
@@ -345,6 +349,12 @@ int main(int argc, char** argv) {
       kill_rank = static_cast<int>(r);
       kill_step = st;
     }
+    std::ofstream step_profile;
+    if (root && !step_profile_path.empty()) {
+      step_profile.open(step_profile_path);
+      if (!step_profile) throw taptr::Error("cannot write the step profile " + step_profile_path);
+      step_profile << "step,seconds,data,backbone,encoder,query,windows,loss,backward,allreduce,update\n";
+    }
     while (trainer.step() < opt.steps) {
       if (env.rank == kill_rank && trainer.step() == kill_step) ::raise(SIGKILL);
       taptr::StepStats s;
@@ -404,6 +414,12 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, "step %lld: long validation (%lld x %lld frames) AJ %.2f  delta_avg %.2f  OA %.2f\n",
                      (long long)s.step, (long long)opt.val_long_clips, (long long)opt.val_long_frames, v.aj, v.davg,
                      v.oa);
+      }
+      if (step_profile) {
+        const auto& p = s.phases;
+        step_profile << s.step << ',' << s.seconds << ',' << p.data_s << ',' << p.backbone_s << ',' << p.encoder_s << ','
+                     << p.query_s << ',' << p.windows_s << ',' << p.loss_s << ',' << p.backward_s << ','
+                     << p.allreduce_s << ',' << p.update_s << std::endl;
       }
       log << s.step << ',' << s.loss << ',' << s.location << ',' << s.visibility << ',' << s.lr << ',' << s.seconds
           << ',' << vbuf << ',' << s.matching << ',' << lbuf << '\n';

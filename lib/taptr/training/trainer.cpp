@@ -424,6 +424,13 @@ void Trainer::update_ema() {
 
 StepStats Trainer::train_step() {
   auto t0 = std::chrono::steady_clock::now();
+  auto mark = t0;
+  auto lap = [&](double& acc) {
+    if (device_.is_cuda()) torch::cuda::synchronize();
+    auto now = std::chrono::steady_clock::now();
+    acc += std::chrono::duration<double>(now - mark).count();
+    mark = now;
+  };
   const double scale = current_lr_scale();
   auto& groups = optimizer_->param_groups();
   static_cast<torch::optim::AdamWOptions&>(groups[0].options()).lr(options_.lr * scale);
@@ -458,17 +465,25 @@ StepStats Trainer::train_step() {
     auto gt = clip.tracks.to(device_, torch::kFloat32) * norm;
     auto occluded = clip.occluded.to(device_, torch::kBool);
     auto qframes = q.select(1, 0).round().to(torch::kLong);
+    lap(stats.phases.data_s);
 
     TrackingLossWeights weights;
     weights.matching = options_.matching_loss;
     UnrolledOutput out;
+    UnrolledTiming timing;
     try {
-      out = run_unrolled_windows(model_, frames, queries, true, weights.matching > 0);
+      out = run_unrolled_windows(model_, frames, queries, true, weights.matching > 0, &timing);
     } catch (const NonFiniteError& e) {
       stats.skipped = true;
       stats.skip_reason = e.what();
       break;
     }
+    stats.phases.backbone_s += timing.encode.backbone_s + timing.encode.input_proj_s;
+    stats.phases.encoder_s += timing.encode.encoder_s;
+    stats.phases.query_s += timing.query_s;
+    stats.phases.windows_s += timing.windows_s;
+    double forward_s = 0;  // the sum of the timing's stages
+    lap(forward_s);
     auto loss = tracking_loss(out, gt, occluded, qframes, weights);
     stats.loss += loss.total.item<double>() / options_.accumulate;
     stats.location += loss.location.item<double>() / options_.accumulate;
@@ -481,9 +496,13 @@ StepStats Trainer::train_step() {
       stats.skip_reason = "non-finite loss";
       break;
     }
+    lap(stats.phases.loss_s);
     (loss.total / static_cast<double>(options_.accumulate)).backward();
+    lap(stats.phases.backward_s);
   }
+  lap(stats.phases.loss_s);  // a skipped clip's loss
   if (group_) average_gradients(stats);
+  lap(stats.phases.allreduce_s);
   if (!stats.skipped) {
     stats.grad_norm = torch::nn::utils::clip_grad_norm_(trainable_, options_.clip_norm);
     stats.skipped = !std::isfinite(stats.grad_norm);
@@ -505,6 +524,7 @@ StepStats Trainer::train_step() {
     optimizer_->step();
     update_ema();
   }
+  lap(stats.phases.update_s);
   ++step_;
   stats.step = step_;
   stats.lr = options_.lr * scale;

@@ -66,6 +66,21 @@ struct TrainOptions {
   static TrainOptions from_json(const Json& j);
 };
 
+// Wall-clock seconds of the phases of one training step, summed over its
+// clips. The forward phases are those of UnrolledTiming; backward is the
+// whole backward pass (autograd runs it in one call).
+struct StepPhases {
+  double data_s = 0;       // clip generation, augmentation, frame preparation
+  double backbone_s = 0;   // the backbone and the input projection
+  double encoder_s = 0;    // the deformable encoder
+  double query_s = 0;      // query content, the matching loss's correlation
+  double windows_s = 0;    // decoder features and the sliding windows
+  double loss_s = 0;       // the tracking loss
+  double backward_s = 0;   // the backward pass
+  double allreduce_s = 0;  // averaging gradients over the ranks
+  double update_s = 0;     // gradient clipping, the optimizer, the EMA
+};
+
 struct StepStats {
   int64_t step = 0;  // steps done after this one
   double loss = 0, location = 0, visibility = 0, matching = 0;  // means over the step's clips
@@ -74,6 +89,7 @@ struct StepStats {
   double grad_norm = 0;  // before clipping (0 when skipped before the backward pass)
   bool skipped = false;  // the weights were not updated, for skip_reason:
   std::string skip_reason;  // a non-finite loss, gradient or sampling location
+  StepPhases phases;
 };
 
 class Trainer {

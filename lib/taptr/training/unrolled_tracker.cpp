@@ -1,5 +1,6 @@
 #include "taptr/training/unrolled_tracker.h"
 
+#include <chrono>
 #include <cmath>
 #include <set>
 
@@ -25,7 +26,16 @@ void put_rows(std::vector<torch::Tensor>& rows, int64_t head, const torch::Tenso
 }  // namespace
 
 UnrolledOutput run_unrolled_windows(TaptrModel& model, const torch::Tensor& frames, const torch::Tensor& queries,
-                                    bool training, bool query_correlation) {
+                                    bool training, bool query_correlation, UnrolledTiming* timing) {
+  using Clock = std::chrono::steady_clock;
+  auto t0 = Clock::now();
+  auto lap = [&](double* acc) {
+    if (!timing) return;
+    if (frames.is_cuda()) torch::cuda::synchronize();
+    auto now = Clock::now();
+    if (acc) *acc += std::chrono::duration<double>(now - t0).count();
+    t0 = now;
+  };
   const ModelConfig& cfg = model->config();
   const int64_t S = cfg.sliding_window_size, stride = cfg.sliding_window_stride, D = cfg.dec_layers;
   const int64_t T = frames.size(0), N = queries.size(0);
@@ -37,7 +47,9 @@ UnrolledOutput run_unrolled_windows(TaptrModel& model, const torch::Tensor& fram
   // One view per frame, made once: indexing memory[t] per use would give each
   // use a backward that zero-fills and adds a gradient the size of the whole
   // clip's memory; unbind's backward stacks the per-frame gradients once.
-  const auto memory = model->encode_frames(frames).unbind(0);  // T x [Len, C]
+  const auto memory =
+      model->encode_frames(frames, nullptr, -1, timing ? &timing->encode : nullptr).unbind(0);  // T x [Len, C]
+  lap(nullptr);
 
   // Query content from each point's query frame.
   auto qframe = queries.select(1, 0).round().to(torch::kLong);
@@ -69,7 +81,9 @@ UnrolledOutput run_unrolled_windows(TaptrModel& model, const torch::Tensor& fram
   // Per-frame decoder features, once per frame (shared by the windows).
   std::vector<FrameFeatures> frame_features;
   frame_features.reserve(T);
+  lap(timing ? &timing->query_s : nullptr);
   for (int64_t t = 0; t < T; ++t) frame_features.push_back(model->transformer->decoder->frame_features(memory[t], levels));
+  lap(timing ? &timing->windows_s : nullptr);
 
   UnrolledOutput result;
   if (query_correlation) {
@@ -84,6 +98,8 @@ UnrolledOutput run_unrolled_windows(TaptrModel& model, const torch::Tensor& fram
       result.query_correlation.push_back(torch::stack(per_frame, 0));
     }
   }
+
+  lap(timing ? &timing->query_s : nullptr);
 
   const auto windows = window_schedule(T, S, stride);
   const int64_t gap = cfg.dropout_update_query_between_window > 0 ? content_padding_gap(T) : 1;
@@ -124,6 +140,7 @@ UnrolledOutput run_unrolled_windows(TaptrModel& model, const torch::Tensor& fram
     result.loc_logits.push_back(torch::stack(E[l], 0));
     result.vis_logits.push_back(torch::stack(V[l], 0));
   }
+  lap(timing ? &timing->windows_s : nullptr);
   return result;
 }
 

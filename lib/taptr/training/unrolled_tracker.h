@@ -23,10 +23,18 @@ struct UnrolledOutput {
   std::vector<torch::Tensor> query_correlation;
 };
 
+// Wall-clock seconds of the forward stages of run_unrolled_windows.
+struct UnrolledTiming {
+  EncodeTiming encode;  // backbone, input projection, encoder
+  double query_s = 0;   // query content and the matching loss's correlation
+  double windows_s = 0;  // per-frame decoder features and the windows
+};
+
 // frames: normalised [T, 3, H, W] (prepare_frames), T >= window size.
 // queries: [N, 3] (t, x, y) with x, y normalised to [0, 1] (pixel / (size - 1)).
 // `training` turns on the dropout of the between-window content delta.
 UnrolledOutput run_unrolled_windows(TaptrModel& model, const torch::Tensor& frames, const torch::Tensor& queries,
-                                    bool training, bool query_correlation = false);
+                                    bool training, bool query_correlation = false,
+                                    UnrolledTiming* timing = nullptr);
 
 }  // namespace taptr
