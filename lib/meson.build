@@ -33,7 +33,6 @@ libtaptr_sources = files(
   'taptr/model/short_attention_cpu.cpp',
   'taptr/model/long_attention_cpu.cpp',
   'taptr/model/fast_linear.cpp',
-  'taptr/model/feed_forward_cpu.cpp',
   'taptr/model/ms_deform_attn.cpp',
   'taptr/model/ms_deform_attn_cpu.cpp',
   'taptr/model/deformable_encoder.cpp',

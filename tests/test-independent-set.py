@@ -13,6 +13,10 @@ ground truth must be exact.
   right (frame 0 / emerging / entering); a good share of the queries is after frame 0.
 - Rendering is deterministic; the command line writes clips that taptr-eval (and taptr-track)
   accept; it refuses opencv-doc's and the training packages' images.
+- Non-rigid cut-outs (the set 'second'): the same exact-truth checks, and their points are not on
+  one affine map per frame (rigid ones are).
+- The content check (--check-disjoint) catches a copy under another name and a smaller
+  re-encoding, and, where the photo packages are installed, the shipped lists pass it.
 
 Exits non-zero and lists the failures.
 """
@@ -91,16 +95,34 @@ def colour_errors(clip, layers, alphas, shift=0.0):
     return np.array(errs)
 
 
-def test_truth(tool, photos):
+def affine_residual(clip):
+    """Largest RMS distance, over objects and frames, of an object's visible and hidden points from
+    the best affine map of their source coordinates: ~0 for rigid cut-outs."""
+    worst = 0.0
+    tracks, layer_of, src = clip["gt.tracks"].astype(np.float64), clip["gt.layer"], clip["gt.source_xy"]
+    for L in np.unique(layer_of):
+        idx = np.nonzero(layer_of == L)[0]
+        if L == 0 or len(idx) < 6:
+            continue
+        A = np.concatenate([src[idx].astype(np.float64), np.ones((len(idx), 1))], 1)
+        for t in range(tracks.shape[1]):
+            coef, *_ = np.linalg.lstsq(A, tracks[idx, t], rcond=None)
+            worst = max(worst, float(np.sqrt(((A @ coef - tracks[idx, t]) ** 2).sum(1).mean())))
+    return worst
+
+
+def test_truth(tool, photos, non_rigid=False):
     cache = tool.PhotoCache([str(p) for p in photos])
     total = np.zeros(3, int)
     errs, shifted = [], []
+    residual = 0.0
     for index in range(4):
-        clip, _ = tool.render_clip(7, index, cache, T, S, S, N, clean=True, keep_layers=True)
+        clip, _ = tool.render_clip(7, index, cache, T, S, S, N, clean=True, keep_layers=True, non_rigid=non_rigid)
+        residual = max(residual, affine_residual(clip))
         layers, alphas = clip["layers"], clip["alphas"]
         tracks, occ = clip["gt.tracks"].astype(np.float64), clip["gt.occluded"]
         q, group, layer_of = clip["queries"], clip["gt.query_group"], clip["gt.layer"]
-        name = f"clip {index}"
+        name = f"{'non-rigid ' if non_rigid else ''}clip {index}"
         check(clip["video"].shape == (T, S, S, 3) and clip["video"].dtype == np.uint8, f"{name}: video")
         check(tracks.shape == (N, T, 2) and occ.shape == (N, T) and q.shape == (N, 3), f"{name}: shapes")
         # colours
@@ -148,6 +170,12 @@ def test_truth(tool, photos):
           f"rendered colour differs from the photograph at the track: mean {errs.mean():.2f}")
     # the check can fail: truth off by half a pixel is caught
     check(shifted.mean() > 3 * max(errs.mean(), 0.5), f"half a pixel is not visible in the colour ({shifted.mean():.2f})")
+    # rigid cut-outs follow one affine map each; non-rigid ones do not
+    print(f"{'non-rigid' if non_rigid else 'rigid'} cut-outs: largest RMS distance from an affine map {residual:.3f} px")
+    if non_rigid:
+        check(residual > 0.3, f"non-rigid cut-outs move affinely (residual {residual:.3f} px)")
+    else:
+        check(residual < 1e-3, f"rigid cut-outs do not move affinely (residual {residual:.3f} px)")
     late = (total[1] + total[2]) / total.sum()
     print(f"groups over 4 clips: {total[0]} frame 0, {total[1]} emerging, {total[2]} entering")
     check(late >= 0.3 and total[1] > 0 and total[2] > 0, f"groups {total}")
@@ -214,6 +242,31 @@ def test_cli(tool, src, build, tmp, photos):
           f"an opencv path was not refused: {r.returncode} {r.stderr}")
 
 
+def test_disjointness(tool, tmp, photos):
+    """The content check catches the same picture under another name, re-encoded smaller, and
+    passes unrelated ones; with the photo packages installed, the shipped lists pass it."""
+    same = tmp / "renamed.png"
+    shutil.copy(photos[0], same)
+    small = tmp / "smaller.jpg"
+    Image.open(photos[0]).convert("RGB").resize((320, 320), Image.BICUBIC).save(small, quality=80)
+    for other, what in ((same, "same file"), (small, "look alike")):
+        try:
+            tool.check_disjoint([str(photos[0])], [str(other), str(photos[1])], [])
+            check(False, f"{other.name}: not caught")
+        except tool.Failure as e:
+            check(what in str(e) and str(photos[1]) not in str(e), f"{other.name}: {e}")
+    lines = tool.check_disjoint([str(photos[0])], [str(photos[1]), str(photos[2])], [])
+    check("0 shared or alike" in lines[0], f"unrelated pictures flagged: {lines}")
+    try:
+        lines = tool.check_disjoint()
+        print(lines[0])
+    except tool.Failure as e:
+        if "installed" in str(e):
+            SKIPPED.append(f"the shipped photograph lists against training: {e}")
+        else:
+            check(False, f"the shipped photograph lists: {e}")
+
+
 def main():
     src, build, tmp = Path(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3])
     shutil.rmtree(tmp, ignore_errors=True)
@@ -225,7 +278,9 @@ def main():
         photos.append(p)
     tool = load_tool(src)
     test_truth(tool, photos)
+    test_truth(tool, photos, non_rigid=True)
     test_cli(tool, src, build, tmp, photos)
+    test_disjointness(tool, tmp, photos)
     if FAILURES:
         print(f"{len(FAILURES)} failure(s)")
         return 1

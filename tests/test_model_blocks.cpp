@@ -12,7 +12,6 @@
 #include "taptr/model/cost_volume.h"
 #include "taptr/model/deformable_encoder.h"
 #include "taptr/model/fast_linear.h"
-#include "taptr/model/feed_forward_cpu.h"
 #include "taptr/model/logit.h"
 #include "taptr/model/max_pool_cpu.h"
 #include "taptr/model/ms_deform_attn.h"
@@ -498,86 +497,6 @@ START_TEST(test_linear_rows_matches_linear) {
 }
 END_TEST
 
-START_TEST(test_blocked_feed_forward_matches_tensor_ops) {
-  // The training FFN in row blocks against linear2(relu(linear1(x))): the
-  // output and the gradients of the input and of all four parameters, for
-  // fewer rows than a block, several blocks with a partial last one, and
-  // hidden units that are exactly zero (a zero bias on an all-zero row: the
-  // ReLU's gradient there is 0, as torch::relu's).
-  for (int64_t rows : {5, 2500}) {
-    torch::manual_seed(static_cast<uint64_t>(rows));
-    torch::nn::Linear l1(24, 40), l2(40, 24);
-    {
-      torch::NoGradGuard no_grad;
-      l1->bias.narrow(0, 0, 3).zero_();
-    }
-    auto x0 = torch::randn({2, rows, 24});
-    x0[0][0].zero_();
-    auto upstream = torch::randn({2, rows, 24});
-    auto run = [&](bool blocked) {
-      for (auto& p : l1->parameters()) p.mutable_grad() = torch::Tensor();
-      for (auto& p : l2->parameters()) p.mutable_grad() = torch::Tensor();
-      auto x = x0.clone().requires_grad_(true);
-      auto y = blocked ? feed_forward_rows(x, l1, l2) : l2(torch::relu(l1(x)));
-      (y * upstream).sum().backward();
-      return std::vector<torch::Tensor>{y.detach(), x.grad(), l1->weight.grad(), l1->bias.grad(),
-                                        l2->weight.grad(), l2->bias.grad()};
-    };
-    const auto want = run(false), got = run(true);
-    const char* names[] = {"output", "input gradient", "linear1.weight", "linear1.bias", "linear2.weight",
-                           "linear2.bias"};
-    for (size_t i = 0; i < want.size(); ++i) {
-      ck_assert_msg(got[i].sizes() == want[i].sizes(), "%s: shape", names[i]);
-      const double err = (got[i] - want[i]).abs().max().item<double>();
-      const double scale = want[i].abs().max().item<double>();
-      ck_assert_msg(err <= 1e-5 * scale + 1e-6, "%lld rows, %s: error %g (scale %g)", (long long)rows, names[i], err,
-                    scale);
-    }
-  }
-}
-END_TEST
-
-START_TEST(test_encoder_training_path_matches_tensor_ops) {
-  // A deformable encoder layer in training on CPU (the blocked FFN) against
-  // the same layer through plain tensor ops: output and every gradient.
-  ModelConfig c;
-  c.hidden_dim = 32;
-  c.nheads = 2;
-  c.dim_feedforward = 48;
-  c.num_feature_levels = 4;
-  c.enc_n_points = 3;
-  torch::manual_seed(5);
-  DeformableEncoderLayer layer(c);
-  FeatureLevels levels;
-  levels.add(9, 7);
-  levels.add(5, 4);
-  levels.add(3, 2);
-  levels.add(2, 1);
-  const int64_t B = 2, C = c.hidden_dim;
-  auto src0 = torch::randn({B, levels.tokens, C});
-  auto pos = torch::randn({B, levels.tokens, C});
-  auto ref = DeformableEncoderImpl::reference_points(levels, src0.options()).unsqueeze(0).expand({B, levels.tokens, 2});
-  auto upstream = torch::randn({B, levels.tokens, C});
-  auto run = [&](bool reference_ops) {
-    set_reference_training_ops(reference_ops);
-    for (auto& p : layer->parameters()) p.mutable_grad() = torch::Tensor();
-    auto src = src0.clone().requires_grad_(true);
-    auto y = layer->forward(src, pos, ref, levels);
-    (y * upstream).sum().backward();
-    std::vector<torch::Tensor> out{y.detach(), src.grad()};
-    for (auto& p : layer->parameters()) out.push_back(p.grad());
-    return out;
-  };
-  const auto want = run(true), got = run(false);
-  set_reference_training_ops(false);
-  for (size_t i = 0; i < want.size(); ++i) {
-    const double err = (got[i] - want[i]).abs().max().item<double>();
-    const double scale = want[i].abs().max().item<double>();
-    ck_assert_msg(err <= 1e-5 * scale + 1e-6, "tensor %zu: error %g (scale %g)", i, err, scale);
-  }
-}
-END_TEST
-
 START_TEST(test_stem_max_pool_matches_max_pool2d) {
   // Exact equality with torch::max_pool2d(x, 3, 2, 1): odd and even sizes
   // (the last window half outside), planes of one row or column, a
@@ -623,8 +542,6 @@ int main() {
   tcase_add_test(tc, test_msda_kernel_power_of_two_edges);
   tcase_add_test(tc, test_attention_inference_paths_match_tensor_ops);
   tcase_add_test(tc, test_linear_rows_matches_linear);
-  tcase_add_test(tc, test_blocked_feed_forward_matches_tensor_ops);
-  tcase_add_test(tc, test_encoder_training_path_matches_tensor_ops);
   tcase_add_test(tc, test_stem_max_pool_matches_max_pool2d);
   tcase_add_test(tc, test_cost_volume_methods_agree);
   tcase_add_test(tc, test_window_schedule);

@@ -193,6 +193,74 @@ std::vector<taptr::SyntheticVideo> synthetic_clips_of_size(uint64_t seed, int n,
 
 }  // namespace
 
+namespace {
+
+// A clip streamed live through the online tracker (points join at their
+// query frames), with a cut (continue_after_cut) just before frame `cut`,
+// or none (-1). Returns tracks [N, T, 2], NaN where nothing was reported.
+torch::Tensor stream_with_cut(taptr::TaptrModel& m, const taptr::SyntheticVideo& v, int64_t cut) {
+  torch::InferenceMode inference;
+  const int64_t T = v.video.size(0), H = v.video.size(1), W = v.video.size(2), N = v.queries.size(0);
+  taptr::OnlineOptions o;
+  o.stream_length = -1;
+  o.input_height = H;
+  o.input_width = W;
+  taptr::OnlineTracker tracker(m, o);
+  auto tracks = torch::full({N, T, 2}, NAN);
+  auto acc = tracks.accessor<float, 3>();
+  auto collect = [&](const std::vector<taptr::FrameResult>& results) {
+    for (const auto& r : results)
+      for (const auto& p : r.points) {
+        acc[p.id][r.index][0] = static_cast<float>(p.x);
+        acc[p.id][r.index][1] = static_cast<float>(p.y);
+      }
+  };
+  for (int64_t t = 0; t < T; ++t) {
+    for (int64_t n = 0; n < N; ++n)
+      if (std::llround(v.queries[n][0].item<double>()) == t)
+        tracker.add_point_with_id(n, t, v.queries[n][1].item<double>(), v.queries[n][2].item<double>(), W, H);
+    if (t == cut) collect(tracker.continue_after_cut());
+    collect(tracker.push(v.video[t], t));
+  }
+  collect(tracker.finish());
+  return tracks;
+}
+
+}  // namespace
+
+// A cut where the footage has none (a new frame size, a gap in a live
+// stream): after it, the points go on from their last positions with their
+// query appearance. Accuracy after the cut, over the visible frames of
+// points queried before it, against an uncut run of the same clips: within
+// 4 px of the truth 83.8 % cut against 88.5 % uncut when written; the test
+// allows 8 points less. With the appearance sampled again at the last
+// position (hidden points take their occluder's) it was 52.3 %; points
+// started again from their query positions, or a wrong scale across the
+// cut, score lower still.
+START_TEST(test_cut_keeps_accuracy) {
+  auto m = taptr::load_model_spec("default");
+  const int64_t cut = 12;
+  double within[2] = {0, 0}, count = 0;
+  for (const auto& v : synthetic_set(4242, 3, 24, 64, 256)) {
+    const auto qframe = v.queries.select(1, 0).round().to(torch::kLong);
+    const auto truth = v.tracks;  // [N, T, 2]
+    const auto frames = torch::arange(v.video.size(0)).unsqueeze(0);
+    const auto scored = (qframe.unsqueeze(1) < cut) & (frames >= cut) & ~v.occluded.to(torch::kBool);  // [N, T]
+    count += scored.sum().item<double>();
+    for (int run = 0; run < 2; ++run) {
+      const auto tracks = stream_with_cut(m, v, run == 0 ? -1 : cut);
+      const auto err = (tracks - truth).norm(2, -1);  // NaN (never reported) counts as a miss
+      within[run] += ((err < 4) & scored).sum().item<double>();
+    }
+  }
+  ck_assert(count > 100);
+  const double uncut = 100 * within[0] / count, with_cut = 100 * within[1] / count;
+  std::printf("after a cut at frame %lld: %.1f %% within 4 px (uncut %.1f %%, %.0f visible point-frames)\n",
+              (long long)cut, with_cut, uncut, count);
+  ck_assert_msg(with_cut >= uncut - 8, "after the cut %.1f %% within 4 px, uncut %.1f %%", with_cut, uncut);
+}
+END_TEST
+
 // Sub-pixel refinement (taptr/subpixel_refinement.h) on the shipped model's
 // tracks. AJ when it was added, and the gain asserted (a margin below it):
 //   the three clips above: 81.6 against 70.0 (+8.7 on the report's first
@@ -792,6 +860,7 @@ int main() {
   tcase_add_test(tc, test_loss_decreases_on_a_fixed_clip);
   tcase_add_test(tc, test_default_model_tracks_synthetic_clips);
   tcase_add_test(tc, test_refinement_sharpens_the_default_model);
+  tcase_add_test(tc, test_cut_keeps_accuracy);
   tcase_add_test(tc, test_default_model_cost_volume_matches);
   tcase_add_test(tc, test_every_trained_tensor_gets_a_gradient);
   tcase_add_test(tc, test_resume_takes_the_same_steps);

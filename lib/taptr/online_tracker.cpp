@@ -52,6 +52,11 @@ struct OnlineTracker::Edit {
   double x = 0, y = 0;
   int64_t width = 0, height = 0;
   bool normalised = false;  // x, y are fractions of the frame (a point queried again after a cut)
+  // A point queried again after a cut keeps its query appearance (F0): for
+  // footage that goes on across the cut (a new frame size, a gap), content
+  // sampled again at the last position would be that of whatever covers the
+  // point there, or a pixel or two off it.
+  torch::Tensor initial_content;
 };
 
 namespace {
@@ -241,9 +246,13 @@ void OnlineTracker::apply_edits() {
     p->query_frame = e.frame;
     p->xn = static_cast<float>(e.normalised ? e.x : e.x / static_cast<double>(e.width - 1));
     p->yn = static_cast<float>(e.normalised ? e.y : e.y / static_cast<double>(e.height - 1));
-    auto xy = torch::tensor({p->xn, p->yn}, torch::kFloat32).to(options_.device).view({1, 2});
-    auto samples = model_->sample_query_features(f->memory, xy, levels_, options_.official_hw_swap);
-    p->initial_content = model_->initial_content(samples)[0];
+    if (e.initial_content.defined()) {
+      p->initial_content = e.initial_content;
+    } else {
+      auto xy = torch::tensor({p->xn, p->yn}, torch::kFloat32).to(options_.device).view({1, 2});
+      auto samples = model_->sample_query_features(f->memory, xy, levels_, options_.official_hw_swap);
+      p->initial_content = model_->initial_content(samples)[0];
+    }
     // Every held frame and the carry start from the query state.
     auto loc = init_loc(*p).view({1, 1, 4}).expand({D_, 1, 4});
     auto vis = torch::tensor({0.f, 1.f, 0.f}, torch::kFloat32).to(options_.device).view({1, 1, 3}).expand({D_, 1, 3});
@@ -406,6 +415,7 @@ std::vector<FrameResult> OnlineTracker::continue_after_cut() {
         e.x = last->second.first;
         e.y = last->second.second;
       }
+      e.initial_content = p->initial_content;
     } else {
       e.frame = p->query_frame - L;
     }

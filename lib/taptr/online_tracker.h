@@ -157,10 +157,10 @@ class OnlineTracker {
   // A cut in the stream (an edit, a gap, a new frame size): decodes and
   // returns what is held, as finish() does for a stream of unknown length,
   // then goes on with the same points, ids and frame numbering. Every point
-  // past its query frame is queried again on the next frame at its last
+  // past its query frame starts again on the next frame from its last
   // emitted position (as a fraction of the frame, so the next frames may
-  // have another size); points not yet at their query frame keep it. Not for
-  // streams of declared length.
+  // have another size) with its query appearance kept; points not yet at
+  // their query frame keep their query. Not for streams of declared length.
   std::vector<FrameResult> continue_after_cut();
 
   // While *flag is true, push(), finish() and continue_after_cut() throw

@@ -1,7 +1,6 @@
 #include "taptr/model/deformable_encoder.h"
 
 #include "taptr/model/fast_linear.h"
-#include "taptr/model/feed_forward_cpu.h"
 #include "taptr/model/residual_norm_cpu.h"
 
 namespace taptr {
@@ -19,12 +18,7 @@ torch::Tensor DeformableEncoderLayerImpl::forward(const torch::Tensor& src, cons
                                                   const torch::Tensor& reference, const FeatureLevels& levels) {
   auto x = residual_layer_norm(src, self_attn->forward_batched(src + pos, reference, self_attn->project_value(src), levels),
                                norm1);
-  if (torch::GradMode::is_enabled()) {
-    // Training on CPU: the FFN block by block (taptr/model/feed_forward_cpu.h).
-    if (x.device().is_cpu() && x.scalar_type() == torch::kFloat32 && !reference_training_ops())
-      return norm2(x + feed_forward_rows(x, linear1, linear2));
-    return norm2(x + linear2(torch::relu(linear1(x))));
-  }
+  if (torch::GradMode::is_enabled()) return norm2(x + linear2(torch::relu(linear1(x))));
   // Inference: the FFN row block by row block. Its hidden activations
   // (tokens x dim_feedforward) then stay small enough to be reused from the
   // heap instead of being freshly mapped for every frame, which at 512x512
