@@ -32,6 +32,8 @@ fi
 # the packages of tools/evaluation-photo-packages.txt): only when asked for, no test needs them.
 if [ "${TAPTR_EVALUATION_PHOTOS:-0}" = 1 ]; then
   packages="$packages lomiri-wallpapers python3-skimage"
+  # the second independent set's photographs (tools/make-independent-set --set second)
+  packages="$packages tuxtype-data digikam-data python-matplotlib-data python3-sklearn hugin-data scribus-template sddm-theme-maldives lxqt-themes foobillardplus-data qtbase5-examples qtdeclarative5-examples"
 fi
 
 missing=""
