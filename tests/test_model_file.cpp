@@ -1218,6 +1218,39 @@ START_TEST(test_tiny_file_with_a_huge_config_fails_fast) {
 }
 END_TEST
 
+// The names and shapes a file is checked against before the model is
+// built: those of the built model, for the named configs and one far from
+// them; models built afterwards are initialised as usual, and ordinary
+// tensor work goes on (the dispatch keys are restored).
+START_TEST(test_expected_shapes_match_the_built_model) {
+  std::vector<ModelConfig> configs = {ModelConfig::named("tiny-r18"), ModelConfig::named("small"),
+                                      ModelConfig::named("full")};
+  ModelConfig other;
+  other.backbone = "resnet34";
+  other.backbone_base_width = 16;
+  other.hidden_dim = 96;
+  other.dim_feedforward = 80;
+  other.dec_layers = 2;
+  other.nheads = 3;
+  other.num_feature_levels = 3;
+  other.return_interm_indices = {1, 2, 3};
+  configs.push_back(other);
+  for (const auto& c : configs) {
+    const auto expected = expected_state_shapes(c);
+    TaptrModel m(c);
+    std::vector<std::pair<std::string, std::vector<int64_t>>> built;
+    for (const auto& p : m->named_parameters(true)) built.emplace_back(p.key(), p.value().sizes().vec());
+    for (const auto& b : m->named_buffers(true)) built.emplace_back(b.key(), b.value().sizes().vec());
+    ck_assert_msg(!expected.empty(), "%s: no expected shapes", c.backbone.c_str());
+    ck_assert_msg(expected == built, "%s: %zu expected entries, %zu built", c.backbone.c_str(), expected.size(),
+                  built.size());
+    // The weights were initialised as usual (not left to the meta backend).
+    ck_assert(m->named_parameters(true)[0].value().abs().sum().item<double>() > 0);
+  }
+  ck_assert(torch::allclose(torch::ones({3}).abs() * 2, torch::full({3}, 2.0)));
+}
+END_TEST
+
 int main() {
   taptr::prefer_avx512_kernels();  // as the tools and the element do
   taptr::set_cpu_threads(2);
@@ -1232,6 +1265,7 @@ int main() {
   tcase_add_checked_fixture(json, taptr_test::restore_grad_mode, nullptr);
   tcase_add_test(json, test_json_round_trip);
   tcase_add_test(json, test_tiny_file_with_a_huge_config_fails_fast);
+  tcase_add_test(json, test_expected_shapes_match_the_built_model);
   tcase_add_test(json, test_json_trailing_comma);
   tcase_add_test(json, test_json_unterminated_string);
   tcase_add_test(json, test_json_duplicate_key);

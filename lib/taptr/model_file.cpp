@@ -1,5 +1,7 @@
 #include "taptr/model_file.h"
 
+#include <c10/core/impl/LocalDispatchKeySet.h>
+
 #include <cstdio>
 #include <cstdlib>
 
@@ -48,7 +50,52 @@ double minimum_values(const ModelConfig& c) {
   return c.enc_layers * enc_layer + c.dec_layers * dec_layer;
 }
 
+// Every tensor the config implies, present with its shape and a float
+// dtype, and nothing else: the checks that need no values.
+void check_tensor_list(const std::string& path, const SafetensorsFile& file,
+                       const std::vector<std::pair<std::string, std::vector<int64_t>>>& expected) {
+  std::set<std::string> names;
+  for (const auto& e : expected) {
+    names.insert(e.first);
+    auto f = file.tensors.find(e.first);
+    if (f == file.tensors.end())
+      throw Error(path + ": tensor \"" + e.first + "\" is missing (expected shape " + shape_str(e.second) +
+                  " for the config in taptr.config)");
+    if (!is_float_dtype(f->second.scalar_type()))
+      throw Error(path + ": tensor \"" + e.first + "\": dtype " + safetensors_dtype_name(f->second.scalar_type()) +
+                  ", expected F32, F16, BF16 or F64");
+    if (f->second.sizes() != c10::IntArrayRef(e.second))
+      throw Error(path + ": tensor \"" + e.first + "\": shape " + shape_str(f->second.sizes()) +
+                  " does not match the config (expected " + shape_str(e.second) + ")");
+  }
+  for (const auto& t : file.tensors)
+    if (!names.count(t.first))
+      throw Error(path + ": unexpected tensor \"" + t.first + "\" (shape " + shape_str(t.second.sizes()) +
+                  ") is not part of the model described by taptr.config");
+}
+
 }  // namespace
+
+std::vector<std::pair<std::string, std::vector<int64_t>>> expected_state_shapes(const ModelConfig& config) {
+  std::vector<std::pair<std::string, std::vector<int64_t>>> out;
+  // With the meta backend in this thread's dispatch keys, the initialisers
+  // run as no-ops, so the weights' memory is reserved but not written (the
+  // factories still return CPU tensors; a C library told to fill new blocks,
+  // MALLOC_PERTURB_, does write it). The guard's own exit leaves a
+  // backend bit behind in LibTorch 1.13, after which every CPU op would
+  // dispatch to the meta backend: the saved key set is put back as it was.
+  const auto saved = c10::impl::tls_local_dispatch_key_set();
+  try {
+    c10::impl::IncludeDispatchKeyGuard meta(c10::DispatchKey::Meta);
+    torch::NoGradGuard no_grad;
+    TaptrModel model(config);
+    for (auto& e : state_entries(*model)) out.emplace_back(e.first, e.second.sizes().vec());
+  } catch (const std::exception&) {
+    out.clear();  // an op this LibTorch cannot run that way, or no address space: check after building
+  }
+  c10::impl::_force_tls_local_dispatch_key_set(saved);
+  return out;
+}
 
 TaptrModel load_model_file(const std::string& path) {
   SafetensorsFile file = read_safetensors(path);
@@ -72,6 +119,9 @@ TaptrModel load_model_file(const std::string& path) {
                   needed, config.hidden_dim, config.dim_feedforward, config.enc_layers, config.dec_layers, values);
     throw Error(path + buf);
   }
+  // Then every name, shape and dtype, still before the model is built.
+  const auto expected = expected_state_shapes(config);
+  if (!expected.empty()) check_tensor_list(path, file, expected);
 
   TaptrModel model(config);
   torch::NoGradGuard no_grad;

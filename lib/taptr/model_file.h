@@ -4,6 +4,8 @@
 
 #include <map>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "taptr/config.h"
 #include "taptr/model/taptr_model.h"
@@ -15,6 +17,13 @@ namespace taptr {
 // values must be finite, and aliased copies must agree. F32, F16, BF16 and
 // F64 tensors load as float32. Errors name the file and the tensor.
 TaptrModel load_model_file(const std::string& path);
+
+// The state_dict names and shapes of a model of `config`, found without
+// initialising its weights (their memory is reserved, not written): what load_model_file
+// checks a file against before it builds the model (which for the largest
+// configs takes minutes and gigabytes). Empty when this LibTorch cannot do
+// it that way (then the file is checked after building, as before).
+std::vector<std::pair<std::string, std::vector<int64_t>>> expected_state_shapes(const ModelConfig& config);
 
 // Writes a model (all state_dict entries, float32) and its config.
 void save_model_file(const std::string& path, TaptrModel& model,
