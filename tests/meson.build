@@ -105,6 +105,10 @@ test('independent-set', python3,
           meson.current_build_dir() / 'scratch' / 'independent-set'],
   timeout : 120, depends : [taptr_eval, taptr_track])
 
+test('photo-disjointness', python3,
+  args : [files('test-photo-disjointness.py'), meson.project_source_root()],
+  timeout : 300)
+
 test_synthetic_video = executable('test_synthetic_video', 'test_synthetic_video.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
 synth_env = test_env

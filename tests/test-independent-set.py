@@ -16,7 +16,7 @@ ground truth must be exact.
 - Non-rigid cut-outs (the set 'second'): the same exact-truth checks, and their points are not on
   one affine map per frame (rigid ones are).
 - The content check (--check-disjoint) catches a copy under another name and a smaller
-  re-encoding, and, where the photo packages are installed, the shipped lists pass it.
+  re-encoding, and passes unrelated pictures.
 
 Exits non-zero and lists the failures.
 """
@@ -244,7 +244,7 @@ def test_cli(tool, src, build, tmp, photos):
 
 def test_disjointness(tool, tmp, photos):
     """The content check catches the same picture under another name, re-encoded smaller, and
-    passes unrelated ones; with the photo packages installed, the shipped lists pass it."""
+    passes unrelated ones (the shipped lists against training: test-photo-disjointness.py)."""
     same = tmp / "renamed.png"
     shutil.copy(photos[0], same)
     small = tmp / "smaller.jpg"
@@ -257,14 +257,6 @@ def test_disjointness(tool, tmp, photos):
             check(what in str(e) and str(photos[1]) not in str(e), f"{other.name}: {e}")
     lines = tool.check_disjoint([str(photos[0])], [str(photos[1]), str(photos[2])], [])
     check("0 shared or alike" in lines[0], f"unrelated pictures flagged: {lines}")
-    try:
-        lines = tool.check_disjoint()
-        print(lines[0])
-    except tool.Failure as e:
-        if "installed" in str(e):
-            SKIPPED.append(f"the shipped photograph lists against training: {e}")
-        else:
-            check(False, f"the shipped photograph lists: {e}")
 
 
 def main():
