@@ -84,8 +84,8 @@
 #include "taptr/model_file.h"
 #include "taptr/offline_tracker.h"
 #include "taptr/online_tracker.h"
+#include "track_output.h"
 #include "tracking_session.h"
-#include "tracks_csv_writer.h"
 
 GST_DEBUG_CATEGORY_STATIC(gst_taptr_debug);
 #define GST_CAT_DEFAULT gst_taptr_debug
@@ -167,7 +167,7 @@ struct GstTaptrState {
   std::unique_ptr<gsttaptr::FrameConverter> converter;
   bool refine = false;
   GstSegment segment;
-  gsttaptr::TracksCsvWriter csv;
+  gsttaptr::TrackOutput output;  // meta, tracks CSV, messages
   int tuner_switches = 0;
   // Flushes since the start: frame numbers start again at 0 after each, so
   // (segment, frame) names a frame in the CSV and the messages.
@@ -298,57 +298,15 @@ static void gst_taptr_set_frame_duration(GstTaptr* self, GstClockTime duration, 
 /* ------------------------------------------------------------------------ */
 /* Output */
 
-static void gst_taptr_post_points_message(GstTaptr* self, const gsttaptr::HeldItem& it, const HeldBuffer& held,
-                                          const std::vector<GstTaptrPoint>& points) {
-  GValue array = G_VALUE_INIT;
-  gst_value_array_init(&array, points.size());
-  for (const GstTaptrPoint& p : points) {
-    GValue v = G_VALUE_INIT;
-    g_value_init(&v, GST_TYPE_STRUCTURE);
-    GstStructure* ps = gst_structure_new("point", "id", G_TYPE_UINT, p.id, "x", G_TYPE_DOUBLE, (gdouble)p.x, "y",
-                                         G_TYPE_DOUBLE, (gdouble)p.y, "visible", G_TYPE_BOOLEAN, p.visible,
-                                         "visibility", G_TYPE_DOUBLE, (gdouble)p.visibility, "status", G_TYPE_STRING,
-                                         p.status == GST_TAPTR_POINT_STATUS_TRACKING ? "tracking" : "not-started",
-                                         nullptr);
-    g_value_take_boxed(&v, ps);
-    gst_value_array_append_and_take_value(&array, &v);
-  }
-  GstStructure* st = gst_structure_new(
-      "taptr-points", "frame", G_TYPE_UINT64, it.frame, "timestamp", G_TYPE_UINT64, GST_BUFFER_PTS(held.buffer),
-      "stream-time", G_TYPE_UINT64, held.stream_time, "running-time", G_TYPE_UINT64, held.running_time, "duration",
-      G_TYPE_UINT64, GST_BUFFER_DURATION(held.buffer), "width", G_TYPE_INT, it.width, "height", G_TYPE_INT,
-      it.height, "segment", G_TYPE_UINT64, self->state->segment_number, nullptr);
-  gst_structure_take_value(st, "points", &array);
-  gst_element_post_message(GST_ELEMENT(self), gst_message_new_element(GST_OBJECT(self), st));
-}
-
-/* The frame's points as its meta (replacing one from upstream), CSV rows
- * and a message. Throws on CSV write errors. */
+/* The frame's points as its meta, CSV rows and a message (track_output.h).
+ * Throws on CSV write errors. */
 static void gst_taptr_attach_points(GstTaptr* self, const gsttaptr::HeldItem& it, HeldBuffer& held,
                                     double threshold, bool post) {
   GstTaptrState& s = *self->state;
-  held.buffer = gst_buffer_make_writable(held.buffer);
-  while (GstTaptrPointsMeta* old = gst_buffer_get_taptr_points_meta(held.buffer))
-    gst_buffer_remove_meta(held.buffer, reinterpret_cast<GstMeta*>(old));
-  GstTaptrPointsMeta* meta = gst_buffer_add_taptr_points_meta(held.buffer, it.width, it.height, it.frame);
-  std::vector<GstTaptrPoint> out;
-  const GstClockTime pts = GST_BUFFER_PTS(held.buffer);
-  for (const gsttaptr::FramePoint& fp : it.points) {
-    GstTaptrPoint p;
-    p.id = fp.id;
-    p.x = fp.x;
-    p.y = fp.y;
-    p.visibility = fp.visibility;
-    p.visible = fp.visibility > threshold;
-    p.status = fp.tracking ? GST_TAPTR_POINT_STATUS_TRACKING : GST_TAPTR_POINT_STATUS_NOT_STARTED;
-    gst_taptr_points_meta_add_point(meta, &p);
-    out.push_back(p);
-    if (s.csv.is_open() && fp.tracking)
-      s.csv.write_row(it.frame, GST_CLOCK_TIME_IS_VALID(pts) ? static_cast<int64_t>(pts) : -1, p.id, p.x, p.y,
-                      p.visible, p.visibility, s.segment_number,
-                      GST_CLOCK_TIME_IS_VALID(held.stream_time) ? static_cast<int64_t>(held.stream_time) : -1);
-  }
-  if (post) gst_taptr_post_points_message(self, it, held, out);
+  gsttaptr::FrameTimes times;
+  times.stream_time = held.stream_time;
+  times.running_time = held.running_time;
+  s.output.attach(GST_ELEMENT(self), it, &held.buffer, times, s.segment_number, threshold, post);
 }
 
 /* Releases what an item holds (dropped, not pushed). */
@@ -402,7 +360,7 @@ static GstFlowReturn gst_taptr_push_ready(GstTaptr* self) {
   }
   if (wrote && csv_error.empty()) {
     try {
-      s.csv.flush();
+      s.output.flush();
     } catch (const std::exception& e) {
       csv_error = e.what();
     }
@@ -856,7 +814,7 @@ static bool gst_taptr_start_unguarded(GstTaptr* self) {
   const int latency = static_cast<int>(tracker->latency_frames());
   if (!c.tracks_location.empty()) {
     try {
-      s.csv.open(c.tracks_location);
+      s.output.open_csv(c.tracks_location);
     } catch (const std::exception& e) {
       GST_ELEMENT_ERROR(self, RESOURCE, OPEN_WRITE, ("%s", e.what()), (nullptr));
       return false;
@@ -908,7 +866,7 @@ static void gst_taptr_stop(GstTaptr* self) {
     gst_taptr_failed_warning(self, "stop");
   }
   try {
-    s.csv.close();
+    s.output.close_csv();
   } catch (const std::exception& e) {
     GST_ELEMENT_WARNING(self, RESOURCE, WRITE, ("%s", e.what()), (nullptr));
   }

@@ -25,14 +25,15 @@ plugin_c_args = ['-DPACKAGE="gst-taptr"', '-DVERSION="' + meson.project_version(
 subdir('meta')
 
 # The element's classes, free of GObject boilerplate and tested on their
-# own (tests/gst): the tracking session (GStreamer-free) and the frame
-# converter.
+# own (tests/gst): the tracking session (GStreamer-free), the frame
+# converter and the frame output (meta, CSV, messages).
 taptr_element_core = static_library('taptr-element-core',
   'tracking_session.cpp', 'frame_converter.cpp', 'point_selection.cpp', 'tracks_csv_writer.cpp',
-  dependencies : [gst_dep, gst_video_dep, libtaptr_dep],
+  'track_output.cpp',
+  dependencies : [gst_dep, gst_video_dep, gsttaptrmeta_dep, libtaptr_dep],
   pic : true)
 taptr_element_core_dep = declare_dependency(link_with : taptr_element_core,
-  include_directories : include_directories('.'), dependencies : [gst_dep, gst_video_dep, libtaptr_dep])
+  include_directories : include_directories('.'), dependencies : [gst_dep, gst_video_dep, gsttaptrmeta_dep, libtaptr_dep])
 
 gsttaptr_plugin = library('gsttaptr',
   'plugin.cpp', 'gsttaptr.cpp', 'gsttaptroverlay.cpp', 'overlay_drawing.cpp',

@@ -37,6 +37,9 @@ test_tracking_session = executable('test_tracking_session', 'test_tracking_sessi
   dependencies : [taptr_element_core_dep, check_dep])
 session_env = gst_test_env
 test('tracking-session', test_tracking_session, env : session_env, timeout : 300, is_parallel : false)
+test_track_output = executable('test_track_output', 'test_track_output.cpp',
+  dependencies : [taptr_element_core_dep, check_dep])
+test('track-output', test_track_output, env : gst_test_env, timeout : 60)
 
 # --- element and pipeline tests ---
 # They run stock elements too (videotestsrc, fakesink): system plugins in a
