@@ -94,7 +94,8 @@ const char* kUsage =
     "  --max-minutes M      stop (with a checkpoint) after M minutes of training\n"
     "  --step-profile FILE  write the seconds of each step's phases (clip generation,\n"
     "                       backbone, encoder, query, windows, loss, backward, all-reduce,\n"
-    "                       update; rank 0's) to FILE as CSV, one line per step\n"
+    "                       update; rank 0's) to FILE as CSV, one line per step (appended\n"
+    "                       to an existing FILE)\n"
     "  --export MODEL       write the EMA weights as a model file when done\n"
     "  --validate-only      score the checkpoint's EMA weights on the validation sets\n"
     "                       (with --val-long-clips/--val-long-frames if given) and exit\n";
@@ -351,9 +352,10 @@ int main(int argc, char** argv) {
     }
     std::ofstream step_profile;
     if (root && !step_profile_path.empty()) {
-      step_profile.open(step_profile_path);
+      const bool fresh = !std::ifstream(step_profile_path).good();
+      step_profile.open(step_profile_path, std::ios::app);  // a resumed run goes on in the same file
       if (!step_profile) throw taptr::Error("cannot write the step profile " + step_profile_path);
-      step_profile << "step,seconds,data,backbone,encoder,query,windows,loss,backward,allreduce,update\n";
+      if (fresh) step_profile << "step,seconds,data,backbone,encoder,query,windows,loss,backward,allreduce,update\n";
     }
     while (trainer.step() < opt.steps) {
       if (env.rank == kill_rank && trainer.step() == kill_step) ::raise(SIGKILL);
