@@ -10,7 +10,11 @@
 // the clone was measured to make the kernel twice as slow.
 #pragma once
 
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && defined(__linux__)
+// Not under ThreadSanitizer: the clones' ifunc resolvers run while the
+// dynamic loader relocates, before the sanitizer's runtime has started, and
+// crash there.
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && defined(__linux__) && \
+    !defined(__SANITIZE_THREAD__)
 #define TAPTR_CPU_CLONES __attribute__((target_clones("arch=x86-64-v3", "default")))
 #else
 #define TAPTR_CPU_CLONES
