@@ -134,6 +134,10 @@ START_TEST(test_csv_rows_for_tracked_points) {
 END_TEST
 
 START_TEST(test_csv_write_error_throws) {
+  if (!g_file_test("/dev/full", G_FILE_TEST_EXISTS)) {
+    std::printf("no /dev/full here: the write error is not checked\n");
+    return;
+  }
   TrackOutput out;
   out.open_csv("/dev/full");
   GstElement* element = gst_bin_new("taptr");
