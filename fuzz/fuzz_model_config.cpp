@@ -1,7 +1,7 @@
 // libFuzzer harness of the model config: the JSON text of a model file's
 // "taptr.config" metadata -> taptr::ModelConfig::from_json_text (the JSON
-// parser of lib/taptr/json.cpp, then the key and value checks of
-// lib/taptr/config.cpp). The input bytes are the JSON text.
+// parser of lib/taptr/io/json.cpp, then the key and value checks of
+// lib/taptr/io/config.cpp). The input bytes are the JSON text.
 //
 // A taptr::Error naming the source is a correct rejection (a taptr::JsonError
 // from Json::parse alone too); any other exception, a crash, a sanitizer
@@ -14,9 +14,9 @@
 #include <string>
 
 #include "fuzz_common.h"
-#include "taptr/config.h"
-#include "taptr/error.h"
-#include "taptr/json.h"
+#include "taptr/io/config.h"
+#include "taptr/io/json.h"
+#include "taptr/runtime/error.h"
 
 namespace {
 

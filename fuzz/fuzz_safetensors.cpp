@@ -12,8 +12,8 @@
 #include <string>
 
 #include "fuzz_common.h"
-#include "taptr/error.h"
-#include "taptr/safetensors.h"
+#include "taptr/io/safetensors.h"
+#include "taptr/runtime/error.h"
 
 namespace {
 

@@ -12,8 +12,8 @@
 #include <string>
 
 #include "fuzz_common.h"
-#include "taptr/error.h"
-#include "taptr/tap_clip.h"
+#include "taptr/io/tap_clip.h"
+#include "taptr/runtime/error.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   static fuzz::InputFile input;

@@ -20,17 +20,17 @@ if not cxx.links('''#include <cstddef>
 endif
 fuzz_cpp_args = fuzz_flags + ['-fno-omit-frame-pointer', '-g']
 
-fuzz_json = files('../lib/taptr/json.cpp')
+fuzz_json = files('../lib/taptr/io/json.cpp')
 # write_safetensors writes through atomic_file.
-fuzz_safetensors_src = files('../lib/taptr/safetensors.cpp', '../lib/taptr/atomic_file.cpp') + fuzz_json
+fuzz_safetensors_src = files('../lib/taptr/io/safetensors.cpp', '../lib/taptr/io/atomic_file.cpp') + fuzz_json
 
 fuzzers = []
 fuzzers += executable('fuzz_safetensors', 'fuzz_safetensors.cpp', fuzz_safetensors_src,
   include_directories : libtaptr_inc, cpp_args : fuzz_cpp_args, link_args : fuzz_flags,
   dependencies : torch_dep)
-fuzzers += executable('fuzz_model_config', 'fuzz_model_config.cpp', '../lib/taptr/config.cpp', fuzz_json,
+fuzzers += executable('fuzz_model_config', 'fuzz_model_config.cpp', '../lib/taptr/io/config.cpp', fuzz_json,
   include_directories : libtaptr_inc, cpp_args : fuzz_cpp_args, link_args : fuzz_flags)
-fuzzers += executable('fuzz_tap_clip', 'fuzz_tap_clip.cpp', '../lib/taptr/tap_clip.cpp', fuzz_safetensors_src,
+fuzzers += executable('fuzz_tap_clip', 'fuzz_tap_clip.cpp', '../lib/taptr/io/tap_clip.cpp', fuzz_safetensors_src,
   include_directories : libtaptr_inc, cpp_args : fuzz_cpp_args, link_args : fuzz_flags,
   dependencies : torch_dep)
 fuzz_glib_dep = dependency('glib-2.0', required : false)

@@ -3,12 +3,12 @@
 
 #include "gsttaptr.h"
 #include "gsttaptroverlay.h"
-#include "taptr/cpu_kernels.h"
+#include "taptr/runtime/cpu_kernels.h"
 
 static gboolean plugin_init(GstPlugin* plugin) {
   // It sets an environment variable: here, as the plugin loads, rather than
   // when an element starts while other threads may read the environment.
-  // Before the first tensor work in the process (see taptr/cpu_kernels.h).
+  // Before the first tensor work in the process (see taptr/runtime/cpu_kernels.h).
   taptr::prefer_avx512_kernels();
   gboolean ok = FALSE;
   ok |= GST_ELEMENT_REGISTER(taptr, plugin);

@@ -8,8 +8,8 @@
 #include <cmath>
 #include <utility>
 
-#include "taptr/error.h"
-#include "taptr/threads.h"
+#include "taptr/runtime/error.h"
+#include "taptr/runtime/threads.h"
 
 namespace gsttaptr {
 

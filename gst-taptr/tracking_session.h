@@ -28,8 +28,8 @@
 #include <torch/torch.h>
 
 #include "point_selection.h"
-#include "taptr/online_tracker.h"
-#include "taptr/thread_count_tuner.h"
+#include "taptr/tracking/online_tracker.h"
+#include "taptr/tracking/thread_count_tuner.h"
 
 namespace gsttaptr {
 

@@ -40,11 +40,11 @@ test_online_tracker = executable('test_online_tracker', 'test_online_tracker.cpp
 test('online-tracker', test_online_tracker, env : test_env, timeout : 900, is_parallel : false)
 
 test_tapvid_metrics = executable('test_tapvid_metrics', 'test_tapvid_metrics.cpp',
-  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+  cpp_args : test_args, dependencies : [libtaptr_train_dep, check_dep])
 test('tapvid-metrics', test_tapvid_metrics, env : test_env, timeout : 120)
 
 test_track_error_profile = executable('test_track_error_profile', 'test_track_error_profile.cpp',
-  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+  cpp_args : test_args, dependencies : [libtaptr_train_dep, check_dep])
 test('track-error-profile', test_track_error_profile, env : test_env, timeout : 120)
 
 test_subpixel_refinement = executable('test_subpixel_refinement', 'test_subpixel_refinement.cpp',
@@ -58,13 +58,13 @@ eval_env.set('TAPTR_EVAL', taptr_eval.full_path())
 test('taptr-eval', test_taptr_eval, env : eval_env, timeout : 300, depends : taptr_eval)
 
 test_training = executable('test_training', 'test_training.cpp',
-  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+  cpp_args : test_args, dependencies : [libtaptr_train_dep, check_dep])
 training_env = test_env
 training_env.set('TAPTR_TRAIN', taptr_train.full_path())
 test('training', test_training, env : training_env, timeout : 600, is_parallel : false, depends : taptr_train)
 
 test_training_augmentation = executable('test_training_augmentation', 'test_training_augmentation.cpp',
-  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+  cpp_args : test_args, dependencies : [libtaptr_train_dep, check_dep])
 test('training-augmentation', test_training_augmentation, env : test_env, timeout : 120)
 
 if opencv_found
@@ -110,13 +110,13 @@ test('photo-disjointness', python3,
   timeout : 300)
 
 test_synthetic_video = executable('test_synthetic_video', 'test_synthetic_video.cpp',
-  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+  cpp_args : test_args, dependencies : [libtaptr_train_dep, check_dep])
 synth_env = test_env
 synth_env.set('TAPTR_SYNTH', taptr_synth.full_path())
 synth_env.set('MAKE_TEXTURE_BANK', meson.project_source_root() / 'tools' / 'make-texture-bank')
 test('synthetic-video', test_synthetic_video, env : synth_env, timeout : 300, depends : taptr_synth)
 test_synthetic_real_effects = executable('test_synthetic_real_effects', 'test_synthetic_real_effects.cpp',
-  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+  cpp_args : test_args, dependencies : [libtaptr_train_dep, check_dep])
 real_effects_env = test_env
 real_effects_env.set('CK_EXCLUDE_TAGS', 'golden')
 test('synthetic-real-effects', test_synthetic_real_effects, env : real_effects_env, timeout : 300)
@@ -125,9 +125,9 @@ real_effects_golden_env.set('CK_INCLUDE_TAGS', 'golden')
 test('synthetic-real-effects-golden', test_synthetic_real_effects, env : real_effects_golden_env, timeout : 120)
 
 test_data_parallel = executable('test_data_parallel', 'test_data_parallel.cpp',
-  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+  cpp_args : test_args, dependencies : [libtaptr_train_dep, check_dep])
 test('data-parallel', test_data_parallel, env : training_env, timeout : 900, is_parallel : false, depends : taptr_train)
 
 test_late_queries = executable('test_late_queries', 'test_late_queries.cpp',
-  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+  cpp_args : test_args, dependencies : [libtaptr_train_dep, check_dep])
 test('late-queries', test_late_queries, env : test_env, timeout : 600, is_parallel : false)

@@ -7,7 +7,7 @@
 #include <sstream>
 #include <string>
 
-#include "taptr/safetensors.h"
+#include "taptr/io/safetensors.h"
 #include "test_common.h"
 
 using namespace taptr;
@@ -72,13 +72,13 @@ static void check_clip_a(const std::string& extra) {
   ck_assert(torch::all(torch::where(counted, torch::ones_like(occ), occ) == 1).item<bool>());
 }
 
-START_TEST(test_clip_a_matches_reference) {
+TAPTR_TEST(test_clip_a_matches_reference) {
   check_clip_a("--no-refine");  // the online tracker with the clip's length known, plain TAPTR
   check_clip_a("--offline");    // the reference path: the model alone, without any flag
 }
 END_TEST
 
-START_TEST(test_short_clip_is_padded_with_last_frame) {
+TAPTR_TEST(test_short_clip_is_padded_with_last_frame) {
   const std::string dir = taptr_test::scratch_dir("cli-short");
   auto ref = read_safetensors(taptr_test::fixture("clip-a.safetensors"));
   auto video = ref.tensors.at("video").narrow(0, 0, 5).contiguous();
@@ -97,7 +97,7 @@ START_TEST(test_short_clip_is_padded_with_last_frame) {
 }
 END_TEST
 
-START_TEST(test_resized_clip_maps_coordinates_both_ways) {
+TAPTR_TEST(test_resized_clip_maps_coordinates_both_ways) {
   // clip-b is 64x64, the model input 128x128: frames are resized, and at its
   // query frame a point must come back where it was asked for.
   const std::string dir = taptr_test::scratch_dir("cli-resize");
@@ -118,7 +118,7 @@ START_TEST(test_resized_clip_maps_coordinates_both_ways) {
 }
 END_TEST
 
-START_TEST(test_bidirectional) {
+TAPTR_TEST(test_bidirectional) {
   // Frames from the query frame on: the forward run; frames before it: the
   // run over the reversed clip, flipped back.
   const std::string dir = taptr_test::scratch_dir("cli-bidirectional");
@@ -152,7 +152,7 @@ END_TEST
 // most the refinement's limit (5 px of the model input, which is clip-a's
 // 128x128); recorded in the metadata; not with the reference path, which is
 // the model alone without any flag.
-START_TEST(test_refine) {
+TAPTR_TEST(test_refine) {
   const std::string dir = taptr_test::scratch_dir("cli-refine");
   const std::string m = "--model '" + model_path() + "' --clip '" + taptr_test::fixture("clip-a.safetensors") + "' ";
   Run p = run(m + "--out '" + dir + "/plain.safetensors' --no-refine", dir);
@@ -221,7 +221,7 @@ START_TEST(test_refine) {
 }
 END_TEST
 
-START_TEST(test_help) {
+TAPTR_TEST(test_help) {
   const std::string dir = taptr_test::scratch_dir("cli-help");
   Run r = run("--help", dir);
   ck_assert_int_eq(r.status, 0);
@@ -229,7 +229,7 @@ START_TEST(test_help) {
 }
 END_TEST
 
-START_TEST(test_bad_arguments) {
+TAPTR_TEST(test_bad_arguments) {
   const std::string dir = taptr_test::scratch_dir("cli-args");
   const std::string out = dir + "/out.safetensors";
   const std::string m = "--model '" + model_path() + "'";
@@ -254,7 +254,7 @@ START_TEST(test_bad_arguments) {
 }
 END_TEST
 
-START_TEST(test_bad_model_files) {
+TAPTR_TEST(test_bad_model_files) {
   const std::string dir = taptr_test::scratch_dir("cli-model");
   const std::string out = dir + "/out.safetensors";
   const std::string c = " --clip '" + taptr_test::fixture("clip-a.safetensors") + "'";
@@ -271,7 +271,7 @@ START_TEST(test_bad_model_files) {
 }
 END_TEST
 
-START_TEST(test_bad_clips) {
+TAPTR_TEST(test_bad_clips) {
   const std::string dir = taptr_test::scratch_dir("cli-clips");
   const std::string out = dir + "/out.safetensors";
   const std::string m = "--model '" + model_path() + "' --clip ";
@@ -309,18 +309,5 @@ END_TEST
 
 int main() {
   torch::set_num_threads(1);
-  Suite* s = suite_create("taptr-track");
-  TCase* tc = tcase_create("cli");
-  tcase_set_timeout(tc, 600);
-  tcase_add_test(tc, test_refine);
-  tcase_add_test(tc, test_help);
-  tcase_add_test(tc, test_clip_a_matches_reference);
-  tcase_add_test(tc, test_short_clip_is_padded_with_last_frame);
-  tcase_add_test(tc, test_resized_clip_maps_coordinates_both_ways);
-  tcase_add_test(tc, test_bidirectional);
-  tcase_add_test(tc, test_bad_arguments);
-  tcase_add_test(tc, test_bad_model_files);
-  tcase_add_test(tc, test_bad_clips);
-  suite_add_tcase(s, tc);
-  return taptr_test::run_suite(s);
+  return taptr_test::run_cases("taptr-track", {{"cli", 600, false}});
 }

@@ -46,6 +46,11 @@ inline bool exists(const std::string& path) {
   return ::stat(path.c_str(), &st) == 0;
 }
 
+// Equal shapes, dtypes and values.
+inline bool same(const torch::Tensor& a, const torch::Tensor& b) {
+  return a.sizes() == b.sizes() && a.scalar_type() == b.scalar_type() && torch::equal(a, b);
+}
+
 inline int count_lines(const std::string& s) {
   int n = 0;
   for (char c : s) n += c == '\n';
@@ -109,4 +114,68 @@ inline int run_suite(Suite* s) {
   return EXIT_SUCCESS;
 }
 
+
+// The tests of a program, in the order they are defined: TAPTR_TEST defines
+// a Check test and registers it, so that no test is defined and never run.
+struct RegisteredTest {
+  std::string case_name;  // "" for the program's first case
+  const TTest* test;
+};
+inline std::vector<RegisteredTest>& registered_tests() {
+  static std::vector<RegisteredTest> tests;
+  return tests;
+}
+inline bool register_test(const char* case_name, const TTest* test) {
+  registered_tests().push_back({case_name, test});
+  return true;
+}
+
+// One test case of a suite: its name, its timeout in seconds (0 keeps Check's
+// default), whether LibTorch's grad mode is restored before each test, its
+// Check tags (CK_INCLUDE_TAGS), if any, and tests added besides the registered
+// ones of the case.
+struct Case {
+  const char* name;
+  int timeout_s;
+  bool restores_grad_mode;
+  const char* tags = nullptr;
+  std::vector<const TTest*> tests = {};
+};
+
+// Builds the suite from its cases (each with its registered tests, in the
+// order of definition) and runs it as run_suite() does.
+inline int run_cases(const char* suite_name, const std::vector<Case>& cases) {
+  Suite* s = suite_create(suite_name);
+  size_t assigned = 0;
+  for (size_t i = 0; i < cases.size(); ++i) {
+    const Case& c = cases[i];
+    TCase* tc = tcase_create(c.name);
+    if (c.restores_grad_mode) tcase_add_checked_fixture(tc, restore_grad_mode, nullptr);
+    if (c.timeout_s > 0) tcase_set_timeout(tc, c.timeout_s);
+    if (c.tags) tcase_set_tags(tc, c.tags);
+    for (const TTest* t : c.tests) tcase_add_test(tc, t);
+    for (const RegisteredTest& r : registered_tests())
+      if (r.case_name == c.name || (i == 0 && r.case_name.empty())) {
+        tcase_add_test(tc, r.test);
+        ++assigned;
+      }
+    suite_add_tcase(s, tc);
+  }
+  if (assigned != registered_tests().size()) {
+    std::fprintf(stderr, "%s: a test names a case the suite does not have\n", suite_name);
+    return EXIT_FAILURE;
+  }
+  return run_suite(s);
+}
+
 }  // namespace taptr_test
+
+// A Check test of the program's first case (TAPTR_TEST) or of a named case
+// (TAPTR_TEST_IN), registered for taptr_test::run_cases(); ends with END_TEST.
+#define TAPTR_TEST_IN(case_name, test_name)                                               \
+  static void test_name##_fn(int _i CK_ATTRIBUTE_UNUSED);                                 \
+  static const TTest test_name##_ttest = {#test_name, test_name##_fn, __FILE__, __LINE__}; \
+  [[maybe_unused]] static const bool test_name##_registered =                             \
+      taptr_test::register_test(case_name, &test_name##_ttest);                          \
+  static void test_name##_fn(int _i CK_ATTRIBUTE_UNUSED)
+#define TAPTR_TEST(test_name) TAPTR_TEST_IN("", test_name)

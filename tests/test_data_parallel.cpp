@@ -24,11 +24,12 @@
 
 #include <check.h>
 
-#include "taptr/config.h"
-#include "taptr/json.h"
-#include "taptr/safetensors.h"
+#include "taptr/io/config.h"
+#include "taptr/io/json.h"
+#include "taptr/io/safetensors.h"
 #include "taptr/training/data_parallel.h"
 #include "test_common.h"
+#include "test_configs.h"
 
 namespace {
 
@@ -39,13 +40,7 @@ std::string tool() {
 
 // The test config of test_training.cpp, as a file taptr-train reads.
 std::string write_config(const std::string& root) {
-  taptr::ModelConfig c = taptr::ModelConfig::named("small");
-  c.backbone_base_width = 16;
-  c.hidden_dim = 32;
-  c.dim_feedforward = 64;
-  c.nheads = 2;
-  c.dec_layers = 2;
-  c.input_height = c.input_width = 64;
+  const taptr::ModelConfig c = taptr_test::tiny_training_config();
   const std::string path = root + "/tiny.json";
   std::ofstream(path) << c.to_json().dump();
   return path;

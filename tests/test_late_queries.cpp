@@ -17,10 +17,10 @@
 
 #include <check.h>
 
-#include "taptr/model_file.h"
-#include "taptr/online_tracker.h"
-#include "taptr/procedural_texture.h"
-#include "taptr/synthetic_random.h"
+#include "taptr/io/model_file.h"
+#include "taptr/synthetic/procedural_texture.h"
+#include "taptr/synthetic/random.h"
+#include "taptr/tracking/online_tracker.h"
 #include "test_common.h"
 
 namespace {
@@ -96,7 +96,7 @@ void score(const PanClip& c, const taptr::ClipTracks& r, GroupScore& entering, G
 
 }  // namespace
 
-START_TEST(test_points_entering_the_view_are_tracked_in) {
+TAPTR_TEST(test_points_entering_the_view_are_tracked_in) {
   // TAPTR_LATE_QUERY_MODEL measures another model file the same way.
   const char* other = std::getenv("TAPTR_LATE_QUERY_MODEL");
   auto model = taptr::load_model_file(other != nullptr && *other ? other : taptr::default_model_path());
@@ -128,10 +128,5 @@ END_TEST
 
 int main() {
   torch::set_num_threads(1);
-  Suite* s = suite_create("late-queries");
-  TCase* tc = tcase_create("core");
-  tcase_set_timeout(tc, 600);
-  tcase_add_test(tc, test_points_entering_the_view_are_tracked_in);
-  suite_add_tcase(s, tc);
-  return taptr_test::run_suite(s);
+  return taptr_test::run_cases("late-queries", {{"core", 600, false}});
 }

@@ -7,30 +7,31 @@
 // non-default architectures.
 #include <cmath>
 
-#include "taptr/config.h"
-#include "taptr/error.h"
+#include "taptr/io/config.h"
+#include "taptr/io/model_file.h"
 #include "taptr/model/cost_volume.h"
 #include "taptr/model/deformable_encoder.h"
-#include "taptr/model/fast_linear.h"
+#include "taptr/model/kernels/fast_linear.h"
+#include "taptr/model/kernels/level_tokens_cpu.h"
+#include "taptr/model/kernels/max_pool_cpu.h"
+#include "taptr/model/kernels/ms_deform_attn_cpu.h"
+#include "taptr/model/kernels/residual_norm_cpu.h"
+#include "taptr/model/kernels/sine_encode_cpu.h"
 #include "taptr/model/logit.h"
-#include "taptr/model/max_pool_cpu.h"
 #include "taptr/model/ms_deform_attn.h"
-#include "taptr/model/level_tokens_cpu.h"
-#include "taptr/model/ms_deform_attn_cpu.h"
-#include "taptr/model/residual_norm_cpu.h"
 #include "taptr/model/multihead_attention.h"
 #include "taptr/model/position_encoding.h"
-#include "taptr/model/sine_encode_cpu.h"
 #include "taptr/model/window_schedule.h"
-#include "taptr/model_file.h"
-#include "taptr/offline_tracker.h"
-#include "taptr/cpu_kernels.h"
-#include "taptr/threads.h"
+#include "taptr/runtime/cpu_kernels.h"
+#include "taptr/runtime/error.h"
+#include "taptr/runtime/threads.h"
+#include "taptr/tracking/offline_tracker.h"
 #include "test_common.h"
+#include "test_configs.h"
 
 using namespace taptr;
 
-START_TEST(test_msda_kernel_matches_grid_sample) {
+TAPTR_TEST(test_msda_kernel_matches_grid_sample) {
   torch::manual_seed(3);
   torch::NoGradGuard no_grad;
   FeatureLevels levels;
@@ -61,7 +62,7 @@ START_TEST(test_msda_kernel_matches_grid_sample) {
 }
 END_TEST
 
-START_TEST(test_msda_kernel_power_of_two_edges) {
+TAPTR_TEST(test_msda_kernel_power_of_two_edges) {
   // Samples at the largest float below the width (height) of an 8x8 map,
   // where the corner index once came out as 8: the forward read the next
   // row or past the values, the backward wrote there. The values sit in a
@@ -102,7 +103,7 @@ START_TEST(test_msda_kernel_power_of_two_edges) {
 }
 END_TEST
 
-START_TEST(test_msda_kernel_gradients_match_grid_sample) {
+TAPTR_TEST(test_msda_kernel_gradients_match_grid_sample) {
   // The training path on CPU (the kernel with its own backward) against
   // autograd through grid_sample: gradients of the query, the reference, the
   // value tokens and every parameter, at head width 16 (a specialised loop)
@@ -152,7 +153,7 @@ START_TEST(test_msda_kernel_gradients_match_grid_sample) {
 }
 END_TEST
 
-START_TEST(test_attention_inference_paths_match_tensor_ops) {
+TAPTR_TEST(test_attention_inference_paths_match_tensor_ops) {
   // The inference paths of multi-head attention (the short-sequence kernel
   // of the temporal attention; for the spatial one the long-sequence kernel
   // at head widths 16 and 24, and the frame-by-frame products at width 12)
@@ -188,7 +189,7 @@ START_TEST(test_attention_inference_paths_match_tensor_ops) {
 }
 END_TEST
 
-START_TEST(test_cost_volume_methods_agree) {
+TAPTR_TEST(test_cost_volume_methods_agree) {
   // The volume path (dot products, then sampling), the feature path
   // (sampling, then dot products) and the local kernel (dot products only
   // where the samples need them) give the same correlation samples.
@@ -221,7 +222,7 @@ START_TEST(test_cost_volume_methods_agree) {
 }
 END_TEST
 
-START_TEST(test_residual_layer_norm_matches_tensor_ops) {
+TAPTR_TEST(test_residual_layer_norm_matches_tensor_ops) {
   torch::manual_seed(11);
   for (int64_t C : {64, 24, 20}) {  // 20: not a multiple of 8, the tensor-op path
     torch::nn::LayerNorm norm(torch::nn::LayerNormOptions({C}));
@@ -265,7 +266,7 @@ START_TEST(test_residual_layer_norm_matches_tensor_ops) {
 }
 END_TEST
 
-START_TEST(test_level_tokens_match_flatten_and_cat) {
+TAPTR_TEST(test_level_tokens_match_flatten_and_cat) {
   torch::manual_seed(12);
   // Level sizes with tails of the 8x8 tiles (7x7, 3x5) and a channel count
   // that is not a multiple of 8.
@@ -285,7 +286,7 @@ START_TEST(test_level_tokens_match_flatten_and_cat) {
 }
 END_TEST
 
-START_TEST(test_window_schedule) {
+TAPTR_TEST(test_window_schedule) {
   auto w24 = window_schedule(24, 8, 4);
   ck_assert_int_eq(w24.size(), 5);
   for (int64_t i = 0; i < 5; ++i) {
@@ -315,7 +316,7 @@ START_TEST(test_window_schedule) {
 }
 END_TEST
 
-START_TEST(test_inverse_sigmoid_clamp) {
+TAPTR_TEST(test_inverse_sigmoid_clamp) {
   auto x = torch::tensor({-0.5f, 0.0f, 0.5f, 1.0f, 2.0f});
   auto y = inverse_sigmoid(x);
   ck_assert(std::fabs(y[0].item<double>() - std::log(1e-3)) < 1e-5);  // clamp(0) -> log(1e-3 / 1)
@@ -326,7 +327,7 @@ START_TEST(test_inverse_sigmoid_clamp) {
 }
 END_TEST
 
-START_TEST(test_sine_encodings) {
+TAPTR_TEST(test_sine_encodings) {
   for (int n : {8, 7}) {  // an odd count ends with a sin channel
     auto e = sine_encode(torch::tensor({1.3f}), n, 10.0);
     ck_assert_int_eq(e.size(-1), n);
@@ -350,7 +351,7 @@ START_TEST(test_sine_encodings) {
 }
 END_TEST
 
-START_TEST(test_sine_kernel_matches_sin) {
+TAPTR_TEST(test_sine_kernel_matches_sin) {
   // The inference kernel's sine against double-precision sin, over the
   // encodings' range and beyond; then whole encodings against the tensor
   // ops that training uses.
@@ -382,7 +383,7 @@ START_TEST(test_sine_kernel_matches_sin) {
 }
 END_TEST
 
-START_TEST(test_kernels_use_the_threads) {
+TAPTR_TEST(test_kernels_use_the_threads) {
   // libtaptr compiled without OpenMP would run its kernels on one thread.
   ck_assert_int_eq(kernel_threads(), 2);
   taptr::set_cpu_threads(1);
@@ -391,27 +392,9 @@ START_TEST(test_kernels_use_the_threads) {
 }
 END_TEST
 
-START_TEST(test_other_architectures_run) {
+TAPTR_TEST(test_other_architectures_run) {
   // A configuration far from the defaults: every size parameter changed.
-  ModelConfig c;
-  c.backbone = "resnet34";
-  c.backbone_base_width = 16;
-  c.hidden_dim = 96;
-  c.dim_feedforward = 80;
-  c.enc_layers = 1;
-  c.dec_layers = 2;
-  c.nheads = 3;
-  c.num_feature_levels = 3;
-  c.return_interm_indices = {1, 2, 3};
-  c.enc_n_points = 2;
-  c.dec_n_points = 3;
-  c.sliding_window_size = 6;
-  c.sliding_window_stride = 3;
-  c.corr_radius = 2;
-  c.pe_temperatureH = 20;
-  c.transformer_pe_temperature = 100;
-  c.input_height = 64;
-  c.input_width = 96;
+  ModelConfig c = taptr_test::far_config();
   TaptrModel model = random_model(c, 7);
   auto video = (torch::rand({11, 64, 96, 3}) * 255).to(torch::kUInt8);
   auto queries = torch::tensor({{0.f, 10.f, 20.f}, {4.f, 95.f, 0.f}, {10.f, 50.f, 30.f}});
@@ -433,7 +416,7 @@ START_TEST(test_other_architectures_run) {
 }
 END_TEST
 
-START_TEST(test_inference_caches_follow_weights) {
+TAPTR_TEST(test_inference_caches_follow_weights) {
   // Inference reuses the encoder's position encodings and the backbone's
   // BatchNorm-folded convolutions; a new input size or changed weights
   // (level_embed, a convolution, BatchNorm buffers) must give what a fresh
@@ -471,7 +454,7 @@ START_TEST(test_inference_caches_follow_weights) {
 }
 END_TEST
 
-START_TEST(test_linear_rows_matches_linear) {
+TAPTR_TEST(test_linear_rows_matches_linear) {
   // The inference product (oneDNN's sgemm where reachable) against
   // torch::linear: few and many rows, 3-d and transposed inputs, no bias.
   torch::NoGradGuard no_grad;
@@ -497,7 +480,7 @@ START_TEST(test_linear_rows_matches_linear) {
 }
 END_TEST
 
-START_TEST(test_stem_max_pool_matches_max_pool2d) {
+TAPTR_TEST(test_stem_max_pool_matches_max_pool2d) {
   // Exact equality with torch::max_pool2d(x, 3, 2, 1): odd and even sizes
   // (the last window half outside), planes of one row or column, a
   // non-contiguous input, and NaN / -inf / +inf values, which max_pool2d
@@ -531,26 +514,5 @@ END_TEST
 int main() {
   taptr::prefer_avx512_kernels();  // as the tools and the element do
   taptr::set_cpu_threads(2);
-  Suite* s = suite_create("model-blocks");
-  TCase* tc = tcase_create("blocks");
-  tcase_add_checked_fixture(tc, taptr_test::restore_grad_mode, nullptr);
-  tcase_set_timeout(tc, 300);
-  tcase_add_test(tc, test_msda_kernel_matches_grid_sample);
-  tcase_add_test(tc, test_residual_layer_norm_matches_tensor_ops);
-  tcase_add_test(tc, test_level_tokens_match_flatten_and_cat);
-  tcase_add_test(tc, test_msda_kernel_gradients_match_grid_sample);
-  tcase_add_test(tc, test_msda_kernel_power_of_two_edges);
-  tcase_add_test(tc, test_attention_inference_paths_match_tensor_ops);
-  tcase_add_test(tc, test_linear_rows_matches_linear);
-  tcase_add_test(tc, test_stem_max_pool_matches_max_pool2d);
-  tcase_add_test(tc, test_cost_volume_methods_agree);
-  tcase_add_test(tc, test_window_schedule);
-  tcase_add_test(tc, test_inverse_sigmoid_clamp);
-  tcase_add_test(tc, test_sine_encodings);
-  tcase_add_test(tc, test_sine_kernel_matches_sin);
-  tcase_add_test(tc, test_kernels_use_the_threads);
-  tcase_add_test(tc, test_inference_caches_follow_weights);
-  tcase_add_test(tc, test_other_architectures_run);
-  suite_add_tcase(s, tc);
-  return taptr_test::run_suite(s);
+  return taptr_test::run_cases("model-blocks", {{"blocks", 300, true}});
 }

@@ -20,15 +20,16 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
-#include "taptr/config.h"
-#include "taptr/error.h"
-#include "taptr/json.h"
-#include "taptr/model_file.h"
-#include "taptr/safetensors.h"
-#include "taptr/tap_clip.h"
-#include "taptr/cpu_kernels.h"
-#include "taptr/threads.h"
+#include "taptr/io/config.h"
+#include "taptr/io/json.h"
+#include "taptr/io/model_file.h"
+#include "taptr/io/safetensors.h"
+#include "taptr/io/tap_clip.h"
+#include "taptr/runtime/cpu_kernels.h"
+#include "taptr/runtime/error.h"
+#include "taptr/runtime/threads.h"
 #include "test_common.h"
+#include "test_configs.h"
 
 using namespace taptr;
 
@@ -194,7 +195,7 @@ SafetensorsFile with_config(const std::function<void(Json&)>& edit) {
 
 // ---------------------------------------------------------------- JSON
 
-START_TEST(test_json_round_trip) {
+TAPTR_TEST_IN("json", test_json_round_trip) {
   Json inner = Json::object();
   inner["pi"] = Json(3.141592653589793);
   inner["neg"] = Json(-17);
@@ -255,25 +256,25 @@ START_TEST(test_json_round_trip) {
 }
 END_TEST
 
-START_TEST(test_json_trailing_comma) {
+TAPTR_TEST_IN("json", test_json_trailing_comma) {
   expect_has(expect_json_error("{\"a\": 1,}"), {"JSON error at byte 8", "string key"});
   expect_has(expect_json_error("[1, 2,]"), {"JSON error at byte 6"});
 }
 END_TEST
 
-START_TEST(test_json_unterminated_string) {
+TAPTR_TEST_IN("json", test_json_unterminated_string) {
   expect_has(expect_json_error("\"abc"), {"unterminated string"});
   expect_has(expect_json_error("{\"key\": \"value}"), {"unterminated string"});
   expect_has(expect_json_error("\"ends in a backslash \\"), {"unterminated"});
 }
 END_TEST
 
-START_TEST(test_json_duplicate_key) {
+TAPTR_TEST_IN("json", test_json_duplicate_key) {
   expect_has(expect_json_error("{\"a\": 1, \"b\": {\"a\": 2}, \"a\": 3}"), {"duplicate key", "\"a\""});
 }
 END_TEST
 
-START_TEST(test_json_bad_escape) {
+TAPTR_TEST_IN("json", test_json_bad_escape) {
   expect_has(expect_json_error("\"bad \\q escape\""), {"bad escape"});
   expect_has(expect_json_error("\"\\u12g4\""), {"\\u escape"});
   expect_has(expect_json_error("\"\\u12\""), {"\\u escape"});
@@ -282,7 +283,7 @@ START_TEST(test_json_bad_escape) {
 }
 END_TEST
 
-START_TEST(test_json_other_malformed) {
+TAPTR_TEST_IN("json", test_json_other_malformed) {
   expect_json_error("");
   expect_json_error("   ");
   expect_json_error("{} {}");
@@ -303,7 +304,7 @@ START_TEST(test_json_other_malformed) {
 }
 END_TEST
 
-START_TEST(test_json_numbers_ignore_locale) {
+TAPTR_TEST_IN("locale", test_json_numbers_ignore_locale) {
   // Numbers are read and written as in the "C" locale whatever LC_NUMERIC
   // is: an application hosting the element may set one with a decimal
   // comma, under which strtod read 0.6 as 0 and printf wrote 0,25.
@@ -326,7 +327,7 @@ END_TEST
 
 // ---------------------------------------------------------------- safetensors
 
-START_TEST(test_safetensors_round_trip) {
+TAPTR_TEST_IN("safetensors", test_safetensors_round_trip) {
   const std::string dir = taptr_test::scratch_dir("model-file/st-round-trip");
   const std::string path = dir + "/all-dtypes.safetensors";
   torch::manual_seed(7);
@@ -427,27 +428,27 @@ const std::string kEightBytes(8, '\0');  // data of 2 x F32
 
 }  // namespace
 
-START_TEST(test_safetensors_empty_file) { expect_corrupt("empty", "", {"truncated", "0 bytes"}); }
+TAPTR_TEST_IN("safetensors", test_safetensors_empty_file) { expect_corrupt("empty", "", {"truncated", "0 bytes"}); }
 END_TEST
 
-START_TEST(test_safetensors_five_bytes) {
+TAPTR_TEST_IN("safetensors", test_safetensors_five_bytes) {
   expect_corrupt("five-bytes", std::string("\x08\0\0\0\0", 5), {"truncated", "5 bytes"});
 }
 END_TEST
 
-START_TEST(test_safetensors_header_beyond_file) {
+TAPTR_TEST_IN("safetensors", test_safetensors_header_beyond_file) {
   expect_corrupt("header-beyond-file", st_bytes("{}      ", "", 1000), {"truncated", "header of 1000 bytes", "8 bytes follow"});
   expect_corrupt("header-implausible", st_bytes("{}      ", "", int64_t(1) << 62), {"header length", "implausible"});
 }
 END_TEST
 
-START_TEST(test_safetensors_header_not_json) {
+TAPTR_TEST_IN("safetensors", test_safetensors_header_not_json) {
   expect_corrupt("header-not-json", st_bytes("not json at all!", ""), {"malformed header", "JSON error"});
   expect_corrupt("header-trailing-garbage", st_bytes("{}  xx  ", ""), {"malformed header", "trailing"});
 }
 END_TEST
 
-START_TEST(test_safetensors_header_json_array) {
+TAPTR_TEST_IN("safetensors", test_safetensors_header_json_array) {
   expect_corrupt("header-array", st_bytes("[1, 2, 3]       ", ""), {"not a JSON object"});
   expect_corrupt("header-string", st_bytes("\"text\"  ", ""), {"not a JSON object"});
   expect_corrupt("entry-array", st_bytes(one_tensor("[1]"), ""), {"\"t\"", "not an object"});
@@ -456,7 +457,7 @@ START_TEST(test_safetensors_header_json_array) {
 }
 END_TEST
 
-START_TEST(test_safetensors_entry_without_data_offsets) {
+TAPTR_TEST_IN("safetensors", test_safetensors_entry_without_data_offsets) {
   expect_corrupt("no-data-offsets", st_bytes(one_tensor("{\"dtype\": \"F32\", \"shape\": [2]}"), kEightBytes),
                  {"\"t\"", "data_offsets"});
   expect_corrupt("no-dtype", st_bytes(one_tensor("{\"shape\": [2], \"data_offsets\": [0, 8]}"), kEightBytes),
@@ -476,7 +477,7 @@ START_TEST(test_safetensors_entry_without_data_offsets) {
 }
 END_TEST
 
-START_TEST(test_safetensors_unknown_dtype) {
+TAPTR_TEST_IN("safetensors", test_safetensors_unknown_dtype) {
   expect_corrupt("unknown-dtype",
                  st_bytes(one_tensor("{\"dtype\": \"F8_E4M3X\", \"shape\": [2], \"data_offsets\": [0, 2]}"), kEightBytes),
                  {"\"t\"", "unsupported dtype", "\"F8_E4M3X\""});
@@ -485,7 +486,7 @@ START_TEST(test_safetensors_unknown_dtype) {
 }
 END_TEST
 
-START_TEST(test_safetensors_data_past_end) {
+TAPTR_TEST_IN("safetensors", test_safetensors_data_past_end) {
   const std::string dir = taptr_test::scratch_dir("model-file/corrupt-truncated-data");
   const std::string path = dir + "/cut.safetensors";
   write_safetensors(path, {{"a", torch::ones({4})}, {"b", torch::arange(6, torch::kInt64)}});
@@ -502,7 +503,7 @@ START_TEST(test_safetensors_data_past_end) {
 }
 END_TEST
 
-START_TEST(test_safetensors_span_mismatch) {
+TAPTR_TEST_IN("safetensors", test_safetensors_span_mismatch) {
   expect_corrupt("span-too-small",
                  st_bytes(one_tensor("{\"dtype\": \"F32\", \"shape\": [2], \"data_offsets\": [0, 4]}"), kEightBytes),
                  {"\"t\"", "span 4 bytes", "need 8"});
@@ -515,7 +516,7 @@ START_TEST(test_safetensors_span_mismatch) {
 }
 END_TEST
 
-START_TEST(test_safetensors_negative_shape) {
+TAPTR_TEST_IN("safetensors", test_safetensors_negative_shape) {
   expect_corrupt("negative-shape",
                  st_bytes(one_tensor("{\"dtype\": \"F32\", \"shape\": [-2], \"data_offsets\": [0, 8]}"), kEightBytes),
                  {"\"t\"", "bad dimension -2"});
@@ -531,7 +532,7 @@ START_TEST(test_safetensors_negative_shape) {
 }
 END_TEST
 
-START_TEST(test_safetensors_not_a_file) {
+TAPTR_TEST_IN("safetensors", test_safetensors_not_a_file) {
   const std::string dir = taptr_test::scratch_dir("model-file/corrupt-not-a-file");
   const std::string missing = dir + "/no-such-file.safetensors";
   expect_has(expect_error("missing file", [&] { read_safetensors(missing); }), {missing, "cannot open"});
@@ -542,7 +543,7 @@ END_TEST
 // Every truncation of a small valid file is an error, and single-byte changes
 // anywhere in its header give a taptr::Error or a valid file, never a crash or
 // another exception.
-START_TEST(test_safetensors_mutations) {
+TAPTR_TEST_IN("safetensors", test_safetensors_mutations) {
   const std::string dir = taptr_test::scratch_dir("model-file/st-mutations");
   const std::string good = dir + "/good.safetensors";
   write_safetensors(good,
@@ -588,7 +589,7 @@ START_TEST(test_safetensors_mutations) {
 }
 END_TEST
 
-START_TEST(test_safetensors_writer_atomic) {
+TAPTR_TEST_IN("safetensors", test_safetensors_writer_atomic) {
   const std::string dir = taptr_test::scratch_dir("model-file/st-writer");
   // Into a directory that does not exist: an error naming the path, nothing written.
   const std::string nowhere = dir + "/no-such-dir/out.safetensors";
@@ -634,7 +635,7 @@ END_TEST
 
 // ---------------------------------------------------------------- model files
 
-START_TEST(test_model_fixture_loads_exactly) {
+TAPTR_TEST_IN("model-file", test_model_fixture_loads_exactly) {
   const std::string path = taptr_test::fixture("tiny-r18.weights.safetensors");
   TaptrModel model = load_model_file(path);
   ck_assert(!model->is_training());
@@ -672,7 +673,7 @@ START_TEST(test_model_fixture_loads_exactly) {
 }
 END_TEST
 
-START_TEST(test_model_bf16_weights) {
+TAPTR_TEST_IN("model-file", test_model_bf16_weights) {
   SafetensorsFile f = fixture_weights();
   int64_t changed = 0;
   for (auto& kv : f.tensors) {
@@ -690,7 +691,7 @@ START_TEST(test_model_bf16_weights) {
 }
 END_TEST
 
-START_TEST(test_model_f32_f64_weights) {
+TAPTR_TEST_IN("model-file", test_model_f32_f64_weights) {
   for (auto dtype : {torch::kFloat32, torch::kFloat64}) {
     SafetensorsFile f = fixture_weights();
     for (auto& kv : f.tensors) kv.second = kv.second.to(dtype);
@@ -706,7 +707,7 @@ START_TEST(test_model_f32_f64_weights) {
 }
 END_TEST
 
-START_TEST(test_model_missing_tensor) {
+TAPTR_TEST_IN("model-file", test_model_missing_tensor) {
   SafetensorsFile f = fixture_weights();
   f.tensors.erase("transformer.decoder.layers.1.linear1.weight");
   expect_has(model_load_error("missing", f),
@@ -718,7 +719,7 @@ START_TEST(test_model_missing_tensor) {
 }
 END_TEST
 
-START_TEST(test_model_unexpected_tensor) {
+TAPTR_TEST_IN("model-file", test_model_unexpected_tensor) {
   SafetensorsFile f = fixture_weights();
   f.tensors["transformer.decoder.layers.0.extra_scale"] = torch::ones({5});
   expect_has(model_load_error("unexpected", f), {"\"transformer.decoder.layers.0.extra_scale\"", "unexpected", "[5]"});
@@ -729,7 +730,7 @@ START_TEST(test_model_unexpected_tensor) {
 }
 END_TEST
 
-START_TEST(test_model_misshaped_tensor) {
+TAPTR_TEST_IN("model-file", test_model_misshaped_tensor) {
   SafetensorsFile f = fixture_weights();
   f.tensors["transformer.level_embed"] = torch::zeros({4, 65}, torch::kFloat16);
   expect_has(model_load_error("misshaped", f), {"\"transformer.level_embed\"", "[4, 65]", "[4, 64]"});
@@ -742,7 +743,7 @@ START_TEST(test_model_misshaped_tensor) {
 }
 END_TEST
 
-START_TEST(test_model_non_finite) {
+TAPTR_TEST_IN("model-file", test_model_non_finite) {
   SafetensorsFile f = fixture_weights();
   auto t = f.tensors.at("transformer.encoder.layers.1.linear2.weight").clone();
   t.view(-1)[17] = std::numeric_limits<float>::quiet_NaN();
@@ -764,7 +765,7 @@ START_TEST(test_model_non_finite) {
 }
 END_TEST
 
-START_TEST(test_model_int_dtype) {
+TAPTR_TEST_IN("model-file", test_model_int_dtype) {
   SafetensorsFile f = fixture_weights();
   f.tensors["input_proj.2.0.weight"] = torch::zeros({64, 256, 1, 1}, torch::kInt32);
   expect_has(model_load_error("i32", f), {"\"input_proj.2.0.weight\"", "I32"});
@@ -774,7 +775,7 @@ START_TEST(test_model_int_dtype) {
 }
 END_TEST
 
-START_TEST(test_model_config_hidden_dim_mismatch) {
+TAPTR_TEST_IN("model-file", test_model_config_hidden_dim_mismatch) {
   SafetensorsFile f = with_config([](Json& c) { c["hidden_dim"] = Json(128); });
   expect_has(model_load_error("hidden-dim-128", f),
              {"tensor \"transformer.level_embed\"", "[4, 64]", "does not match the config", "[4, 128]"});
@@ -783,7 +784,7 @@ START_TEST(test_model_config_hidden_dim_mismatch) {
 }
 END_TEST
 
-START_TEST(test_model_config_dec_layers_mismatch) {
+TAPTR_TEST_IN("model-file", test_model_config_dec_layers_mismatch) {
   SafetensorsFile f = with_config([](Json& c) { c["dec_layers"] = Json(4); });
   expect_has(model_load_error("dec-layers-4", f), {"tensor \"transformer.decoder.layers.3.", "missing", "taptr.config"});
   // Fewer layers than the file: the tensors of layer 2 are unexpected.
@@ -792,14 +793,14 @@ START_TEST(test_model_config_dec_layers_mismatch) {
 }
 END_TEST
 
-START_TEST(test_model_config_missing) {
+TAPTR_TEST_IN("model-file", test_model_config_missing) {
   SafetensorsFile f = fixture_weights();
   f.metadata.erase("taptr.config");
   expect_has(model_load_error("no-config", f), {"not a TAPTR model file", "\"taptr.config\"", "missing"});
 }
 END_TEST
 
-START_TEST(test_model_config_malformed_json) {
+TAPTR_TEST_IN("model-file", test_model_config_malformed_json) {
   SafetensorsFile f = fixture_weights();
   f.metadata["taptr.config"] = "{\"backbone\": \"resnet18\", \"hidden_dim\": 64,}";
   expect_has(model_load_error("malformed-config", f), {"is not valid JSON", "byte"});
@@ -810,13 +811,13 @@ START_TEST(test_model_config_malformed_json) {
 }
 END_TEST
 
-START_TEST(test_model_config_unknown_key) {
+TAPTR_TEST_IN("model-file", test_model_config_unknown_key) {
   SafetensorsFile f = with_config([](Json& c) { c["hidden_dimension"] = Json(64); });
   expect_has(model_load_error("unknown-key", f), {"unknown model config key", "\"hidden_dimension\""});
 }
 END_TEST
 
-START_TEST(test_model_config_invalid_values) {
+TAPTR_TEST_IN("model-file", test_model_config_invalid_values) {
   SafetensorsFile f = with_config([](Json& c) { c["nheads"] = Json(5); });
   expect_has(model_load_error("nheads-5", f), {"hidden_dim 64", "not divisible by nheads 5"});
 
@@ -847,7 +848,7 @@ START_TEST(test_model_config_invalid_values) {
 }
 END_TEST
 
-START_TEST(test_model_aliased_heads_differ) {
+TAPTR_TEST_IN("model-file", test_model_aliased_heads_differ) {
   SafetensorsFile f = fixture_weights();
   auto t = f.tensors.at("bbox_embed.0.layers.0.weight").clone();
   t[5][7] = static_cast<float>(t[5][7].item<float>() + 0.25f);
@@ -871,7 +872,7 @@ START_TEST(test_model_aliased_heads_differ) {
 }
 END_TEST
 
-START_TEST(test_model_save_load_round_trip) {
+TAPTR_TEST_IN("model-file", test_model_save_load_round_trip) {
   const std::string dir = taptr_test::scratch_dir("model-file/save-load");
   TaptrModel model = load_model_file(taptr_test::fixture("tiny-r18.weights.safetensors"));
   // Make the values float32-only (not representable in F16) so a lossy save would show.
@@ -921,7 +922,7 @@ START_TEST(test_model_save_load_round_trip) {
 }
 END_TEST
 
-START_TEST(test_model_spec) {
+TAPTR_TEST_IN("model-file", test_model_spec) {
   TaptrModel full = load_model_spec("full");
   ck_assert(full->config().to_json() == ModelConfig::named("full").to_json());
   ck_assert(full->config().to_json() == ModelConfig().to_json());
@@ -988,7 +989,7 @@ std::map<std::string, torch::Tensor> with_query(int64_t row, float t, float x, f
 
 }  // namespace
 
-START_TEST(test_tap_clip_valid) {
+TAPTR_TEST_IN("tap-clip", test_tap_clip_valid) {
   const std::string dir = taptr_test::scratch_dir("model-file/clip-valid");
   auto t = clip_tensors();
   const std::string path = write_clip(dir, "ok", t);
@@ -1010,21 +1011,21 @@ START_TEST(test_tap_clip_valid) {
 }
 END_TEST
 
-START_TEST(test_tap_clip_missing_video) {
+TAPTR_TEST_IN("tap-clip", test_tap_clip_missing_video) {
   auto c = clip_tensors();
   c.erase("video");
   expect_has(clip_error("no-video", c), {"not a TAP clip", "tensor \"video\"", "missing"});
 }
 END_TEST
 
-START_TEST(test_tap_clip_missing_queries) {
+TAPTR_TEST_IN("tap-clip", test_tap_clip_missing_queries) {
   auto c = clip_tensors();
   c.erase("queries");
   expect_has(clip_error("no-queries", c), {"not a TAP clip", "tensor \"queries\"", "missing"});
 }
 END_TEST
 
-START_TEST(test_tap_clip_video_dtype_rank) {
+TAPTR_TEST_IN("tap-clip", test_tap_clip_video_dtype_rank) {
   auto c = clip_tensors();
   c["video"] = c.at("video").to(torch::kFloat32);
   expect_has(clip_error("video-f32", c), {"\"video\"", "uint8 [T, H, W, 3]", "Float [4, 8, 10, 3]"});
@@ -1051,7 +1052,7 @@ START_TEST(test_tap_clip_video_dtype_rank) {
 }
 END_TEST
 
-START_TEST(test_tap_clip_queries_shape) {
+TAPTR_TEST_IN("tap-clip", test_tap_clip_queries_shape) {
   auto c = clip_tensors();
   c["queries"] = torch::zeros({3, 2});
   expect_has(clip_error("queries-n2", c), {"\"queries\"", "[N, 3]"});
@@ -1074,7 +1075,7 @@ START_TEST(test_tap_clip_queries_shape) {
 }
 END_TEST
 
-START_TEST(test_tap_clip_query_nan) {
+TAPTR_TEST_IN("tap-clip", test_tap_clip_query_nan) {
   expect_has(clip_error("query-nan", with_query(1, 0, std::nanf(""), 1)), {"query 1 ", "x=nan", "not a finite number"});
   expect_has(clip_error("query-inf", with_query(2, 0, 1, std::numeric_limits<float>::infinity())),
              {"query 2 ", "y=inf", "not a finite number"});
@@ -1082,31 +1083,31 @@ START_TEST(test_tap_clip_query_nan) {
 }
 END_TEST
 
-START_TEST(test_tap_clip_query_fractional_frame) {
+TAPTR_TEST_IN("tap-clip", test_tap_clip_query_fractional_frame) {
   expect_has(clip_error("query-frame-2.5", with_query(1, 2.5f, 1, 1)), {"query 1 ", "t=2.5", "integer", "[0, 3]"});
 }
 END_TEST
 
-START_TEST(test_tap_clip_query_frame_beyond_clip) {
+TAPTR_TEST_IN("tap-clip", test_tap_clip_query_frame_beyond_clip) {
   expect_has(clip_error("query-frame-T", with_query(2, 4, 1, 1)), {"query 2 ", "t=4", "[0, 3]"});
   expect_has(clip_error("query-frame-negative", with_query(0, -1, 1, 1)), {"query 0 ", "t=-1", "[0, 3]"});
 }
 END_TEST
 
-START_TEST(test_tap_clip_query_x_outside) {
+TAPTR_TEST_IN("tap-clip", test_tap_clip_query_x_outside) {
   expect_has(clip_error("query-x-outside", with_query(1, 0, 9.5f, 1)),
              {"query 1 ", "x=9.5", "outside the 10x8 frame", "x in [0, 9]"});
   expect_has(clip_error("query-x-negative", with_query(0, 0, -0.25f, 1)), {"query 0 ", "x=-0.25", "outside"});
 }
 END_TEST
 
-START_TEST(test_tap_clip_query_negative_y) {
+TAPTR_TEST_IN("tap-clip", test_tap_clip_query_negative_y) {
   expect_has(clip_error("query-y-negative", with_query(2, 0, 1, -0.5f)), {"query 2 ", "y=-0.5", "outside", "y in [0, 7]"});
   expect_has(clip_error("query-y-outside", with_query(2, 0, 1, 7.5f)), {"query 2 ", "y=7.5", "y in [0, 7]"});
 }
 END_TEST
 
-START_TEST(test_tap_clip_not_safetensors) {
+TAPTR_TEST_IN("tap-clip", test_tap_clip_not_safetensors) {
   const std::string junk = taptr_test::scratch_dir("model-file/clip-junk") + "/junk.safetensors";
   write_bytes(junk, "this is not a clip");
   expect_has(expect_error("junk clip", [&] { read_tap_clip(junk); }), {junk});
@@ -1114,7 +1115,7 @@ START_TEST(test_tap_clip_not_safetensors) {
 END_TEST
 
 
-START_TEST(test_safetensors_element_count_overflow) {
+TAPTR_TEST_IN("safetensors", test_safetensors_element_count_overflow) {
   // 2^32 x 2^32 elements wrap a 64-bit count to 0 if multiplied unchecked.
   expect_corrupt("numel-overflow",
                  st_bytes(one_tensor("{\"dtype\": \"U8\", \"shape\": [4294967296, 4294967296], \"data_offsets\": [0, 0]}"), ""),
@@ -1126,7 +1127,7 @@ START_TEST(test_safetensors_element_count_overflow) {
 }
 END_TEST
 
-START_TEST(test_safetensors_overlapping_tensors) {
+TAPTR_TEST_IN("safetensors", test_safetensors_overlapping_tensors) {
   // Tensors may not share bytes: a small file could otherwise name the same
   // data over and over and make the reader allocate many times its size.
   const std::string f32 = "{\"dtype\": \"F32\", \"shape\": [2], \"data_offsets\": [0, 8]}";
@@ -1151,14 +1152,14 @@ START_TEST(test_safetensors_overlapping_tensors) {
 }
 END_TEST
 
-START_TEST(test_safetensors_directory) {
+TAPTR_TEST_IN("safetensors", test_safetensors_directory) {
   const std::string dir = taptr_test::scratch_dir("model-file/directory");
   std::string msg = expect_error("directory", [&] { read_safetensors(dir); });
   expect_has(msg, {dir, "not a regular file"});
 }
 END_TEST
 
-START_TEST(test_safetensors_unsupported_dtype_on_write) {
+TAPTR_TEST_IN("safetensors", test_safetensors_unsupported_dtype_on_write) {
   const std::string path = taptr_test::scratch_dir("model-file/complex") + "/out.safetensors";
   std::string msg = expect_error("complex", [&] {
     write_safetensors(path, {{"z", torch::zeros({2}, torch::kComplexFloat)}});
@@ -1168,7 +1169,7 @@ START_TEST(test_safetensors_unsupported_dtype_on_write) {
 }
 END_TEST
 
-START_TEST(test_model_config_out_of_range_numbers) {
+TAPTR_TEST_IN("model-file", test_model_config_out_of_range_numbers) {
   SafetensorsFile f = with_config([](Json& c) { c["dec_layers"] = Json(int64_t(4294967297)); });
   expect_has(model_load_error("dec-layers-narrowing", f), {"\"dec_layers\"", "out of range"});
   f = with_config([](Json& c) { c["hidden_dim"] = Json(int64_t(4294967360)); });
@@ -1193,7 +1194,7 @@ END_TEST
 // allocate and initialise about 1e11 values), in well under a second, with
 // one line that names the file and says why. Catches the old behaviour: the
 // model of the config was built first, then the tensors compared with it.
-START_TEST(test_tiny_file_with_a_huge_config_fails_fast) {
+TAPTR_TEST_IN("json", test_tiny_file_with_a_huge_config_fails_fast) {
   SafetensorsFile f;
   f.tensors["backbone.0.body.conv1.weight"] = torch::ones({2});
   ModelConfig c = ModelConfig::named("full");
@@ -1222,19 +1223,10 @@ END_TEST
 // built: those of the built model, for the named configs and one far from
 // them; models built afterwards are initialised as usual, and ordinary
 // tensor work goes on (the dispatch keys are restored).
-START_TEST(test_expected_shapes_match_the_built_model) {
+TAPTR_TEST_IN("json", test_expected_shapes_match_the_built_model) {
   std::vector<ModelConfig> configs = {ModelConfig::named("tiny-r18"), ModelConfig::named("small"),
                                       ModelConfig::named("full")};
-  ModelConfig other;
-  other.backbone = "resnet34";
-  other.backbone_base_width = 16;
-  other.hidden_dim = 96;
-  other.dim_feedforward = 80;
-  other.dec_layers = 2;
-  other.nheads = 3;
-  other.num_feature_levels = 3;
-  other.return_interm_indices = {1, 2, 3};
-  configs.push_back(other);
+  configs.push_back(taptr_test::far_config());
   for (const auto& c : configs) {
     const auto expected = expected_state_shapes(c);
     TaptrModel m(c);
@@ -1254,83 +1246,13 @@ END_TEST
 int main() {
   taptr::prefer_avx512_kernels();  // as the tools and the element do
   taptr::set_cpu_threads(2);
-  Suite* s = suite_create("model-file");
-  // Its own case (meson test model-file-locale), as it needs a locale that
-  // may not be installed: it reports SKIP without one.
-  TCase* locale = tcase_create("locale");
-  tcase_set_tags(locale, "locale");
-  tcase_add_test(locale, test_json_numbers_ignore_locale);
-  suite_add_tcase(s, locale);
-  TCase* json = tcase_create("json");
-  tcase_add_checked_fixture(json, taptr_test::restore_grad_mode, nullptr);
-  tcase_add_test(json, test_json_round_trip);
-  tcase_add_test(json, test_tiny_file_with_a_huge_config_fails_fast);
-  tcase_add_test(json, test_expected_shapes_match_the_built_model);
-  tcase_add_test(json, test_json_trailing_comma);
-  tcase_add_test(json, test_json_unterminated_string);
-  tcase_add_test(json, test_json_duplicate_key);
-  tcase_add_test(json, test_json_bad_escape);
-  tcase_add_test(json, test_json_other_malformed);
-  suite_add_tcase(s, json);
-
-  TCase* st = tcase_create("safetensors");
-  tcase_add_checked_fixture(st, taptr_test::restore_grad_mode, nullptr);
-  tcase_add_test(st, test_safetensors_round_trip);
-  tcase_add_test(st, test_safetensors_empty_file);
-  tcase_add_test(st, test_safetensors_five_bytes);
-  tcase_add_test(st, test_safetensors_header_beyond_file);
-  tcase_add_test(st, test_safetensors_header_not_json);
-  tcase_add_test(st, test_safetensors_header_json_array);
-  tcase_add_test(st, test_safetensors_entry_without_data_offsets);
-  tcase_add_test(st, test_safetensors_unknown_dtype);
-  tcase_add_test(st, test_safetensors_data_past_end);
-  tcase_add_test(st, test_safetensors_span_mismatch);
-  tcase_add_test(st, test_safetensors_negative_shape);
-  tcase_add_test(st, test_safetensors_not_a_file);
-  tcase_add_test(st, test_safetensors_mutations);
-  tcase_add_test(st, test_safetensors_writer_atomic);
-  tcase_add_test(st, test_safetensors_element_count_overflow);
-  tcase_add_test(st, test_safetensors_overlapping_tensors);
-  tcase_add_test(st, test_safetensors_directory);
-  tcase_add_test(st, test_safetensors_unsupported_dtype_on_write);
-  suite_add_tcase(s, st);
-
-  TCase* model = tcase_create("model-file");
-  tcase_add_checked_fixture(model, taptr_test::restore_grad_mode, nullptr);
-  tcase_set_timeout(model, 300);
-  tcase_add_test(model, test_model_fixture_loads_exactly);
-  tcase_add_test(model, test_model_bf16_weights);
-  tcase_add_test(model, test_model_f32_f64_weights);
-  tcase_add_test(model, test_model_missing_tensor);
-  tcase_add_test(model, test_model_unexpected_tensor);
-  tcase_add_test(model, test_model_misshaped_tensor);
-  tcase_add_test(model, test_model_non_finite);
-  tcase_add_test(model, test_model_int_dtype);
-  tcase_add_test(model, test_model_config_hidden_dim_mismatch);
-  tcase_add_test(model, test_model_config_dec_layers_mismatch);
-  tcase_add_test(model, test_model_config_missing);
-  tcase_add_test(model, test_model_config_malformed_json);
-  tcase_add_test(model, test_model_config_unknown_key);
-  tcase_add_test(model, test_model_config_invalid_values);
-  tcase_add_test(model, test_model_config_out_of_range_numbers);
-  tcase_add_test(model, test_model_aliased_heads_differ);
-  tcase_add_test(model, test_model_save_load_round_trip);
-  tcase_add_test(model, test_model_spec);
-  suite_add_tcase(s, model);
-
-  TCase* clip = tcase_create("tap-clip");
-  tcase_add_checked_fixture(clip, taptr_test::restore_grad_mode, nullptr);
-  tcase_add_test(clip, test_tap_clip_valid);
-  tcase_add_test(clip, test_tap_clip_missing_video);
-  tcase_add_test(clip, test_tap_clip_missing_queries);
-  tcase_add_test(clip, test_tap_clip_video_dtype_rank);
-  tcase_add_test(clip, test_tap_clip_queries_shape);
-  tcase_add_test(clip, test_tap_clip_query_nan);
-  tcase_add_test(clip, test_tap_clip_query_fractional_frame);
-  tcase_add_test(clip, test_tap_clip_query_frame_beyond_clip);
-  tcase_add_test(clip, test_tap_clip_query_x_outside);
-  tcase_add_test(clip, test_tap_clip_query_negative_y);
-  tcase_add_test(clip, test_tap_clip_not_safetensors);
-  suite_add_tcase(s, clip);
-  return taptr_test::run_suite(s);
+  return taptr_test::run_cases("model-file", {
+    // Its own case (meson test model-file-locale), as it needs a locale that
+    // may not be installed: it reports SKIP without one.
+    {"locale", 0, false, "locale"},
+    {"json", 0, true},
+    {"safetensors", 0, true},
+    {"model-file", 300, true},
+    {"tap-clip", 0, true},
+  });
 }

@@ -8,16 +8,16 @@
 #include <string>
 #include <vector>
 
-#include "taptr/error.h"
-#include "taptr/json.h"
-#include "taptr/model_file.h"
-#include "taptr/offline_tracker.h"
-#include "taptr/online_tracker.h"
-#include "taptr/frame_preprocessing.h"
-#include "taptr/safetensors.h"
-#include "taptr/cpu_kernels.h"
-#include "taptr/thread_count_tuner.h"
-#include "taptr/threads.h"
+#include "taptr/io/json.h"
+#include "taptr/io/model_file.h"
+#include "taptr/io/safetensors.h"
+#include "taptr/runtime/cpu_kernels.h"
+#include "taptr/runtime/error.h"
+#include "taptr/runtime/threads.h"
+#include "taptr/tracking/frame_preprocessing.h"
+#include "taptr/tracking/offline_tracker.h"
+#include "taptr/tracking/online_tracker.h"
+#include "taptr/tracking/thread_count_tuner.h"
 #include "test_common.h"
 
 using namespace taptr;
@@ -134,7 +134,7 @@ std::pair<torch::Tensor, torch::Tensor> offline_padded(const torch::Tensor& vide
 
 }  // namespace
 
-START_TEST(test_fixtures_final_mode) {
+TAPTR_TEST(test_fixtures_final_mode) {
   check_against_fixture("clip-a.safetensors", false, false);
   check_against_fixture("clip-b.safetensors", false, false);
   check_against_fixture("clip-c-nonsquare-fixed.safetensors", false, false);
@@ -143,14 +143,14 @@ START_TEST(test_fixtures_final_mode) {
 }
 END_TEST
 
-START_TEST(test_points_given_at_start) {
+TAPTR_TEST(test_points_given_at_start) {
   // Future query frames given before the first frame: the same result.
   check_against_fixture("clip-d.safetensors", false, true);
   check_against_fixture("clip-a.safetensors", false, true);
 }
 END_TEST
 
-START_TEST(test_unknown_length_finish) {
+TAPTR_TEST(test_unknown_length_finish) {
   // Without a known length, the last frames are decoded in a window padded
   // with the last frame: equal to the offline path on the padded clip.
   SafetensorsFile f = read_safetensors(taptr_test::fixture("clip-a.safetensors"));
@@ -187,7 +187,7 @@ START_TEST(test_unknown_length_finish) {
 }
 END_TEST
 
-START_TEST(test_low_latency_mode) {
+TAPTR_TEST(test_low_latency_mode) {
   SafetensorsFile f = read_safetensors(taptr_test::fixture("clip-b.safetensors"));
   const auto& video = f.tensors.at("video");
   const auto& queries = f.tensors.at("queries");
@@ -214,7 +214,7 @@ START_TEST(test_low_latency_mode) {
 }
 END_TEST
 
-START_TEST(test_point_edits) {
+TAPTR_TEST(test_point_edits) {
   SafetensorsFile f = read_safetensors(taptr_test::fixture("clip-b.safetensors"));
   const auto& video = f.tensors.at("video");
   OnlineOptions opts;
@@ -264,7 +264,7 @@ START_TEST(test_point_edits) {
 }
 END_TEST
 
-START_TEST(test_point_added_mid_stream_equals_given_at_start) {
+TAPTR_TEST(test_point_added_mid_stream_equals_given_at_start) {
   // clip-a's query frames up to 12: add them late (just before their frame)
   // or all at the start: the same tracks.
   SafetensorsFile f = read_safetensors(taptr_test::fixture("clip-a.safetensors"));
@@ -281,7 +281,7 @@ END_TEST
 
 // The same points with the same ids give the same tracks, to the bit,
 // whatever order they are added in (points are kept in id order inside).
-START_TEST(test_add_order_does_not_change_tracks) {
+TAPTR_TEST(test_add_order_does_not_change_tracks) {
   SafetensorsFile f = read_safetensors(taptr_test::fixture("clip-a.safetensors"));
   const auto video = f.tensors.at("video");
   const auto q = f.tensors.at("queries").to(torch::kFloat32);
@@ -329,7 +329,7 @@ END_TEST
 
 // A cut: what is held comes back, numbering goes on, and the points start
 // again from their last positions (a future query keeps its frame).
-START_TEST(test_continue_after_cut) {
+TAPTR_TEST(test_continue_after_cut) {
   SafetensorsFile f = read_safetensors(taptr_test::fixture("clip-a.safetensors"));
   const auto video = f.tensors.at("video");  // 13 frames
   const int64_t T = video.size(0), W = video.size(2), H = video.size(1);
@@ -379,7 +379,7 @@ END_TEST
 // A detail image (the picture at the frame's size, for the second
 // alignment) may come as uint8, as the element's GRAY8 does, or as float32:
 // the same values give the same tracks, and it is what the alignment reads.
-START_TEST(test_detail_image_types) {
+TAPTR_TEST(test_detail_image_types) {
   SafetensorsFile f = read_safetensors(taptr_test::fixture("clip-a.safetensors"));
   const auto& video = f.tensors.at("video");  // 128x128 frames
   const auto& queries = f.tensors.at("queries");
@@ -422,7 +422,7 @@ START_TEST(test_detail_image_types) {
 }
 END_TEST
 
-START_TEST(test_bad_inputs) {
+TAPTR_TEST(test_bad_inputs) {
   OnlineOptions opts;
   opts.input_height = opts.input_width = 64;
   OnlineTracker tracker(fixture_model(), opts);
@@ -461,7 +461,7 @@ START_TEST(test_bad_inputs) {
 }
 END_TEST
 
-START_TEST(test_frame_size_changes) {
+TAPTR_TEST(test_frame_size_changes) {
   // Frames of any size are resized to the model input; results map back to
   // each frame's own size.
   OnlineOptions opts;
@@ -517,7 +517,7 @@ static std::vector<int> run_tuned_stream(ThreadCountTuner& tuner, int frames,
   return ran;
 }
 
-START_TEST(test_thread_count_tuner) {
+TAPTR_TEST(test_thread_count_tuner) {
   // Frames per cycle 4, a trial every 16 cycles; the applied counts are recorded.
   std::vector<int> applied;
   auto record = [&](int n) { applied.push_back(n); };
@@ -579,7 +579,7 @@ START_TEST(test_thread_count_tuner) {
 }
 END_TEST
 
-START_TEST(test_memory_stays_flat) {
+TAPTR_TEST(test_memory_stays_flat) {
   ModelConfig c = ModelConfig::named("tiny-r18");
   c.input_height = c.input_width = 64;
   OnlineTracker tracker(random_model(c, 1), OnlineOptions{});
@@ -601,22 +601,5 @@ END_TEST
 int main() {
   taptr::prefer_avx512_kernels();  // as the tools and the element do
   taptr::set_cpu_threads(2);
-  Suite* s = suite_create("online-tracker");
-  TCase* tc = tcase_create("online");
-  tcase_set_timeout(tc, 900);
-  tcase_add_test(tc, test_fixtures_final_mode);
-  tcase_add_test(tc, test_points_given_at_start);
-  tcase_add_test(tc, test_unknown_length_finish);
-  tcase_add_test(tc, test_low_latency_mode);
-  tcase_add_test(tc, test_point_edits);
-  tcase_add_test(tc, test_point_added_mid_stream_equals_given_at_start);
-  tcase_add_test(tc, test_add_order_does_not_change_tracks);
-  tcase_add_test(tc, test_continue_after_cut);
-  tcase_add_test(tc, test_detail_image_types);
-  tcase_add_test(tc, test_bad_inputs);
-  tcase_add_test(tc, test_frame_size_changes);
-  tcase_add_test(tc, test_memory_stays_flat);
-  tcase_add_test(tc, test_thread_count_tuner);
-  suite_add_tcase(s, tc);
-  return taptr_test::run_suite(s);
+  return taptr_test::run_cases("online-tracker", {{"online", 900, false}});
 }

@@ -10,12 +10,12 @@
 #include <map>
 #include <string>
 
-#include "taptr/json.h"
-#include "taptr/model_file.h"
-#include "taptr/offline_tracker.h"
-#include "taptr/safetensors.h"
-#include "taptr/cpu_kernels.h"
-#include "taptr/threads.h"
+#include "taptr/io/json.h"
+#include "taptr/io/model_file.h"
+#include "taptr/io/safetensors.h"
+#include "taptr/runtime/cpu_kernels.h"
+#include "taptr/runtime/threads.h"
+#include "taptr/tracking/offline_tracker.h"
 #include "test_common.h"
 
 using namespace taptr;
@@ -156,19 +156,19 @@ void check_clip(const std::string& file, bool swap_hw) {
 
 }  // namespace
 
-START_TEST(test_clip_a) { check_clip("clip-a.safetensors", false); }
+TAPTR_TEST(test_clip_a) { check_clip("clip-a.safetensors", false); }
 END_TEST
 
-START_TEST(test_clip_b_long_video) { check_clip("clip-b.safetensors", false); }
+TAPTR_TEST(test_clip_b_long_video) { check_clip("clip-b.safetensors", false); }
 END_TEST
 
-START_TEST(test_clip_c_nonsquare_fixed) { check_clip("clip-c-nonsquare-fixed.safetensors", false); }
+TAPTR_TEST(test_clip_c_nonsquare_fixed) { check_clip("clip-c-nonsquare-fixed.safetensors", false); }
 END_TEST
 
-START_TEST(test_clip_c_nonsquare_official_quirk) { check_clip("clip-c-nonsquare-official-quirk.safetensors", true); }
+TAPTR_TEST(test_clip_c_nonsquare_official_quirk) { check_clip("clip-c-nonsquare-official-quirk.safetensors", true); }
 END_TEST
 
-START_TEST(test_clip_d_skipped_window) { check_clip("clip-d.safetensors", false); }
+TAPTR_TEST(test_clip_d_skipped_window) { check_clip("clip-d.safetensors", false); }
 END_TEST
 
 int main() {
@@ -179,14 +179,5 @@ int main() {
     at::globalContext().setAllowTF32CuDNN(false);
     std::fprintf(stderr, "parity on %s\n", test_device().str().c_str());
   }
-  Suite* s = suite_create("parity");
-  TCase* tc = tcase_create("official-v1");
-  tcase_set_timeout(tc, 600);
-  tcase_add_test(tc, test_clip_a);
-  tcase_add_test(tc, test_clip_b_long_video);
-  tcase_add_test(tc, test_clip_c_nonsquare_fixed);
-  tcase_add_test(tc, test_clip_c_nonsquare_official_quirk);
-  tcase_add_test(tc, test_clip_d_skipped_window);
-  suite_add_tcase(s, tc);
-  return taptr_test::run_suite(s);
+  return taptr_test::run_cases("parity", {{"official-v1", 600, false}});
 }

@@ -4,8 +4,8 @@
 #include <string>
 #include <vector>
 
-#include "taptr/error.h"
-#include "taptr/subpixel_refinement.h"
+#include "taptr/runtime/error.h"
+#include "taptr/tracking/subpixel_refinement.h"
 #include "test_common.h"
 
 namespace {
@@ -68,7 +68,7 @@ bool throws(F f) {
 
 }  // namespace
 
-START_TEST(test_offset_is_removed) {
+TAPTR_TEST(test_offset_is_removed) {
   // The model's offset of a pixel (the size it has) is aligned away, frame
   // after frame, under a brightness change too.
   taptr::SubpixelRefinement r;
@@ -87,7 +87,7 @@ START_TEST(test_offset_is_removed) {
 }
 END_TEST
 
-START_TEST(test_untrusted_alignments_leave_the_model) {
+TAPTR_TEST(test_untrusted_alignments_leave_the_model) {
   // Too far from the model's position, an occluded point, a flat image, a
   // NaN position: the model's position stands.
   taptr::SubpixelRefinement r(alignment_only());
@@ -135,7 +135,7 @@ START_TEST(test_untrusted_alignments_leave_the_model) {
 }
 END_TEST
 
-START_TEST(test_points_start_and_are_forgotten) {
+TAPTR_TEST(test_points_start_and_are_forgotten) {
   // A point given first after its query frame (it joined late) starts there
   // without being moved, and is refined from the next frame on; a point left
   // out of a frame is forgotten; going back in the stream starts over.
@@ -192,7 +192,7 @@ std::vector<taptr::RefinementPoint> still_points(int64_t t, float drag) {
   return pts;
 }
 
-START_TEST(test_still_hold) {
+TAPTR_TEST(test_still_hold) {
   const int64_t still_frames = taptr::SubpixelRefinementOptions().hold_still_frames;
   for (bool on : {true, false}) {
     auto o = alignment_only();
@@ -232,7 +232,7 @@ START_TEST(test_still_hold) {
 }
 END_TEST
 
-START_TEST(test_moving_camera_is_not_held) {
+TAPTR_TEST(test_moving_camera_is_not_held) {
   // The pattern moves 1.5 px a frame: nothing is held, and the results are
   // those of the refinement without the hold.
   taptr::SubpixelRefinement with_hold, without(alignment_only());
@@ -255,7 +255,7 @@ START_TEST(test_moving_camera_is_not_held) {
 }
 END_TEST
 
-START_TEST(test_anchor_recovery) {
+TAPTR_TEST(test_anchor_recovery) {
   // Moving pattern; at frame 3 the model jumps 8 px away (beyond max_shift):
   // the anchor is found again near where it was last found.
   for (bool on : {true, false}) {
@@ -274,7 +274,7 @@ START_TEST(test_anchor_recovery) {
 }
 END_TEST
 
-START_TEST(test_bad_input) {
+TAPTR_TEST(test_bad_input) {
   taptr::SubpixelRefinement r;
   std::vector<taptr::RefinementPoint> pts{model_point(0, 0, 0)};
   ck_assert(throws([&] { r.refine_frame(0, torch::zeros({64, 72}, torch::kUInt8), pts); }));
@@ -316,15 +316,5 @@ END_TEST
 
 int main() {
   torch::set_num_threads(1);
-  Suite* s = suite_create("subpixel-refinement");
-  TCase* tc = tcase_create("refinement");
-  tcase_add_test(tc, test_offset_is_removed);
-  tcase_add_test(tc, test_untrusted_alignments_leave_the_model);
-  tcase_add_test(tc, test_points_start_and_are_forgotten);
-  tcase_add_test(tc, test_still_hold);
-  tcase_add_test(tc, test_moving_camera_is_not_held);
-  tcase_add_test(tc, test_anchor_recovery);
-  tcase_add_test(tc, test_bad_input);
-  suite_add_tcase(s, tc);
-  return taptr_test::run_suite(s);
+  return taptr_test::run_cases("subpixel-refinement", {{"refinement", 0, false}});
 }

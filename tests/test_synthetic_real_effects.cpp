@@ -10,27 +10,18 @@
 
 #include <torch/version.h>
 
-#include "taptr/error.h"
-#include "taptr/json.h"
-#include "taptr/synthetic_render.h"
-#include "taptr/synthetic_video.h"
+#include "taptr/io/json.h"
+#include "taptr/runtime/error.h"
+#include "taptr/synthetic/render.h"
+#include "taptr/synthetic/video.h"
 #include "taptr/training/trainer.h"
 #include "test_common.h"
+#include "test_configs.h"
 
 namespace {
 
-taptr::SyntheticVideoOptions small_options() {
-  taptr::SyntheticVideoOptions o;
-  o.frames = 12;
-  o.height = 64;
-  o.width = 80;
-  o.points = 96;
-  return o;
-}
-
-bool same(const torch::Tensor& a, const torch::Tensor& b) {
-  return a.sizes() == b.sizes() && a.scalar_type() == b.scalar_type() && torch::equal(a, b);
-}
+using taptr_test::same;
+using taptr_test::small_synthetic_options;
 
 uint64_t fnv(uint64_t h, const torch::Tensor& t) {
   auto c = t.contiguous();
@@ -61,10 +52,10 @@ bool refused_naming(const taptr::SyntheticVideoOptions& o, const std::string& na
 // With the new options at their defaults the clips are those of the
 // generator before they existed: a hash of four clips (video and every
 // truth tensor) made by that generator (commit f5da030, Debian's LibTorch 1.13).
-START_TEST(test_defaults_give_the_old_clips) {
+TAPTR_TEST_IN("golden", test_defaults_give_the_old_clips) {
   uint64_t h = 1469598103934665603ull;
   for (uint64_t seed : {1, 2, 3, 4}) {
-    auto o = small_options();
+    auto o = small_synthetic_options();
     if (seed == 4) o.frames = 30, o.height = 96, o.width = 96, o.photometric = false;
     const auto v = taptr::generate_synthetic_video(o, seed);
     for (const auto* t : {&v.video, &v.queries, &v.tracks, &v.occluded, &v.point_layer, &v.visible_layer}) h = fnv(h, *t);
@@ -89,10 +80,10 @@ END_TEST
 // first_visible_query_fraction = 1: every query is at its track's first
 // visible frame; most are after frame 0, both emerging from behind a nearer
 // layer and entering the view.
-START_TEST(test_first_visible_queries) {
+TAPTR_TEST_IN("core", test_first_visible_queries) {
   int64_t later = 0, total = 0, emerging = 0, entering = 0;
   for (uint64_t seed = 1; seed <= 6; ++seed) {
-    auto o = small_options();
+    auto o = small_synthetic_options();
     o.frames = 16;
     o.first_visible_query_fraction = 1;
     const auto v = taptr::generate_synthetic_video(o, seed);
@@ -123,7 +114,7 @@ START_TEST(test_first_visible_queries) {
   ck_assert_msg(emerging > 20 && entering > 20, "emerging %lld, entering %lld", (long long)emerging, (long long)entering);
 
   // A share: the others keep the usual procedure (most at frame 0, visible there).
-  auto o = small_options();
+  auto o = small_synthetic_options();
   o.frames = 16;
   o.late_start_fraction = 0;
   o.first_visible_query_fraction = 0.5;
@@ -137,8 +128,8 @@ END_TEST
 
 // Motion blur changes the pixels of a moving scene, not its truth; on a
 // still camera without objects it changes nothing (up to float rounding).
-START_TEST(test_motion_blur) {
-  auto o = small_options();
+TAPTR_TEST_IN("core", test_motion_blur) {
+  auto o = small_synthetic_options();
   o.still_camera_fraction = 0;
   auto blurred = o;
   blurred.motion_blur = true;
@@ -166,8 +157,8 @@ END_TEST
 // pixel-fine colour detail by about 20 levels on average at quality 30, 12 at
 // 90, mostly chroma), stronger at lower quality; at
 // quality 100 a smooth image passes almost unchanged.
-START_TEST(test_jpeg_artefacts) {
-  auto o = small_options();
+TAPTR_TEST_IN("core", test_jpeg_artefacts) {
+  auto o = small_synthetic_options();
   const auto clip = taptr::generate_synthetic_video(o, 4);
   const auto q30 = taptr::jpeg_artefacts(clip.video, 30), q90 = taptr::jpeg_artefacts(clip.video, 90);
   ck_assert(q30.sizes() == clip.video.sizes() && q30.scalar_type() == torch::kUInt8);
@@ -201,8 +192,8 @@ START_TEST(test_jpeg_artefacts) {
 END_TEST
 
 // Crossing clips: a still camera, and the nearest object crosses the view.
-START_TEST(test_crossing_clips) {
-  auto o = small_options();
+TAPTR_TEST_IN("core", test_crossing_clips) {
+  auto o = small_synthetic_options();
   o.frames = 16;
   o.crossing_clip_fraction = 1;
   o.min_objects = 0, o.max_objects = 2;
@@ -230,8 +221,8 @@ END_TEST
 
 // Ground clips: crossing clips over a low-texture background, far less
 // textured than the usual ones; other clips unchanged by the option.
-START_TEST(test_ground_crossings) {
-  auto o = small_options();
+TAPTR_TEST_IN("core", test_ground_crossings) {
+  auto o = small_synthetic_options();
   o.frames = 8;
   o.crossing_clip_fraction = 1;
   o.min_objects = 0, o.max_objects = 1;
@@ -263,14 +254,14 @@ START_TEST(test_ground_crossings) {
 }
 END_TEST
 
-START_TEST(test_options) {
-  auto o = small_options();
+TAPTR_TEST_IN("core", test_options) {
+  auto o = small_synthetic_options();
   o.first_visible_query_fraction = 1.5;
   ck_assert(refused_naming(o, "first_visible_query_fraction"));
-  o = small_options();
+  o = small_synthetic_options();
   o.crossing_clip_fraction = -0.1;
   ck_assert(refused_naming(o, "crossing_clip_fraction"));
-  o = small_options();
+  o = small_synthetic_options();
   taptr::enable_real_effects(o);
   ck_assert(o.motion_blur && o.jpeg_artefacts && o.crossing_clip_fraction > 0);
   o.first_visible_query_fraction = 0.3;
@@ -297,23 +288,11 @@ START_TEST(test_options) {
 END_TEST
 
 int main() {
-  Suite* s = suite_create("synthetic-real-effects");
-  TCase* tc = tcase_create("core");
-  tcase_set_timeout(tc, 120);
-  // Its own case (meson test synthetic-real-effects-golden): SKIP on
-  // another LibTorch than the hash's.
-  TCase* golden = tcase_create("golden");
-  tcase_set_tags(golden, "golden");
-  tcase_set_timeout(golden, 120);
-  tcase_add_test(golden, test_defaults_give_the_old_clips);
-  suite_add_tcase(s, golden);
-  tcase_add_test(tc, test_first_visible_queries);
-  tcase_add_test(tc, test_motion_blur);
-  tcase_add_test(tc, test_jpeg_artefacts);
-  tcase_add_test(tc, test_crossing_clips);
-  tcase_add_test(tc, test_ground_crossings);
-  tcase_add_test(tc, test_options);
-  suite_add_tcase(s, tc);
   torch::set_num_threads(1);
-  return taptr_test::run_suite(s);
+  return taptr_test::run_cases("synthetic-real-effects", {
+    // Its own case (meson test synthetic-real-effects-golden): SKIP on
+    // another LibTorch than the hash's.
+    {"golden", 120, false, "golden"},
+    {"core", 120, false},
+  });
 }

@@ -7,26 +7,17 @@
 #include <string>
 #include <vector>
 
-#include "taptr/error.h"
-#include "taptr/safetensors.h"
-#include "taptr/synthetic_video.h"
-#include "taptr/tap_clip.h"
+#include "taptr/io/safetensors.h"
+#include "taptr/io/tap_clip.h"
+#include "taptr/runtime/error.h"
+#include "taptr/synthetic/video.h"
 #include "test_common.h"
+#include "test_configs.h"
 
 namespace {
 
-taptr::SyntheticVideoOptions small_options() {
-  taptr::SyntheticVideoOptions o;
-  o.frames = 12;
-  o.height = 64;
-  o.width = 80;
-  o.points = 96;
-  return o;
-}
-
-bool same(const torch::Tensor& a, const torch::Tensor& b) {
-  return a.sizes() == b.sizes() && a.scalar_type() == b.scalar_type() && torch::equal(a, b);
-}
+using taptr_test::same;
+using taptr_test::small_synthetic_options;
 
 // Bilinear sample of channel c of video [T, H, W, 3] at (x, y), edges clamped.
 double pixel(const torch::TensorAccessor<uint8_t, 4>& v, int64_t t, double x, double y, int c) {
@@ -100,8 +91,8 @@ WarpCheck warp_check(const taptr::SyntheticVideo& v, uint64_t seed, bool zero_me
 
 }  // namespace
 
-START_TEST(test_deterministic) {
-  const auto o = small_options();
+TAPTR_TEST(test_deterministic) {
+  const auto o = small_synthetic_options();
   const auto a = taptr::generate_synthetic_video(o, 7), b = taptr::generate_synthetic_video(o, 7);
   ck_assert(same(a.video, b.video));
   ck_assert(same(a.queries, b.queries));
@@ -121,8 +112,8 @@ START_TEST(test_deterministic) {
 }
 END_TEST
 
-START_TEST(test_shapes_and_queries) {
-  auto o = small_options();
+TAPTR_TEST(test_shapes_and_queries) {
+  auto o = small_synthetic_options();
   o.frames = 10;
   o.height = 48;
   o.width = 80;
@@ -155,7 +146,7 @@ START_TEST(test_shapes_and_queries) {
 }
 END_TEST
 
-START_TEST(test_ground_truth_follows_the_pixels) {
+TAPTR_TEST(test_ground_truth_follows_the_pixels) {
   // Exact colours (no lighting, blur, noise): the patch at the ground truth
   // in another frame matches the query's patch, a displaced one does not.
   taptr::SyntheticVideoOptions o;
@@ -185,7 +176,7 @@ START_TEST(test_ground_truth_follows_the_pixels) {
 }
 END_TEST
 
-START_TEST(test_occlusion_matches_the_rendered_layers) {
+TAPTR_TEST(test_occlusion_matches_the_rendered_layers) {
   taptr::SyntheticVideoOptions o;
   o.frames = 24;
   o.height = o.width = 96;
@@ -239,8 +230,8 @@ START_TEST(test_occlusion_matches_the_rendered_layers) {
 }
 END_TEST
 
-START_TEST(test_late_start_and_point_mix) {
-  auto o = small_options();
+TAPTR_TEST(test_late_start_and_point_mix) {
+  auto o = small_synthetic_options();
   o.points = 200;
   const auto v = taptr::generate_synthetic_video(o, 11);
   auto q = v.queries.select(1, 0);
@@ -256,14 +247,14 @@ START_TEST(test_late_start_and_point_mix) {
   const auto one = taptr::generate_synthetic_video(o, 11);
   ck_assert_int_eq((one.queries.select(1, 0) > 0).sum().item<int64_t>(), 0);
   ck_assert(!one.occluded.any().item<bool>());
-  o = small_options();
+  o = small_synthetic_options();
   o.min_objects = o.max_objects = 0;
   ck_assert(!taptr::generate_synthetic_video(o, 11).point_layer.any().item<bool>());
 }
 END_TEST
 
-START_TEST(test_motion) {
-  auto o = small_options();
+TAPTR_TEST(test_motion) {
+  auto o = small_synthetic_options();
   o.motion_scale = 0;
   o.photometric = false;
   const auto still = taptr::generate_synthetic_video(o, 21);
@@ -280,7 +271,7 @@ START_TEST(test_motion) {
 }
 END_TEST
 
-START_TEST(test_bad_options) {
+TAPTR_TEST(test_bad_options) {
   struct Case {
     const char* what;
     void (*edit)(taptr::SyntheticVideoOptions&);
@@ -299,7 +290,7 @@ START_TEST(test_bad_options) {
       {"points x frames", [](taptr::SyntheticVideoOptions& o) { o.frames = 10000, o.points = 1000000; }},
   };
   for (const auto& c : cases) {
-    auto o = small_options();
+    auto o = small_synthetic_options();
     c.edit(o);
     bool thrown = false;
     try {
@@ -313,8 +304,8 @@ START_TEST(test_bad_options) {
 }
 END_TEST
 
-START_TEST(test_tap_clip) {
-  auto o = small_options();
+TAPTR_TEST(test_tap_clip) {
+  auto o = small_synthetic_options();
   const auto v = taptr::generate_synthetic_video(o, 5);
   const taptr::TapClip clip = taptr::to_tap_clip(v);
   ck_assert(clip.extra.at("gt.occluded").scalar_type() == torch::kUInt8);
@@ -333,7 +324,7 @@ START_TEST(test_tap_clip) {
 }
 END_TEST
 
-START_TEST(test_texture_bank) {
+TAPTR_TEST(test_texture_bank) {
   const std::string dir = taptr_test::scratch_dir("synthetic-bank");
   // A bank of smooth random colour fields.
   torch::manual_seed(0);
@@ -345,7 +336,7 @@ START_TEST(test_texture_bank) {
   taptr::write_safetensors(dir + "/bank.safetensors", {{"textures", tex}});
   const taptr::TextureBank bank = taptr::load_texture_bank(dir + "/bank.safetensors");
   ck_assert(same(bank.textures, tex));
-  auto o = small_options();
+  auto o = small_synthetic_options();
   o.textures = &bank;
   o.texture_bank_fraction = 1;
   const auto v = taptr::generate_synthetic_video(o, 3);
@@ -377,7 +368,7 @@ START_TEST(test_texture_bank) {
 }
 END_TEST
 
-START_TEST(test_taptr_synth) {
+TAPTR_TEST(test_taptr_synth) {
   const char* tool = std::getenv("TAPTR_SYNTH");
   ck_assert_msg(tool != nullptr, "TAPTR_SYNTH is not set");
   const std::string dir = taptr_test::scratch_dir("taptr-synth");
@@ -409,7 +400,7 @@ START_TEST(test_taptr_synth) {
 }
 END_TEST
 
-START_TEST(test_make_texture_bank) {
+TAPTR_TEST(test_make_texture_bank) {
   const char* tool = std::getenv("MAKE_TEXTURE_BANK");
   ck_assert_msg(tool != nullptr, "MAKE_TEXTURE_BANK is not set");
   const std::string dir = taptr_test::scratch_dir("make-texture-bank");
@@ -429,7 +420,7 @@ START_TEST(test_make_texture_bank) {
   r = taptr_test::run_tool(tool, "--out '" + dir + "/other.safetensors' --seed 1 --count 6 --size 32 '" + dir + "/photos'", dir);
   ck_assert(r.status == 0 && taptr_test::slurp(dir + "/bank.safetensors") != taptr_test::slurp(dir + "/other.safetensors"));
   // The generator takes it.
-  auto o = small_options();
+  auto o = small_synthetic_options();
   o.textures = &bank;
   ck_assert(taptr::generate_synthetic_video(o, 1).video.size(0) == o.frames);
   // Refused: opencv-doc's images, bad sizes, missing inputs; nothing is written.
@@ -444,21 +435,6 @@ START_TEST(test_make_texture_bank) {
 END_TEST
 
 int main() {
-  Suite* s = suite_create("synthetic-video");
-  TCase* tc = tcase_create("core");
-  tcase_set_timeout(tc, 120);
-  tcase_add_test(tc, test_deterministic);
-  tcase_add_test(tc, test_shapes_and_queries);
-  tcase_add_test(tc, test_ground_truth_follows_the_pixels);
-  tcase_add_test(tc, test_occlusion_matches_the_rendered_layers);
-  tcase_add_test(tc, test_late_start_and_point_mix);
-  tcase_add_test(tc, test_motion);
-  tcase_add_test(tc, test_bad_options);
-  tcase_add_test(tc, test_tap_clip);
-  tcase_add_test(tc, test_texture_bank);
-  tcase_add_test(tc, test_taptr_synth);
-  tcase_add_test(tc, test_make_texture_bank);
-  suite_add_tcase(s, tc);
   torch::set_num_threads(1);
-  return taptr_test::run_suite(s);
+  return taptr_test::run_cases("synthetic-video", {{"core", 120, false}});
 }

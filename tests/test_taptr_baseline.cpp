@@ -13,7 +13,7 @@
 #include <string>
 #include <vector>
 
-#include "taptr/safetensors.h"
+#include "taptr/io/safetensors.h"
 #include "test_common.h"
 
 using namespace taptr;
@@ -266,7 +266,7 @@ void expect_failure(const std::string& args, const std::string& dir, const std::
 
 }  // namespace
 
-START_TEST(test_help) {
+TAPTR_TEST(test_help) {
   const std::string dir = taptr_test::scratch_dir("baseline-help");
   Run r = baseline("--help", dir);
   ck_assert_int_eq(r.status, 0);
@@ -274,20 +274,20 @@ START_TEST(test_help) {
 }
 END_TEST
 
-START_TEST(test_lk_recovers_motion) { check_motion_recovered("lk"); }
+TAPTR_TEST(test_lk_recovers_motion) { check_motion_recovered("lk"); }
 END_TEST
 
-START_TEST(test_dis_recovers_motion) { check_motion_recovered("dis"); }
+TAPTR_TEST(test_dis_recovers_motion) { check_motion_recovered("dis"); }
 END_TEST
 
-START_TEST(test_lk_flags_occlusion) { check_occlusion_flagged("lk"); }
+TAPTR_TEST(test_lk_flags_occlusion) { check_occlusion_flagged("lk"); }
 END_TEST
 
-START_TEST(test_dis_flags_occlusion) { check_occlusion_flagged("dis"); }
+TAPTR_TEST(test_dis_flags_occlusion) { check_occlusion_flagged("dis"); }
 END_TEST
 
 // static keeps every point at its query position, visible from there on.
-START_TEST(test_static_keeps_the_query_position) {
+TAPTR_TEST(test_static_keeps_the_query_position) {
   const std::string dir = taptr_test::scratch_dir("baseline-static");
   const auto pts = points();
   const std::string clip = dir + "/clip.safetensors", pred = dir + "/pred.safetensors";
@@ -314,7 +314,7 @@ END_TEST
 
 // Each check can mark points occluded on its own: set to reject everything,
 // it flags nearly every frame of the plain moving clip.
-START_TEST(test_checks_are_applied) {
+TAPTR_TEST(test_checks_are_applied) {
   const std::string dir = taptr_test::scratch_dir("baseline-checks");
   const auto pts = points();
   const std::string clip = dir + "/clip.safetensors", pred = dir + "/pred.safetensors";
@@ -337,7 +337,7 @@ START_TEST(test_checks_are_applied) {
 }
 END_TEST
 
-START_TEST(test_directories) {
+TAPTR_TEST(test_directories) {
   const std::string dir = taptr_test::scratch_dir("baseline-dirs");
   const std::string clips = dir + "/clips", preds = dir + "/preds";
   ::mkdir(clips.c_str(), 0755);
@@ -363,7 +363,7 @@ START_TEST(test_directories) {
 }
 END_TEST
 
-START_TEST(test_bad_input) {
+TAPTR_TEST(test_bad_input) {
   const std::string dir = taptr_test::scratch_dir("baseline-bad");
   const auto pts = points();
   const std::string clip = dir + "/clip.safetensors", out = dir + "/out.safetensors";
@@ -400,18 +400,5 @@ START_TEST(test_bad_input) {
 END_TEST
 
 int main() {
-  Suite* s = suite_create("taptr-baseline");
-  TCase* tc = tcase_create("baseline");
-  tcase_set_timeout(tc, 120);
-  tcase_add_test(tc, test_help);
-  tcase_add_test(tc, test_lk_recovers_motion);
-  tcase_add_test(tc, test_dis_recovers_motion);
-  tcase_add_test(tc, test_lk_flags_occlusion);
-  tcase_add_test(tc, test_dis_flags_occlusion);
-  tcase_add_test(tc, test_static_keeps_the_query_position);
-  tcase_add_test(tc, test_checks_are_applied);
-  tcase_add_test(tc, test_directories);
-  tcase_add_test(tc, test_bad_input);
-  suite_add_tcase(s, tc);
-  return taptr_test::run_suite(s);
+  return taptr_test::run_cases("taptr-baseline", {{"baseline", 120, false}});
 }

@@ -12,8 +12,8 @@
 #include <string>
 #include <vector>
 
-#include "taptr/json.h"
-#include "taptr/safetensors.h"
+#include "taptr/io/json.h"
+#include "taptr/io/safetensors.h"
 #include "test_common.h"
 
 using namespace taptr;
@@ -176,7 +176,7 @@ void expect_failure(const std::string& args, const std::string& dir, const char*
 
 }  // namespace
 
-START_TEST(test_help) {
+TAPTR_TEST(test_help) {
   const std::string dir = taptr_test::scratch_dir("eval-help");
   Run r = run("--help", dir);
   ck_assert_int_eq(r.status, 0);
@@ -184,7 +184,7 @@ START_TEST(test_help) {
 }
 END_TEST
 
-START_TEST(test_perfect_prediction) {
+TAPTR_TEST(test_perfect_prediction) {
   const std::string dir = taptr_test::scratch_dir("eval-perfect");
   Case c = perfect_case();
   write_gt(dir + "/clip.safetensors", c);
@@ -214,7 +214,7 @@ START_TEST(test_perfect_prediction) {
 }
 END_TEST
 
-START_TEST(test_directory_mean) {
+TAPTR_TEST(test_directory_mean) {
   const std::string dir = taptr_test::scratch_dir("eval-dirs");
   const std::string gt = make_dir(dir + "/gt"), pred = make_dir(dir + "/pred");
   write_gt(gt + "/a.safetensors", perfect_case());
@@ -241,7 +241,7 @@ START_TEST(test_directory_mean) {
 }
 END_TEST
 
-START_TEST(test_modes) {
+TAPTR_TEST(test_modes) {
   const std::string dir = taptr_test::scratch_dir("eval-modes");
   write_gt(dir + "/gt.safetensors", before_query_case());
   write_pred(dir + "/pred.safetensors", before_query_case());
@@ -260,7 +260,7 @@ START_TEST(test_modes) {
 }
 END_TEST
 
-START_TEST(test_frames_from_query_ranges) {
+TAPTR_TEST(test_frames_from_query_ranges) {
   // before_query_case in strided mode: frames 0 and 1 (2 and 1 from the
   // query) are 100 px off, frame 3 (1 from the query) exact.
   const std::string dir = taptr_test::scratch_dir("eval-ranges");
@@ -289,7 +289,7 @@ START_TEST(test_frames_from_query_ranges) {
 }
 END_TEST
 
-START_TEST(test_error_profile) {
+TAPTR_TEST(test_error_profile) {
   // one_px_case: frame 1, one frame after the query, is 1 px off.
   const std::string dir = taptr_test::scratch_dir("eval-error-profile");
   write_gt(dir + "/gt.safetensors", one_px_case());
@@ -327,7 +327,7 @@ START_TEST(test_error_profile) {
 }
 END_TEST
 
-START_TEST(test_nan_is_reported) {
+TAPTR_TEST(test_nan_is_reported) {
   // One point, 3 frames, query at 0, GT occluded at both evaluated frames and
   // predicted occluded: pts_within and jaccard are 0/0; OA = 100 %.
   const std::string dir = taptr_test::scratch_dir("eval-nan");
@@ -355,7 +355,7 @@ START_TEST(test_nan_is_reported) {
 }
 END_TEST
 
-START_TEST(test_visibility_threshold) {
+TAPTR_TEST(test_visibility_threshold) {
   // 1 point, 4 frames, query at 1, visible throughout and predicted exactly.
   // Visibility 0.9 / 1 / 0.7 / 0.55; frame 0 is flagged occluded (before the
   // query frame, as taptr-track does whatever the visibility there).
@@ -395,7 +395,7 @@ START_TEST(test_visibility_threshold) {
 }
 END_TEST
 
-START_TEST(test_bad_inputs) {
+TAPTR_TEST(test_bad_inputs) {
   const std::string dir = taptr_test::scratch_dir("eval-bad");
   const Case good = perfect_case();
   const std::string gt = dir + "/gt.safetensors", pred = dir + "/pred.safetensors";
@@ -470,7 +470,7 @@ START_TEST(test_bad_inputs) {
 }
 END_TEST
 
-START_TEST(test_bad_directories) {
+TAPTR_TEST(test_bad_directories) {
   const std::string dir = taptr_test::scratch_dir("eval-bad-dirs");
   const Case good = perfect_case();
   const std::string gt = make_dir(dir + "/gt"), pred = make_dir(dir + "/pred");
@@ -500,19 +500,5 @@ END_TEST
 
 int main() {
   torch::set_num_threads(1);
-  Suite* s = suite_create("taptr-eval");
-  TCase* tc = tcase_create("cli");
-  tcase_set_timeout(tc, 300);
-  tcase_add_test(tc, test_help);
-  tcase_add_test(tc, test_perfect_prediction);
-  tcase_add_test(tc, test_directory_mean);
-  tcase_add_test(tc, test_modes);
-  tcase_add_test(tc, test_frames_from_query_ranges);
-  tcase_add_test(tc, test_error_profile);
-  tcase_add_test(tc, test_nan_is_reported);
-  tcase_add_test(tc, test_visibility_threshold);
-  tcase_add_test(tc, test_bad_inputs);
-  tcase_add_test(tc, test_bad_directories);
-  suite_add_tcase(s, tc);
-  return taptr_test::run_suite(s);
+  return taptr_test::run_cases("taptr-eval", {{"cli", 300, false}});
 }

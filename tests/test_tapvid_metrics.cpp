@@ -5,8 +5,8 @@
 #include <string>
 #include <vector>
 
-#include "taptr/error.h"
-#include "taptr/tapvid_metrics.h"
+#include "taptr/evaluation/tapvid_metrics.h"
+#include "taptr/runtime/error.h"
 #include "test_common.h"
 
 using taptr::EvalMode;
@@ -65,7 +65,7 @@ const std::vector<double> kAllOne = {1, 1, 1, 1, 1};
 
 }  // namespace
 
-START_TEST(test_keys) {
+TAPTR_TEST(test_keys) {
   const std::vector<std::string> want = {"occlusion_accuracy", "pts_within_1", "pts_within_2", "pts_within_4",
                                          "pts_within_8",       "pts_within_16", "jaccard_1",   "jaccard_2",
                                          "jaccard_4",          "jaccard_8",     "jaccard_16",  "average_jaccard",
@@ -96,7 +96,7 @@ START_TEST(test_keys) {
 }
 END_TEST
 
-START_TEST(test_perfect_prediction) {
+TAPTR_TEST(test_perfect_prediction) {
   // 3 points, 6 frames, some GT-occluded frames predicted occluded too: every
   // metric is 1 in both modes.
   auto gt = gt_positions(3, 6);
@@ -112,7 +112,7 @@ START_TEST(test_perfect_prediction) {
 }
 END_TEST
 
-START_TEST(test_thresholds_are_strict) {
+TAPTR_TEST(test_thresholds_are_strict) {
   // One point, query at frame 0, visible and predicted visible at frames 0 and
   // 1; only frame 1 is evaluated, and the prediction there is off by the given
   // vector.
@@ -140,7 +140,7 @@ START_TEST(test_thresholds_are_strict) {
 }
 END_TEST
 
-START_TEST(test_query_frame_is_excluded) {
+TAPTR_TEST(test_query_frame_is_excluded) {
   // One point queried at frame 1 of 3, all visible. At the query frame the
   // prediction is 100 px off and its flag is wrong; everything else is
   // perfect. If the query frame counted, pts_within would be 1/2 or 2/3.
@@ -160,7 +160,7 @@ START_TEST(test_query_frame_is_excluded) {
 }
 END_TEST
 
-START_TEST(test_first_ignores_earlier_frames_strided_counts_them) {
+TAPTR_TEST(test_first_ignores_earlier_frames_strided_counts_them) {
   // One point, 4 frames, query at frame 2, GT visible everywhere.
   //   frame 0: 100 px off, predicted occluded (wrong flag)
   //   frame 1: 100 px off, predicted visible
@@ -183,7 +183,7 @@ START_TEST(test_first_ignores_earlier_frames_strided_counts_them) {
 }
 END_TEST
 
-START_TEST(test_occlusion_accuracy) {
+TAPTR_TEST(test_occlusion_accuracy) {
   // 2 points, 5 frames, 'first', queries at frames 0 and 2; positions exact.
   //   point 0 gt   0 0 1 1 0   evaluated t = 1..4
   //           pred 0 1 1 0 0   t1 wrong, t2 right, t3 wrong, t4 right -> 2 of 4
@@ -202,7 +202,7 @@ START_TEST(test_occlusion_accuracy) {
 }
 END_TEST
 
-START_TEST(test_visible_prediction_at_occluded_frame) {
+TAPTR_TEST(test_visible_prediction_at_occluded_frame) {
   // One point, 3 frames, query at 0; GT occluded at frame 2, the prediction
   // says visible there (position exact). Evaluated: frames 1, 2.
   // pts_within ignores the prediction's flag and frame 2 (not GT-visible): 1/1.
@@ -221,7 +221,7 @@ START_TEST(test_visible_prediction_at_occluded_frame) {
 }
 END_TEST
 
-START_TEST(test_no_visible_point_gives_nan) {
+TAPTR_TEST(test_no_visible_point_gives_nan) {
   // One point, 3 frames, query at 0, GT occluded at both evaluated frames and
   // predicted occluded there: pts_within = 0/0, jaccard = 0 / (0 + 0), both
   // NaN and so are their averages; OA = 2/2 = 1.
@@ -245,7 +245,7 @@ START_TEST(test_no_visible_point_gives_nan) {
 }
 END_TEST
 
-START_TEST(test_hand_worked_multi_point) {
+TAPTR_TEST(test_hand_worked_multi_point) {
   // 3 points, 4 frames, queries at frames 0, 0, 1. Errors: d0 = exact,
   // d1.5 = 1.5 px (d2 2.25), d3 = 3 px (9), d5 = (3, 4) (25), d10 = (6, 8) (100),
   // d20 = (12, 16) (400: within no threshold, 400 >= 256).
@@ -280,7 +280,7 @@ START_TEST(test_hand_worked_multi_point) {
 }
 END_TEST
 
-START_TEST(test_mean_over_clips) {
+TAPTR_TEST(test_mean_over_clips) {
   // Clip a: perfect. Clip b: 1 px off at its only evaluated frame (pts_within
   // and jaccard 0 at 1 px, 1 above). Mean: 1/2 at 1 px, 1 above; OA 1.
   auto gt = gt_positions(1, 2);
@@ -295,7 +295,7 @@ START_TEST(test_mean_over_clips) {
 }
 END_TEST
 
-START_TEST(test_frames_from_query) {
+TAPTR_TEST(test_frames_from_query) {
   // 1 point, 6 frames, query at 2, visible; frames 0 and 5 are 100 px off,
   // frames 1, 3 and 4 exact. Distances from the query: 2, 1, -, 1, 2, 3.
   auto gt = gt_positions(1, 6);
@@ -328,7 +328,7 @@ START_TEST(test_frames_from_query) {
 }
 END_TEST
 
-START_TEST(test_query_frames_rounding_and_range) {
+TAPTR_TEST(test_query_frames_rounding_and_range) {
   // Float query frames are rounded half to even (numpy.round): 1.4 -> 1,
   // 0.5 -> 0, 1.5 -> 2. With one point of 4 frames, all visible, and a miss
   // at frame 2 only, 'first' sees frames after the rounded query.
@@ -357,7 +357,7 @@ START_TEST(test_query_frames_rounding_and_range) {
 }
 END_TEST
 
-START_TEST(test_bad_shapes_and_dtypes) {
+TAPTR_TEST(test_bad_shapes_and_dtypes) {
   auto gt = gt_positions(2, 3);
   auto occ = flags({{0, 0, 0}, {0, 0, 0}});
   auto q = frames({0, 0});
@@ -383,21 +383,5 @@ END_TEST
 
 int main() {
   torch::set_num_threads(1);
-  Suite* s = suite_create("tapvid-metrics");
-  TCase* tc = tcase_create("metrics");
-  tcase_add_test(tc, test_keys);
-  tcase_add_test(tc, test_perfect_prediction);
-  tcase_add_test(tc, test_thresholds_are_strict);
-  tcase_add_test(tc, test_query_frame_is_excluded);
-  tcase_add_test(tc, test_first_ignores_earlier_frames_strided_counts_them);
-  tcase_add_test(tc, test_occlusion_accuracy);
-  tcase_add_test(tc, test_visible_prediction_at_occluded_frame);
-  tcase_add_test(tc, test_no_visible_point_gives_nan);
-  tcase_add_test(tc, test_hand_worked_multi_point);
-  tcase_add_test(tc, test_mean_over_clips);
-  tcase_add_test(tc, test_frames_from_query);
-  tcase_add_test(tc, test_query_frames_rounding_and_range);
-  tcase_add_test(tc, test_bad_shapes_and_dtypes);
-  suite_add_tcase(s, tc);
-  return taptr_test::run_suite(s);
+  return taptr_test::run_cases("tapvid-metrics", {{"metrics", 0, false}});
 }

@@ -2,8 +2,8 @@
 #include <cmath>
 #include <string>
 
-#include "taptr/error.h"
-#include "taptr/track_error_profile.h"
+#include "taptr/evaluation/track_error_profile.h"
+#include "taptr/runtime/error.h"
 #include "test_common.h"
 
 namespace {
@@ -34,7 +34,7 @@ void near(double got, double want, const std::string& what) {
 
 }  // namespace
 
-START_TEST(test_lag_and_jitter_are_told_apart) {
+TAPTR_TEST(test_lag_and_jitter_are_told_apart) {
   // Point 0 lags 1 px behind its motion at every frame after the query;
   // point 1 jitters 0.5 px up and down across it.
   Clip c = moving_clip(2, 6);
@@ -77,7 +77,7 @@ START_TEST(test_lag_and_jitter_are_told_apart) {
 }
 END_TEST
 
-START_TEST(test_what_is_left_out) {
+TAPTR_TEST(test_what_is_left_out) {
   // Frames before or at the query, occluded frames, ages past the profile,
   // and (for along/across) entries whose previous frame is occluded or whose
   // true motion is under half a pixel.
@@ -110,7 +110,7 @@ START_TEST(test_what_is_left_out) {
 }
 END_TEST
 
-START_TEST(test_bad_shapes) {
+TAPTR_TEST(test_bad_shapes) {
   Clip c = moving_clip(2, 4);
   auto throws = [](auto f) {
     try {
@@ -147,11 +147,5 @@ END_TEST
 
 int main() {
   torch::set_num_threads(1);
-  Suite* s = suite_create("track-error-profile");
-  TCase* tc = tcase_create("profile");
-  tcase_add_test(tc, test_lag_and_jitter_are_told_apart);
-  tcase_add_test(tc, test_what_is_left_out);
-  tcase_add_test(tc, test_bad_shapes);
-  suite_add_tcase(s, tc);
-  return taptr_test::run_suite(s);
+  return taptr_test::run_cases("track-error-profile", {{"profile", 0, false}});
 }

@@ -9,15 +9,15 @@
 #include <utility>
 #include <vector>
 
-#include "taptr/error.h"
-#include "taptr/frame_preprocessing.h"
-#include "taptr/model_file.h"
-#include "taptr/offline_tracker.h"
-#include "taptr/online_tracker.h"
-#include "taptr/tapvid_metrics.h"
-#include "taptr/synthetic_video.h"
-#include "taptr/cpu_kernels.h"
-#include "taptr/threads.h"
+#include "taptr/evaluation/tapvid_metrics.h"
+#include "taptr/io/model_file.h"
+#include "taptr/runtime/cpu_kernels.h"
+#include "taptr/runtime/error.h"
+#include "taptr/runtime/threads.h"
+#include "taptr/synthetic/video.h"
+#include "taptr/tracking/frame_preprocessing.h"
+#include "taptr/tracking/offline_tracker.h"
+#include "taptr/tracking/online_tracker.h"
 #include "taptr/training/cost_volume_check.h"
 #include "taptr/training/decoder_growth.h"
 #include "taptr/training/model_init.h"
@@ -25,21 +25,13 @@
 #include "taptr/training/trainer.h"
 #include "taptr/training/unrolled_tracker.h"
 #include "test_common.h"
+#include "test_configs.h"
 
 #include <check.h>
 
 namespace {
 
-taptr::ModelConfig test_config() {
-  taptr::ModelConfig c = taptr::ModelConfig::named("small");
-  c.backbone_base_width = 16;
-  c.hidden_dim = 32;
-  c.dim_feedforward = 64;
-  c.nheads = 2;
-  c.dec_layers = 2;
-  c.input_height = c.input_width = 64;
-  return c;
-}
+taptr::ModelConfig test_config() { return taptr_test::tiny_training_config(); }
 
 // A run of the test config on tiny clips, without validation.
 taptr::TrainOptions tiny_run_options() {
@@ -98,7 +90,7 @@ double loss_of(taptr::TaptrModel& m, const Batch& b) {
 
 // The training forward (autograd-friendly buffers, the grid_sample paths of
 // deformable attention and cost volume) computes what inference computes.
-START_TEST(test_training_forward_equals_inference) {
+TAPTR_TEST(test_training_forward_equals_inference) {
   auto m = taptr::load_model_file(taptr_test::fixture("tiny-r18.weights.safetensors"));
   auto c = m->config();
   taptr::SyntheticVideoOptions o;
@@ -131,7 +123,7 @@ END_TEST
 // and LibTorch versions. Keeping every point at its query position
 // scores far less (the static row of docs/benchmarks.md: 5.5 on the first
 // set).
-START_TEST(test_default_model_tracks_synthetic_clips) {
+TAPTR_TEST(test_default_model_tracks_synthetic_clips) {
   auto m = taptr::load_model_spec("default");
   std::vector<taptr::TapVidMetrics> per_clip;
   for (const auto& v : synthetic_set(4242, 3, 24, 64, 256)) {
@@ -237,7 +229,7 @@ torch::Tensor stream_with_cut(taptr::TaptrModel& m, const taptr::SyntheticVideo&
 // position (hidden points take their occluder's) it was 52.3 %; points
 // started again from their query positions, or a wrong scale across the
 // cut, score lower still.
-START_TEST(test_cut_keeps_accuracy) {
+TAPTR_TEST(test_cut_keeps_accuracy) {
   auto m = taptr::load_model_spec("default");
   const int64_t cut = 12;
   double within[2] = {0, 0}, count = 0;
@@ -261,7 +253,7 @@ START_TEST(test_cut_keeps_accuracy) {
 }
 END_TEST
 
-// Sub-pixel refinement (taptr/subpixel_refinement.h) on the shipped model's
+// Sub-pixel refinement (taptr/tracking/subpixel_refinement.h) on the shipped model's
 // tracks. AJ when it was added, and the gain asserted (a margin below it):
 //   the three clips above: 81.6 against 70.0 (+8.7 on the report's first
 //   set, docs/online-tracker.md); a gain of 5;
@@ -273,7 +265,7 @@ END_TEST
 //   a gain of 3;
 //   frames twice the model input (512x512): the second alignment at the
 //   frame's size against the model input's alone, 73.0 against 67.9; a gain of 3.
-START_TEST(test_refinement_sharpens_the_default_model) {
+TAPTR_TEST(test_refinement_sharpens_the_default_model) {
   auto m = taptr::load_model_spec("default");
   const auto clips = synthetic_set(4242, 3, 24, 64, 256);
   const auto [plain, refined] = aj_without_and_with_refinement(m, clips, {});
@@ -310,7 +302,7 @@ END_TEST
 // 20,395-step one, 0.728 for the 19,400-step one, 0.061 at initialisation;
 // the 160x160 ones (40x40 cells): the 18,800-step model 0.796, the 17,900-step
 // one: 0.804, the 14,000-step one: 0.792; 0.071 at initialisation).
-START_TEST(test_default_model_cost_volume_matches) {
+TAPTR_TEST(test_default_model_cost_volume_matches) {
   auto m = taptr::load_model_spec("default");
   ck_assert_int_eq(m->config().input_height, m->config().input_width);
   auto clips = synthetic_set(5000, 2, 16, 48, m->config().input_height);
@@ -324,7 +316,7 @@ START_TEST(test_default_model_cost_volume_matches) {
 }
 END_TEST
 
-START_TEST(test_loss_decreases_on_a_fixed_clip) {
+TAPTR_TEST(test_loss_decreases_on_a_fixed_clip) {
   auto c = test_config();
   taptr::TaptrModel m(c);
   taptr::initialize_for_training(m, 1);
@@ -346,7 +338,7 @@ START_TEST(test_loss_decreases_on_a_fixed_clip) {
 }
 END_TEST
 
-START_TEST(test_every_trained_tensor_gets_a_gradient) {
+TAPTR_TEST(test_every_trained_tensor_gets_a_gradient) {
   auto c = test_config();
   taptr::TaptrModel m(c);
   taptr::initialize_for_training(m, 2);
@@ -387,7 +379,7 @@ END_TEST
 // A deeper decoder started from a trained one: the trained layers keep
 // their weights and outputs, the added layer copies the last one (and goes
 // on refining), and a run started with --init begins from those weights.
-START_TEST(test_deeper_decoder_from_a_trained_model) {
+TAPTR_TEST(test_deeper_decoder_from_a_trained_model) {
   auto c = test_config();
   auto trained = taptr::random_model(c, 5);
   auto deeper_config = c;
@@ -460,7 +452,7 @@ START_TEST(test_deeper_decoder_from_a_trained_model) {
 }
 END_TEST
 
-START_TEST(test_warmup_raises_the_rates_linearly) {
+TAPTR_TEST(test_warmup_raises_the_rates_linearly) {
   const std::string root = taptr_test::scratch_dir("training-warmup");
   taptr::TrainOptions o = tiny_run_options();
   o.steps = 5;
@@ -478,7 +470,7 @@ START_TEST(test_warmup_raises_the_rates_linearly) {
 }
 END_TEST
 
-START_TEST(test_resume_takes_the_same_steps) {
+TAPTR_TEST(test_resume_takes_the_same_steps) {
   const std::string root = taptr_test::scratch_dir("training-resume");
   std::system(("rm -rf '" + root + "/a' '" + root + "/b'").c_str());
   taptr::TrainOptions o = tiny_run_options();
@@ -576,7 +568,7 @@ END_TEST
 // counted, no weight or EMA weight changes, and
 // after five such steps in a row the run stops with a clear message. A
 // finite step in between resets the count.
-START_TEST(test_non_finite_loss_skips_the_update) {
+TAPTR_TEST(test_non_finite_loss_skips_the_update) {
   const std::string root = taptr_test::scratch_dir("training-non-finite");
   taptr::TrainOptions o = tiny_run_options();
   o.steps = 20;
@@ -625,7 +617,7 @@ END_TEST
 // A checkpoint whose files come from different steps (the process stopped
 // while saving) is refused with a clear message, not resumed; the log loses
 // the lines after the checkpoint's step.
-START_TEST(test_incomplete_checkpoint_and_log_trim) {
+TAPTR_TEST(test_incomplete_checkpoint_and_log_trim) {
   const std::string root = taptr_test::scratch_dir("training-incomplete");
   taptr::TrainOptions o = tiny_run_options();
   o.steps = 2;
@@ -662,7 +654,7 @@ END_TEST
 
 // The matching loss on a hand-made correlation: one level of 3 x 3 cells,
 // one point queried on frame 0.
-START_TEST(test_matching_loss_values) {
+TAPTR_TEST(test_matching_loss_values) {
   const double a = 2.0;
   auto corr = torch::zeros({4, 1, 3, 3});
   corr.index_put_({torch::indexing::Slice(), 0, 1, 1}, a);  // every frame peaks at the centre cell
@@ -696,7 +688,7 @@ START_TEST(test_matching_loss_values) {
 END_TEST
 
 // Alone, the matching loss trains the backbone and lowers itself on a fixed clip.
-START_TEST(test_matching_loss_trains_the_features) {
+TAPTR_TEST(test_matching_loss_trains_the_features) {
   auto c = test_config();
   taptr::TaptrModel m(c);
   taptr::initialize_for_training(m, 4);
@@ -734,7 +726,7 @@ END_TEST
 // The long validation set: fixed clips of the given length, kept by the
 // checkpoint, changed when a later stage asks for it; the log of an older
 // run gets its columns.
-START_TEST(test_long_validation_set) {
+TAPTR_TEST(test_long_validation_set) {
   const std::string root = taptr_test::scratch_dir("training-long-validation");
   std::system(("rm -rf '" + root + "/run'").c_str());
   taptr::TrainOptions o = tiny_run_options();
@@ -852,25 +844,5 @@ END_TEST
 int main() {
   taptr::prefer_avx512_kernels();  // as the tools and the element do
   taptr::set_cpu_threads(2);
-  Suite* s = suite_create("training");
-  TCase* tc = tcase_create("training");
-  tcase_add_checked_fixture(tc, taptr_test::restore_grad_mode, nullptr);
-  tcase_set_timeout(tc, 600);
-  tcase_add_test(tc, test_training_forward_equals_inference);
-  tcase_add_test(tc, test_loss_decreases_on_a_fixed_clip);
-  tcase_add_test(tc, test_default_model_tracks_synthetic_clips);
-  tcase_add_test(tc, test_refinement_sharpens_the_default_model);
-  tcase_add_test(tc, test_cut_keeps_accuracy);
-  tcase_add_test(tc, test_default_model_cost_volume_matches);
-  tcase_add_test(tc, test_every_trained_tensor_gets_a_gradient);
-  tcase_add_test(tc, test_resume_takes_the_same_steps);
-  tcase_add_test(tc, test_warmup_raises_the_rates_linearly);
-  tcase_add_test(tc, test_deeper_decoder_from_a_trained_model);
-  tcase_add_test(tc, test_incomplete_checkpoint_and_log_trim);
-  tcase_add_test(tc, test_non_finite_loss_skips_the_update);
-  tcase_add_test(tc, test_long_validation_set);
-  tcase_add_test(tc, test_matching_loss_values);
-  tcase_add_test(tc, test_matching_loss_trains_the_features);
-  suite_add_tcase(s, tc);
-  return taptr_test::run_suite(s);
+  return taptr_test::run_cases("training", {{"training", 600, true}});
 }

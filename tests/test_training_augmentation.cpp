@@ -7,9 +7,9 @@
 #include <cmath>
 #include <string>
 
-#include "taptr/synthetic_video.h"
-#include "taptr/cpu_kernels.h"
-#include "taptr/threads.h"
+#include "taptr/runtime/cpu_kernels.h"
+#include "taptr/runtime/threads.h"
+#include "taptr/synthetic/video.h"
 #include "taptr/training/training_augmentation.h"
 #include "test_common.h"
 
@@ -95,7 +95,7 @@ int64_t check_box_occlusion(const taptr::SyntheticVideo& before, const taptr::Sy
   return newly.sum().item<int64_t>();
 }
 
-START_TEST(test_flips_move_tracks_with_pixels) {
+TAPTR_TEST(test_flips_move_tracks_with_pixels) {
   auto clip = make_clip(11);
   auto o = nothing();
   o.flip_probability = 1;  // both flips
@@ -113,7 +113,7 @@ START_TEST(test_flips_move_tracks_with_pixels) {
 }
 END_TEST
 
-START_TEST(test_erased_boxes_occlude_what_they_cover) {
+TAPTR_TEST(test_erased_boxes_occlude_what_they_cover) {
   auto clip = make_clip(12);
   auto o = large_boxes();
   o.erase_probability = 1;
@@ -124,7 +124,7 @@ START_TEST(test_erased_boxes_occlude_what_they_cover) {
 }
 END_TEST
 
-START_TEST(test_pasted_boxes_come_from_the_clip_and_occlude) {
+TAPTR_TEST(test_pasted_boxes_come_from_the_clip_and_occlude) {
   auto clip = make_clip(13);
   auto o = large_boxes();
   o.paste_probability = 1;
@@ -142,7 +142,7 @@ START_TEST(test_pasted_boxes_come_from_the_clip_and_occlude) {
 }
 END_TEST
 
-START_TEST(test_blur_changes_pixels_not_tracks) {
+TAPTR_TEST(test_blur_changes_pixels_not_tracks) {
   auto clip = make_clip(14);
   auto o = nothing();
   o.blur_probability = 1;
@@ -163,7 +163,7 @@ END_TEST
 // A ramp image (red = x, green = y) comes through bilinear resampling
 // unchanged, so after the panning the colour under a visible point says
 // where in the original frame it was read: at the point's original position.
-START_TEST(test_panning_moves_tracks_with_pixels) {
+TAPTR_TEST(test_panning_moves_tracks_with_pixels) {
   auto clip = make_clip(17);
   const int64_t T = clip.video.size(0), H = clip.video.size(1), W = clip.video.size(2), N = clip.tracks.size(0);
   auto ramp_x = torch::arange(W).view({1, 1, W}).expand({T, H, W});
@@ -207,7 +207,7 @@ START_TEST(test_panning_moves_tracks_with_pixels) {
 }
 END_TEST
 
-START_TEST(test_restarts_move_queries_to_later_visible_frames) {
+TAPTR_TEST(test_restarts_move_queries_to_later_visible_frames) {
   auto clip = make_clip(15);
   auto o = nothing();
   o.restart_fraction = 1;
@@ -228,7 +228,7 @@ START_TEST(test_restarts_move_queries_to_later_visible_frames) {
 }
 END_TEST
 
-START_TEST(test_a_seed_gives_one_result) {
+TAPTR_TEST(test_a_seed_gives_one_result) {
   auto clip = make_clip(16);
   taptr::AugmentationOptions o;  // the defaults, with paste and blur on
   o.paste_probability = 0.5;
@@ -243,7 +243,7 @@ START_TEST(test_a_seed_gives_one_result) {
 }
 END_TEST
 
-START_TEST(test_probabilities_are_recorded_and_default_to_off) {
+TAPTR_TEST(test_probabilities_are_recorded_and_default_to_off) {
   taptr::AugmentationOptions o;
   ck_assert(o.paste_probability == 0 && o.blur_probability == 0 && o.panning_probability == 0);
   o.paste_probability = 0.5;
@@ -261,17 +261,5 @@ END_TEST
 int main() {
   taptr::prefer_avx512_kernels();  // as the tools and the element do
   taptr::set_cpu_threads(1);
-  Suite* s = suite_create("training-augmentation");
-  TCase* tc = tcase_create("augmentation");
-  tcase_set_timeout(tc, 120);
-  tcase_add_test(tc, test_flips_move_tracks_with_pixels);
-  tcase_add_test(tc, test_erased_boxes_occlude_what_they_cover);
-  tcase_add_test(tc, test_pasted_boxes_come_from_the_clip_and_occlude);
-  tcase_add_test(tc, test_blur_changes_pixels_not_tracks);
-  tcase_add_test(tc, test_panning_moves_tracks_with_pixels);
-  tcase_add_test(tc, test_restarts_move_queries_to_later_visible_frames);
-  tcase_add_test(tc, test_a_seed_gives_one_result);
-  tcase_add_test(tc, test_probabilities_are_recorded_and_default_to_off);
-  suite_add_tcase(s, tc);
-  return taptr_test::run_suite(s);
+  return taptr_test::run_cases("training-augmentation", {{"augmentation", 120, false}});
 }

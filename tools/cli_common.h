@@ -4,15 +4,16 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <functional>
 #include <string>
 #include <thread>
 
 #include <torch/torch.h>
 
-#include "taptr/error.h"
-#include "taptr/allocator.h"
-#include "taptr/cpu_kernels.h"
-#include "taptr/threads.h"
+#include "taptr/runtime/allocator.h"
+#include "taptr/runtime/cpu_kernels.h"
+#include "taptr/runtime/error.h"
+#include "taptr/runtime/threads.h"
 
 namespace taptr_cli {
 
@@ -36,6 +37,25 @@ inline std::string flag_value(int argc, char** argv, int& i) {
   const std::string flag = argv[i];
   if (i + 1 >= argc) throw taptr::Error(flag + " needs a value (see --help)");
   return argv[++i];
+}
+
+// Takes the value of the flag being handled (see parse_flags).
+using FlagValue = std::function<std::string()>;
+
+// Walks the command line: --help or -h prints `usage` and exits with 0; every
+// other argument goes to handle(flag, value), which returns false for a flag
+// it does not know (an error naming it).
+template <class Handle>
+void parse_flags(int argc, char** argv, const char* usage, Handle handle) {
+  for (int i = 1; i < argc; ++i) {
+    const std::string flag = argv[i];
+    if (flag == "--help" || flag == "-h") {
+      std::fputs(usage, stdout);
+      std::exit(0);
+    }
+    const FlagValue value = [&] { return flag_value(argc, argv, i); };
+    if (!handle(flag, value)) throw taptr::Error("unknown option \"" + flag + "\" (see --help)");
+  }
 }
 
 inline int64_t parse_int(const std::string& flag, const std::string& v, int64_t lo, int64_t hi) {
@@ -87,8 +107,8 @@ inline FrameSize parse_size(const std::string& flag, const std::string& v, int64
 
 // Threads for LibTorch: explicit, since it may start with only one.
 // Also asks for LibTorch's AVX-512 kernels where the CPU has them (see
-// taptr/cpu_kernels.h; before any tensor work) and lets malloc reuse large
-// freed blocks (see taptr/allocator.h).
+// taptr/runtime/cpu_kernels.h; before any tensor work) and lets malloc reuse large
+// freed blocks (see taptr/runtime/allocator.h).
 inline void set_threads(int64_t n) {
   taptr::prefer_avx512_kernels();
   taptr::set_cpu_threads(static_cast<int>(n));

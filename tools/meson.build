@@ -3,11 +3,11 @@ taptr_track = executable('taptr-track', 'taptr-track.cpp',
 taptr_bench = executable('taptr-bench', 'taptr-bench.cpp',
   dependencies : libtaptr_dep, install : true, install_rpath : taptr_install_rpath)
 taptr_eval = executable('taptr-eval', 'taptr-eval.cpp',
-  dependencies : libtaptr_dep, install : true, install_rpath : taptr_install_rpath)
+  dependencies : libtaptr_train_dep, install : true, install_rpath : taptr_install_rpath)
 taptr_train = executable('taptr-train', 'taptr-train.cpp', 'rank_launcher.cpp',
-  dependencies : libtaptr_dep, install : true, install_rpath : taptr_install_rpath)
+  dependencies : libtaptr_train_dep, install : true, install_rpath : taptr_install_rpath)
 taptr_cost_volume_check = executable('taptr-cost-volume-check', 'taptr-cost-volume-check.cpp',
-  dependencies : libtaptr_dep, install : true, install_rpath : taptr_install_rpath)
+  dependencies : libtaptr_train_dep, install : true, install_rpath : taptr_install_rpath)
 install_data('convert-official-checkpoint', install_dir : get_option('bindir'), install_mode : 'rwxr-xr-x')
 
 # taptr-baseline needs OpenCV (core, imgproc, video). Debian's per-module
@@ -38,5 +38,5 @@ install_data('tapvid-to-clips', install_dir : get_option('bindir'), install_mode
 install_data('plot-training-curve', install_dir : get_option('bindir'), install_mode : 'rwxr-xr-x')
 install_data('still-point-spread', install_dir : get_option('bindir'), install_mode : 'rwxr-xr-x')
 taptr_synth = executable('taptr-synth', 'taptr-synth.cpp',
-  dependencies : libtaptr_dep, install : true, install_rpath : taptr_install_rpath)
+  dependencies : libtaptr_train_dep, install : true, install_rpath : taptr_install_rpath)
 install_data('make-texture-bank', install_dir : get_option('bindir'), install_mode : 'rwxr-xr-x')

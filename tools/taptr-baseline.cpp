@@ -24,8 +24,8 @@
 #include <opencv2/video/tracking.hpp>
 
 #include "cli_common.h"
-#include "taptr/safetensors.h"
-#include "taptr/tap_clip.h"
+#include "taptr/io/safetensors.h"
+#include "taptr/io/tap_clip.h"
 
 namespace {
 
@@ -72,20 +72,16 @@ struct Args {
 
 Args parse_args(int argc, char** argv) {
   Args a;
-  for (int i = 1; i < argc; ++i) {
-    std::string f = argv[i];
-    auto value = [&] { return taptr_cli::flag_value(argc, argv, i); };
-    if (f == "--help" || f == "-h") {
-      std::cout << kUsage;
-      std::exit(0);
-    } else if (f == "--method") a.method_name = value();
+  taptr_cli::parse_flags(argc, argv, kUsage, [&](const std::string& f, const taptr_cli::FlagValue& value) {
+    if (f == "--method") a.method_name = value();
     else if (f == "--clip") a.clip = value();
     else if (f == "--out") a.out = value();
     else if (f == "--threads") a.threads = taptr_cli::parse_int(f, value(), 1, 1024);
     else if (f == "--fb-threshold") a.fb_threshold = taptr_cli::parse_number(f, value(), 0, 1e6);
     else if (f == "--min-similarity") a.min_similarity = taptr_cli::parse_number(f, value(), -1, 1);
-    else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
-  }
+    else return false;
+    return true;
+  });
   if (a.method_name.empty()) throw taptr::Error("--method is required: lk, dis or static (see --help)");
   if (a.method_name == "lk") a.method = Method::LK;
   else if (a.method_name == "dis") a.method = Method::DIS;

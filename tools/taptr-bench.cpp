@@ -9,11 +9,11 @@
 #include <string>
 
 #include "cli_common.h"
-#include "taptr/model/fast_linear.h"
-#include "taptr/model_file.h"
-#include "taptr/offline_tracker.h"
-#include "taptr/online_tracker.h"
-#include "taptr/thread_count_tuner.h"
+#include "taptr/io/model_file.h"
+#include "taptr/model/kernels/fast_linear.h"
+#include "taptr/tracking/offline_tracker.h"
+#include "taptr/tracking/online_tracker.h"
+#include "taptr/tracking/thread_count_tuner.h"
 
 namespace {
 
@@ -35,7 +35,7 @@ const char* kUsage =
     "the frame size, model = the model file's input_size (default: model for a model file or\n"
     "default, native for a named config).\n"
     "--threads auto (with --stream): the taptr element's default, all cores or one, whichever\n"
-    "the stream measures faster (taptr/thread_count_tuner.h).\n"
+    "the stream measures faster (taptr/tracking/thread_count_tuner.h).\n"
     "Defaults: --size 256 --frames 24 --points 64, all cores. The last line is\n"
     "  fps=<x> points_per_s=<x> peak_rss_mb=<x>\n"
     "with points_per_s = points x frames / wall time (point positions produced per second).\n";
@@ -136,13 +136,8 @@ int main(int argc, char** argv) {
     bool stream = false, auto_threads = false, refine = false;
     std::string refine_at;
     taptr::EmitMode mode = taptr::EmitMode::Final;
-    for (int i = 1; i < argc; ++i) {
-      std::string f = argv[i];
-      auto value = [&] { return taptr_cli::flag_value(argc, argv, i); };
-      if (f == "--help" || f == "-h") {
-        std::cout << kUsage;
-        return 0;
-      } else if (f == "--model") model_spec = value();
+    taptr_cli::parse_flags(argc, argv, kUsage, [&](const std::string& f, const taptr_cli::FlagValue& value) {
+      if (f == "--model") model_spec = value();
       else if (f == "--size") size = value();
       else if (f == "--input-size") input_size = value();
       else if (f == "--frames") T = taptr_cli::parse_int(f, value(), 1, 100000);
@@ -158,8 +153,9 @@ int main(int argc, char** argv) {
       else if (f == "--mode") mode = taptr::parse_emit_mode(value());
       else if (f == "--refine") refine = true;
       else if (f == "--refine-at") refine_at = value();
-      else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
-    }
+      else return false;
+      return true;
+    });
     if (model_spec.empty()) throw taptr::Error("--model is required (see --help)");
     if (auto_threads && !stream) throw taptr::Error("--threads auto needs --stream");
     if (refine && !stream) throw taptr::Error("--refine needs --stream");

@@ -7,9 +7,9 @@
 #include <vector>
 
 #include "cli_common.h"
-#include "taptr/config.h"
-#include "taptr/model_file.h"
-#include "taptr/synthetic_video.h"
+#include "taptr/io/config.h"
+#include "taptr/io/model_file.h"
+#include "taptr/synthetic/video.h"
 #include "taptr/training/cost_volume_check.h"
 #include "taptr/training/model_init.h"
 
@@ -45,21 +45,17 @@ int main(int argc, char** argv) {
     taptr::SyntheticVideoOptions vo;
     vo.frames = 16;
     vo.points = 64;
-    for (int i = 1; i < argc; ++i) {
-      const std::string f = argv[i];
-      auto value = [&] { return taptr_cli::flag_value(argc, argv, i); };
-      if (f == "--help" || f == "-h") {
-        std::fputs(kUsage, stdout);
-        return 0;
-      } else if (f == "--model") spec = value();
+    taptr_cli::parse_flags(argc, argv, kUsage, [&](const std::string& f, const taptr_cli::FlagValue& value) {
+      if (f == "--model") spec = value();
       else if (f == "--clips") clips = taptr_cli::parse_int(f, value(), 1, 10000);
       else if (f == "--frames") vo.frames = taptr_cli::parse_int(f, value(), 1, 10000);
       else if (f == "--points") vo.points = taptr_cli::parse_int(f, value(), 1, 100000);
       else if (f == "--seed") seed = static_cast<uint64_t>(taptr_cli::parse_int(f, value(), 0, 1LL << 40));
       else if (f == "--textures") textures = value();
       else if (f == "--threads") threads = taptr_cli::parse_int(f, value(), 1, 1024);
-      else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
-    }
+      else return false;
+      return true;
+    });
     if (spec.empty()) throw taptr::Error("--model is required (see --help)");
     taptr_cli::set_threads(threads);
     taptr::TaptrModel model{nullptr};

@@ -22,11 +22,11 @@
 #include <vector>
 
 #include "cli_common.h"
-#include "taptr/atomic_file.h"
-#include "taptr/json.h"
-#include "taptr/safetensors.h"
-#include "taptr/tapvid_metrics.h"
-#include "taptr/track_error_profile.h"
+#include "taptr/evaluation/tapvid_metrics.h"
+#include "taptr/evaluation/track_error_profile.h"
+#include "taptr/io/atomic_file.h"
+#include "taptr/io/json.h"
+#include "taptr/io/safetensors.h"
 
 namespace {
 
@@ -101,13 +101,8 @@ std::vector<taptr::FramesFromQuery> parse_ranges(const std::string& v) {
 
 Args parse_args(int argc, char** argv) {
   Args a;
-  for (int i = 1; i < argc; ++i) {
-    std::string f = argv[i];
-    auto value = [&] { return taptr_cli::flag_value(argc, argv, i); };
-    if (f == "--help" || f == "-h") {
-      std::cout << kUsage;
-      std::exit(0);
-    } else if (f == "--gt") a.gt = value();
+  taptr_cli::parse_flags(argc, argv, kUsage, [&](const std::string& f, const taptr_cli::FlagValue& value) {
+    if (f == "--gt") a.gt = value();
     else if (f == "--pred") a.pred = value();
     else if (f == "--json") a.json = value();
     else if (f == "--by-frames-from-query") a.ranges = parse_ranges(value());
@@ -117,8 +112,9 @@ Args parse_args(int argc, char** argv) {
       const std::string m = value();
       if (m != "first" && m != "strided") throw taptr::Error("--mode expects first or strided, got \"" + m + "\"");
       a.mode = taptr::parse_eval_mode(m);
-    } else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
-  }
+    } else return false;
+    return true;
+  });
   if (a.gt.empty()) throw taptr::Error("--gt is required (see --help)");
   if (a.pred.empty()) throw taptr::Error("--pred is required (see --help)");
   return a;

@@ -15,8 +15,8 @@
 #include <vector>
 
 #include "cli_common.h"
-#include "taptr/safetensors.h"
-#include "taptr/synthetic_video.h"
+#include "taptr/io/safetensors.h"
+#include "taptr/synthetic/video.h"
 
 namespace {
 
@@ -70,13 +70,8 @@ struct Args {
 Args parse_args(int argc, char** argv) {
   Args a;
   std::string size = "256";
-  for (int i = 1; i < argc; ++i) {
-    const std::string f = argv[i];
-    auto value = [&] { return taptr_cli::flag_value(argc, argv, i); };
-    if (f == "--help" || f == "-h") {
-      std::cout << kUsage;
-      std::exit(0);
-    } else if (f == "--out") a.out = value();
+  taptr_cli::parse_flags(argc, argv, kUsage, [&](const std::string& f, const taptr_cli::FlagValue& value) {
+    if (f == "--out") a.out = value();
     else if (f == "--clips") a.clips = taptr_cli::parse_int(f, value(), 1, 100000000);
     else if (f == "--seed") a.seed = static_cast<uint64_t>(taptr_cli::parse_int(f, value(), 0, INT64_MAX));
     else if (f == "--start") a.start = taptr_cli::parse_int(f, value(), 0, 100000000);
@@ -105,8 +100,9 @@ Args parse_args(int argc, char** argv) {
         a.options.max_objects = taptr_cli::parse_int(f, v.substr(dash + 1), 0, 32);
       }
       if (a.options.max_objects < a.options.min_objects) throw taptr::Error("--objects expects MIN-MAX with MIN <= MAX, got \"" + v + "\"");
-    } else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
-  }
+    } else return false;
+    return true;
+  });
   const auto frame = taptr_cli::parse_size("--size", size, 16, 4096, true);
   a.options.height = frame.height;
   a.options.width = frame.width;

@@ -15,11 +15,11 @@
 #include <string>
 
 #include "cli_common.h"
-#include "taptr/model_file.h"
-#include "taptr/offline_tracker.h"
-#include "taptr/online_tracker.h"
-#include "taptr/safetensors.h"
-#include "taptr/tap_clip.h"
+#include "taptr/io/model_file.h"
+#include "taptr/io/safetensors.h"
+#include "taptr/io/tap_clip.h"
+#include "taptr/tracking/offline_tracker.h"
+#include "taptr/tracking/online_tracker.h"
 
 namespace {
 
@@ -89,13 +89,8 @@ struct Args {
 
 Args parse_args(int argc, char** argv) {
   Args a;
-  for (int i = 1; i < argc; ++i) {
-    std::string f = argv[i];
-    auto value = [&] { return taptr_cli::flag_value(argc, argv, i); };
-    if (f == "--help" || f == "-h") {
-      std::cout << kUsage;
-      std::exit(0);
-    } else if (f == "--model") a.model = value();
+  taptr_cli::parse_flags(argc, argv, kUsage, [&](const std::string& f, const taptr_cli::FlagValue& value) {
+    if (f == "--model") a.model = value();
     else if (f == "--clip") a.clip = value();
     else if (f == "--out") a.out = value();
     else if (f == "--device") a.device = value();
@@ -112,8 +107,9 @@ Args parse_args(int argc, char** argv) {
     else if (f == "--no-recovery") a.no_recovery = true;
     else if (f == "--no-hold") a.no_hold = true;
     else if (f == "--content-gap") a.content_gap = taptr_cli::parse_int(f, value(), 1, 1000000);
-    else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
-  }
+    else return false;
+    return true;
+  });
   if (a.model.empty()) a.model = "default";
   if (a.clip.empty()) throw taptr::Error("--clip is required (see --help)");
   if (a.out.empty()) throw taptr::Error("--out is required (see --help)");

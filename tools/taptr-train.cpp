@@ -21,9 +21,9 @@
 
 #include "cli_common.h"
 #include "rank_launcher.h"
-#include "taptr/error.h"
-#include "taptr/model_file.h"
-#include "taptr/offline_tracker.h"
+#include "taptr/io/model_file.h"
+#include "taptr/runtime/error.h"
+#include "taptr/tracking/offline_tracker.h"
 #include "taptr/training/trainer.h"
 
 namespace {

@@ -34,11 +34,11 @@ test('taptr-overlay', test_taptr_overlay, env : overlay_test_env, timeout : 120,
 
 # --- the element's classes on their own ---
 test_tracking_session = executable('test_tracking_session', 'test_tracking_session.cpp',
-  dependencies : [taptr_element_core_dep, check_dep])
+  cpp_args : test_args, dependencies : [taptr_element_core_dep, check_dep])
 session_env = gst_test_env
 test('tracking-session', test_tracking_session, env : session_env, timeout : 300, is_parallel : false)
 test_track_output = executable('test_track_output', 'test_track_output.cpp',
-  dependencies : [taptr_element_core_dep, check_dep])
+  cpp_args : test_args, dependencies : [taptr_element_core_dep, check_dep])
 test('track-output', test_track_output, env : gst_test_env, timeout : 60)
 
 # --- element and pipeline tests ---
@@ -56,7 +56,7 @@ element_library_env = element_test_env
 element_library_env.set('GST_REGISTRY_1_0', meson.current_build_dir() / 'registry-element-library.bin')
 element_library_env.set('TAPTR_DEFAULT_MODEL', meson.project_source_root() / 'models' / 'taptr-default.safetensors')
 test_element_equals_library = executable('test_element_equals_library', 'test_element_equals_library.cpp',
-  dependencies : [gsttaptrmeta_dep, gst_video_dep, gst_check_dep, taptr_element_core_dep])
+  dependencies : [gsttaptrmeta_dep, gst_video_dep, gst_check_dep, taptr_element_core_dep, libtaptr_train_dep])
 test('element-equals-library', test_element_equals_library, env : element_library_env, timeout : 600,
   is_parallel : false, depends : gsttaptr_plugin)
 pipelines_env = element_test_env
@@ -88,3 +88,10 @@ test('ges-timeline', find_program('/usr/bin/python3', 'python3'),
   args : [files('test-ges.py'), meson.current_build_dir() / 'scratch' / 'ges',
           meson.project_source_root() / 'models' / default_model_name],
   env : ges_env, timeout : 300, is_parallel : false, depends : gsttaptr_plugin)
+
+# The plugin and taptr-track link the tracker library alone: no training,
+# synthetic-data or evaluation code in what they load.
+test('plugin-dependencies', find_program('/usr/bin/python3', 'python3'),
+  args : [files('test-plugin-dependencies.py'), meson.project_source_root(), libtaptr_train.full_path(),
+          gsttaptr_plugin.full_path(), taptr_track.full_path()],
+  timeout : 60, depends : [gsttaptr_plugin, taptr_track, libtaptr_train])

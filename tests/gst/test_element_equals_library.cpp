@@ -21,10 +21,10 @@
 #include <vector>
 
 #include "frame_converter.h"
-#include "taptr/frame_preprocessing.h"
-#include "taptr/model_file.h"
-#include "taptr/online_tracker.h"
-#include "taptr/synthetic_video.h"
+#include "taptr/io/model_file.h"
+#include "taptr/synthetic/video.h"
+#include "taptr/tracking/frame_preprocessing.h"
+#include "taptr/tracking/online_tracker.h"
 
 #include <gst/check/gstcheck.h>
 #include <gst/check/gstharness.h>

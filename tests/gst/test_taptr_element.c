@@ -146,6 +146,16 @@ push_frames (GstHarness * h, guint first, guint count)
     fail_unless_equals_int (gst_harness_push (h, make_frame (i)), GST_FLOW_OK);
 }
 
+/* Pushes frames first .. first + count - 1; then RECEIVED frames in all have
+ * come out. */
+static void
+push_frames_expecting (GstHarness * h, guint first, guint count,
+    guint received)
+{
+  push_frames (h, first, count);
+  fail_unless_equals_int (gst_harness_buffers_received (h), received);
+}
+
 static gboolean
 data_matches (GstBuffer * buf, guint i)
 {
@@ -266,14 +276,10 @@ GST_START_TEST (test_first_output_final)
   fail_unless_equals_int (window, 8);
   fail_unless_equals_int (stride, 4);
   fail_unless_equals_int (latency, 7);
-  push_frames (h, 0, 7);
-  fail_unless_equals_int (gst_harness_buffers_received (h), 0);
-  push_frames (h, 7, 1);
-  fail_unless_equals_int (gst_harness_buffers_received (h), 4);
-  push_frames (h, 8, 3);
-  fail_unless_equals_int (gst_harness_buffers_received (h), 4);
-  push_frames (h, 11, 1);
-  fail_unless_equals_int (gst_harness_buffers_received (h), 8);
+  push_frames_expecting (h, 0, 7, 0);
+  push_frames_expecting (h, 7, 1, 4);
+  push_frames_expecting (h, 8, 3, 4);
+  push_frames_expecting (h, 11, 1, 8);
   pull_all_checked (h, 8, 1);
   gst_harness_teardown (h);
 }
@@ -286,14 +292,10 @@ GST_START_TEST (test_first_output_low_latency)
 
   g_object_get (h->element, "latency-frames", &latency, NULL);
   fail_unless_equals_int (latency, 3);
-  push_frames (h, 0, 3);
-  fail_unless_equals_int (gst_harness_buffers_received (h), 0);
-  push_frames (h, 3, 1);
-  fail_unless_equals_int (gst_harness_buffers_received (h), 4);
-  push_frames (h, 4, 3);
-  fail_unless_equals_int (gst_harness_buffers_received (h), 4);
-  push_frames (h, 7, 1);
-  fail_unless_equals_int (gst_harness_buffers_received (h), 8);
+  push_frames_expecting (h, 0, 3, 0);
+  push_frames_expecting (h, 3, 1, 4);
+  push_frames_expecting (h, 4, 3, 4);
+  push_frames_expecting (h, 7, 1, 8);
   pull_all_checked (h, 8, 1);
   gst_harness_teardown (h);
 }
@@ -491,8 +493,7 @@ GST_START_TEST (test_flush_mid_window)
   GstSegment segment;
   guint i;
 
-  push_frames (h, 100, 5);
-  fail_unless_equals_int (gst_harness_buffers_received (h), 0);
+  push_frames_expecting (h, 100, 5, 0);
   fail_unless (gst_harness_push_event (h, gst_event_new_flush_start ()));
   fail_unless (gst_harness_push_event (h, gst_event_new_flush_stop (TRUE)));
   gst_segment_init (&segment, GST_FORMAT_TIME);
@@ -522,8 +523,7 @@ GST_START_TEST (test_caps_change_mid_window)
   GstTaptrPoint last[2];
   guint i;
 
-  push_frames (h, 0, 5);
-  fail_unless_equals_int (gst_harness_buffers_received (h), 0);
+  push_frames_expecting (h, 0, 5, 0);
   /* New geometry: the held frames are decoded and leave before the caps. */
   gst_harness_set_src_caps_str (h, "video/x-raw,format=RGB,width=96,height=48,framerate=30/1");
   fail_unless_equals_int (gst_harness_buffers_received (h), 5);
@@ -732,8 +732,7 @@ GST_START_TEST (test_edit_points_playing)
 
   /* No points left: the held frames leave at once, then passthrough. */
   g_signal_emit_by_name (h->element, "clear-points");
-  push_frames (h, 16, 2);
-  fail_unless_equals_int (gst_harness_buffers_received (h), 18);
+  push_frames_expecting (h, 16, 2, 18);
   for (i = 12; i < 16; i++)
     gst_buffer_unref (pull_checked (h, i, i, 0, 64, 64));
   for (i = 16; i < 18; i++) {
@@ -746,8 +745,7 @@ GST_START_TEST (test_edit_points_playing)
   /* A new point starts a new session on the next frame. */
   g_signal_emit_by_name (h->element, "add-point", 30.0, 31.0, &id);
   fail_unless_equals_int (id, 2);
-  push_frames (h, 18, 8);
-  fail_unless_equals_int (gst_harness_buffers_received (h), 22);
+  push_frames_expecting (h, 18, 8, 22);
   for (i = 18; i < 22; i++) {
     b = pull_checked (h, i, i, 1, 64, 64);
     expect_point (b, 2, i == 18 ? 30 : -1, 31, GST_TAPTR_POINT_STATUS_TRACKING);
@@ -1345,15 +1343,13 @@ GST_START_TEST (test_cuts_continue_tracking)
   guint i, k;
 
   gst_segment_init (&segment, GST_FORMAT_TIME);
-  push_frames (h, 0, 5);
-  fail_unless_equals_int (gst_harness_buffers_received (h), 0);
+  push_frames_expecting (h, 0, 5, 0);
   /* A DISCONT buffer: the 5 held frames leave before it is processed. */
   b = make_frame (5);
   GST_BUFFER_FLAG_SET (b, GST_BUFFER_FLAG_DISCONT);
   fail_unless_equals_int (gst_harness_push (h, b), GST_FLOW_OK);
   fail_unless_equals_int (gst_harness_buffers_received (h), 5);
-  push_frames (h, 6, 3);
-  fail_unless_equals_int (gst_harness_buffers_received (h), 5);
+  push_frames_expecting (h, 6, 3, 5);
   /* A segment without a flush (an edit): frames 5..8 leave before it. */
   fail_unless (gst_harness_push_event (h, gst_event_new_segment (&segment)));
   fail_unless_equals_int (gst_harness_buffers_received (h), 9);
@@ -1362,8 +1358,7 @@ GST_START_TEST (test_cuts_continue_tracking)
   fail_unless (gst_harness_push_event (h, gst_event_new_stream_start ("taptr-test-second-stream")));
   fail_unless_equals_int (gst_harness_buffers_received (h), 11);
   fail_unless (gst_harness_push_event (h, gst_event_new_segment (&segment)));
-  push_frames (h, 11, 7);
-  fail_unless_equals_int (gst_harness_buffers_received (h), 11);
+  push_frames_expecting (h, 11, 7, 11);
   fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
   fail_unless_equals_int (gst_harness_buffers_received (h), 18);
   fail_unless (g_str_equal (log->str, "BBBBBBBBB[segment]BB[stream-start][segment]BBBBBBB[eos]"), "output order %s",
@@ -1544,8 +1539,7 @@ GST_START_TEST (test_caps_change_same_size)
     fail_unless_equals_int (gst_harness_push (h, make_frame_bgr (i)), GST_FLOW_OK);
   push_caps_str (h, "video/x-raw,format=RGB,width=64,height=64,framerate=25/1,colorimetry=bt709");
   fail_unless_equals_int (gst_harness_buffers_received (h), 4);
-  push_frames (h, 10, 2);
-  fail_unless_equals_int (gst_harness_buffers_received (h), 8);
+  push_frames_expecting (h, 10, 2, 8);
   fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
   fail_unless (g_str_equal (log->str, "BBBBB[caps]BB[caps]BBB[caps]BB[eos]"), "output order %s", log->str);
   fail_unless_equals_int (gst_harness_buffers_received (h), 12);

@@ -107,6 +107,25 @@ pixels_unmap (Pixels * p)
   gst_buffer_unmap (p->buf, &p->map);
 }
 
+/* Pushes IN through the harness and maps the frame that comes out. */
+static void
+pull_pixels (Pixels * p, GstHarness * h, GstBuffer * in,
+    const gchar * format)
+{
+  GstBuffer *out = gst_harness_push_and_pull (h, in);
+
+  fail_unless (out != NULL, "no frame came out");
+  pixels_map (p, out, format);
+}
+
+/* Unmaps and frees a frame of pull_pixels(). */
+static void
+release_pixels (Pixels * p)
+{
+  pixels_unmap (p);
+  gst_buffer_unref (p->buf);
+}
+
 static Rgb
 pixel_at (const Pixels * p, int x, int y)
 {
@@ -210,16 +229,14 @@ GST_END_TEST;
 GST_START_TEST (test_not_started_not_drawn)
 {
   GstHarness *h = harness_for (NULL, "RGB");
-  GstBuffer *in = blank_frame ("RGB"), *out;
+  GstBuffer *in = blank_frame ("RGB");
   GstTaptrPointsMeta *meta = gst_buffer_add_taptr_points_meta (in, W, H, 0);
   Pixels p;
 
   add_point (meta, 1, 8, 8, TRUE, GST_TAPTR_POINT_STATUS_NOT_STARTED);
-  out = gst_harness_push_and_pull (h, in);
-  pixels_map (&p, out, "RGB");
+  pull_pixels (&p, h, in, "RGB");
   fail_unless (is_bg (pixel_at (&p, 8, 8)));
-  pixels_unmap (&p);
-  gst_buffer_unref (out);
+  release_pixels (&p);
   gst_harness_teardown (h);
 }
 
@@ -228,19 +245,17 @@ GST_END_TEST;
 GST_START_TEST (test_meta_of_other_size)
 {
   GstHarness *h = harness_for (NULL, "BGRx");
-  GstBuffer *in = blank_frame ("BGRx"), *out;
+  GstBuffer *in = blank_frame ("BGRx");
   /* Half the frame size: (3.75, 3.75) there is (8, 8) here. */
   GstTaptrPointsMeta *meta = gst_buffer_add_taptr_points_meta (in, W / 2,
       H / 2, 0);
   Pixels p;
 
   add_point (meta, 1, 3.75f, 3.75f, TRUE, GST_TAPTR_POINT_STATUS_TRACKING);
-  out = gst_harness_push_and_pull (h, in);
-  pixels_map (&p, out, "BGRx");
+  pull_pixels (&p, h, in, "BGRx");
   assert_rgb_near (pixel_at (&p, 8, 8), expected_colour (8), 1);
   fail_unless (is_bg (pixel_at (&p, 3, 3)));
-  pixels_unmap (&p);
-  gst_buffer_unref (out);
+  release_pixels (&p);
   gst_harness_teardown (h);
 }
 
@@ -311,7 +326,7 @@ GST_END_TEST;
 GST_START_TEST (test_colour_fixed_at_query_position)
 {
   GstHarness *h = harness_for (NULL, "RGB");
-  GstBuffer *in, *out;
+  GstBuffer *in;
   GstTaptrPointsMeta *meta;
   Pixels p;
 
@@ -324,12 +339,10 @@ GST_START_TEST (test_colour_fixed_at_query_position)
   in = blank_frame ("RGB");
   meta = gst_buffer_add_taptr_points_meta (in, W, H, 1);
   add_point (meta, 1, 16, 28, TRUE, GST_TAPTR_POINT_STATUS_TRACKING);
-  out = gst_harness_push_and_pull (h, in);
-  pixels_map (&p, out, "RGB");
+  pull_pixels (&p, h, in, "RGB");
   assert_rgb_near (pixel_at (&p, 16, 28), expected_colour (4), 1);
   fail_if (distance (expected_colour (4), expected_colour (28)) < 64);
-  pixels_unmap (&p);
-  gst_buffer_unref (out);
+  release_pixels (&p);
   gst_harness_teardown (h);
 }
 
@@ -409,15 +422,13 @@ GST_START_TEST (test_edit_colour)
 
   for (i = 0; i < G_N_ELEMENTS (formats); i++) {
     GstHarness *h = harness_for (NULL, formats[i]);
-    GstBuffer *out;
     Pixels p;
     Rgb green = { 0, 255, 0 }, half = { BG / 2, (BG + 255 + 1) / 2, BG / 2 };
 
     gst_util_set_object_arg (G_OBJECT (h->element), "mode", "edit");
     g_object_set (h->element, "fill-color", 0xff00ff00, NULL);
-    out = gst_harness_push_and_pull (h, triangle_frame (formats[i], 0, 0,
-            GST_TAPTR_POINT_STATUS_TRACKING));
-    pixels_map (&p, out, formats[i]);
+    pull_pixels (&p, h, triangle_frame (formats[i], 0, 0,
+            GST_TAPTR_POINT_STATUS_TRACKING), formats[i]);
     assert_rgb_near (pixel_at (&p, 16, 12), green, 0);
     assert_rgb_near (pixel_at (&p, 10, 6), green, 0);
     fail_unless (is_bg (pixel_at (&p, 2, 30)), "outside filled");
@@ -425,25 +436,20 @@ GST_START_TEST (test_edit_colour)
     fail_unless (is_bg (pixel_at (&p, 6, 20)), "outside filled");
     /* No point markers in edit mode. */
     fail_unless (is_bg (pixel_at (&p, 2, 2)));
-    pixels_unmap (&p);
-    gst_buffer_unref (out);
+    release_pixels (&p);
 
     /* Semi-transparent. */
     g_object_set (h->element, "fill-color", 0x8000ff00, NULL);
-    out = gst_harness_push_and_pull (h, triangle_frame (formats[i], 1, 0,
-            GST_TAPTR_POINT_STATUS_TRACKING));
-    pixels_map (&p, out, formats[i]);
+    pull_pixels (&p, h, triangle_frame (formats[i], 1, 0,
+            GST_TAPTR_POINT_STATUS_TRACKING), formats[i]);
     assert_rgb_near (pixel_at (&p, 16, 12), half, 1);
-    pixels_unmap (&p);
-    gst_buffer_unref (out);
+    release_pixels (&p);
 
     /* A vertex not tracked: that triangle is not filled. */
-    out = gst_harness_push_and_pull (h, triangle_frame (formats[i], 2, 0,
-            GST_TAPTR_POINT_STATUS_NOT_STARTED));
-    pixels_map (&p, out, formats[i]);
+    pull_pixels (&p, h, triangle_frame (formats[i], 2, 0,
+            GST_TAPTR_POINT_STATUS_NOT_STARTED), formats[i]);
     fail_unless (is_bg (pixel_at (&p, 16, 12)));
-    pixels_unmap (&p);
-    gst_buffer_unref (out);
+    release_pixels (&p);
     gst_harness_teardown (h);
   }
 }
@@ -453,37 +459,28 @@ GST_END_TEST;
 GST_START_TEST (test_edit_colour_cycle)
 {
   GstHarness *h = harness_for (NULL, "RGB");
-  GstBuffer *out;
   Pixels p;
   Rgb red = { 255, 0, 0 }, blue = { 0, 0, 255 }, mid = { 128, 0, 128 };
 
   g_object_set (h->element, "mode", 1, "fill-color", 0xffff0000,
       "fill-color-end", 0xff0000ff, "fill-period", 4, NULL);
   /* Frame 0: fill-color; 2: fill-color-end; 1: half way; 4: back. */
-  out = gst_harness_push_and_pull (h, triangle_frame ("RGB", 0, 0,
-          GST_TAPTR_POINT_STATUS_TRACKING));
-  pixels_map (&p, out, "RGB");
+  pull_pixels (&p, h, triangle_frame ("RGB", 0, 0,
+          GST_TAPTR_POINT_STATUS_TRACKING), "RGB");
   assert_rgb_near (pixel_at (&p, 16, 12), red, 0);
-  pixels_unmap (&p);
-  gst_buffer_unref (out);
-  out = gst_harness_push_and_pull (h, triangle_frame ("RGB", 1, 0,
-          GST_TAPTR_POINT_STATUS_TRACKING));
-  pixels_map (&p, out, "RGB");
+  release_pixels (&p);
+  pull_pixels (&p, h, triangle_frame ("RGB", 1, 0,
+          GST_TAPTR_POINT_STATUS_TRACKING), "RGB");
   assert_rgb_near (pixel_at (&p, 16, 12), mid, 1);
-  pixels_unmap (&p);
-  gst_buffer_unref (out);
-  out = gst_harness_push_and_pull (h, triangle_frame ("RGB", 2, 0,
-          GST_TAPTR_POINT_STATUS_TRACKING));
-  pixels_map (&p, out, "RGB");
+  release_pixels (&p);
+  pull_pixels (&p, h, triangle_frame ("RGB", 2, 0,
+          GST_TAPTR_POINT_STATUS_TRACKING), "RGB");
   assert_rgb_near (pixel_at (&p, 16, 12), blue, 0);
-  pixels_unmap (&p);
-  gst_buffer_unref (out);
-  out = gst_harness_push_and_pull (h, triangle_frame ("RGB", 4, 0,
-          GST_TAPTR_POINT_STATUS_TRACKING));
-  pixels_map (&p, out, "RGB");
+  release_pixels (&p);
+  pull_pixels (&p, h, triangle_frame ("RGB", 4, 0,
+          GST_TAPTR_POINT_STATUS_TRACKING), "RGB");
   assert_rgb_near (pixel_at (&p, 16, 12), red, 0);
-  pixels_unmap (&p);
-  gst_buffer_unref (out);
+  release_pixels (&p);
   gst_harness_teardown (h);
 }
 
@@ -524,7 +521,6 @@ GST_START_TEST (test_edit_image)
     GstElement *e =
         gst_object_ref_sink (gst_element_factory_make ("taptroverlay", NULL));
     GstHarness *h;
-    GstBuffer *out;
     Pixels p;
     Rgb red = { 255, 0, 0 }, blue = { 0, 0, 255 };
 
@@ -532,25 +528,21 @@ GST_START_TEST (test_edit_image)
     h = harness_for (e, formats[i]);
 
     /* First frame: the image as it lies under the triangle. */
-    out = gst_harness_push_and_pull (h, triangle_frame (formats[i], 0, 0,
-            GST_TAPTR_POINT_STATUS_TRACKING));
-    pixels_map (&p, out, formats[i]);
+    pull_pixels (&p, h, triangle_frame (formats[i], 0, 0,
+            GST_TAPTR_POINT_STATUS_TRACKING), formats[i]);
     assert_rgb_near (pixel_at (&p, 12, 14), red, 2);
     assert_rgb_near (pixel_at (&p, 20, 14), blue, 2);
     fail_unless (is_bg (pixel_at (&p, 2, 30)), "outside filled");
     fail_unless (is_bg (pixel_at (&p, 6, 20)), "outside filled");
-    pixels_unmap (&p);
-    gst_buffer_unref (out);
+    release_pixels (&p);
 
     /* The triangle moved 8 px right: the image moves with it. */
-    out = gst_harness_push_and_pull (h, triangle_frame (formats[i], 1, 8,
-            GST_TAPTR_POINT_STATUS_TRACKING));
-    pixels_map (&p, out, formats[i]);
+    pull_pixels (&p, h, triangle_frame (formats[i], 1, 8,
+            GST_TAPTR_POINT_STATUS_TRACKING), formats[i]);
     assert_rgb_near (pixel_at (&p, 20, 14), red, 2);
     assert_rgb_near (pixel_at (&p, 26, 14), blue, 2);
     fail_unless (is_bg (pixel_at (&p, 12, 10)), "old place still filled");
-    pixels_unmap (&p);
-    gst_buffer_unref (out);
+    release_pixels (&p);
     gst_harness_teardown (h);
     gst_object_unref (e);
   }
@@ -675,7 +667,6 @@ GST_START_TEST (test_fill_image_set_while_starting)
   for (c = 0; c < G_N_ELEMENTS (cycles); c++) {
     StartHook hook = { e, paths, {0, 0}, n_sets[c], 0, cycles[c][0] };
     GstHarness *h;
-    GstBuffer *out;
     Pixels p;
     gchar *image = NULL;
     guint last;
@@ -691,17 +682,15 @@ GST_START_TEST (test_fill_image_set_while_starting)
     fail_unless_equals_string (image, paths[last]);
     g_free (image);
 
-    out = gst_harness_push_and_pull (h, triangle_frame ("RGB", 0, 0,
-            GST_TAPTR_POINT_STATUS_TRACKING));
-    pixels_map (&p, out, "RGB");
+    pull_pixels (&p, h, triangle_frame ("RGB", 0, 0,
+            GST_TAPTR_POINT_STATUS_TRACKING), "RGB");
     fail_unless (distance (pixel_at (&p, 12, 14), left[last]) <= 2
         && distance (pixel_at (&p, 20, 14), right[last]) <= 2,
         "start %u: drew (%d,%d,%d) | (%d,%d,%d), not the image set last (%s)",
         c, pixel_at (&p, 12, 14).r, pixel_at (&p, 12, 14).g,
         pixel_at (&p, 12, 14).b, pixel_at (&p, 20, 14).r,
         pixel_at (&p, 20, 14).g, pixel_at (&p, 20, 14).b, paths[last]);
-    pixels_unmap (&p);
-    gst_buffer_unref (out);
+    release_pixels (&p);
     gst_harness_teardown (h);   /* back to NULL */
     /* Each image set while starting was loaded in turn. */
     fail_unless_equals_int (hook.done, n_sets[c]);

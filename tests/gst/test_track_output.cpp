@@ -11,6 +11,7 @@
 
 #include "gsttaptrmeta.h"
 #include "track_output.h"
+#include "../test_common.h"
 
 #include <check.h>
 
@@ -68,7 +69,7 @@ std::string slurp(const std::string& path) {
 
 }  // namespace
 
-START_TEST(test_meta_replaces_upstreams_and_applies_the_threshold) {
+TAPTR_TEST(test_meta_replaces_upstreams_and_applies_the_threshold) {
   TrackOutput out;
   GstElement* element = gst_bin_new("taptr");
   GstBuffer* buffer = frame_buffer();
@@ -102,7 +103,7 @@ START_TEST(test_meta_replaces_upstreams_and_applies_the_threshold) {
 }
 END_TEST
 
-START_TEST(test_csv_rows_for_tracked_points) {
+TAPTR_TEST(test_csv_rows_for_tracked_points) {
   const std::string path = scratch("track-output.csv");
   TrackOutput out;
   out.open_csv(path);
@@ -133,9 +134,9 @@ START_TEST(test_csv_rows_for_tracked_points) {
 }
 END_TEST
 
-START_TEST(test_csv_write_error_throws) {
+TAPTR_TEST(test_csv_write_error_throws) {
   if (!g_file_test("/dev/full", G_FILE_TEST_EXISTS)) {
-    std::printf("no /dev/full here: the write error is not checked\n");
+    taptr_test::skip("test_csv_write_error_throws: no /dev/full here, the write error is not checked");
     return;
   }
   TrackOutput out;
@@ -157,7 +158,7 @@ START_TEST(test_csv_write_error_throws) {
 }
 END_TEST
 
-START_TEST(test_message_carries_the_frame) {
+TAPTR_TEST(test_message_carries_the_frame) {
   TrackOutput out;
   GstElement* element = gst_bin_new("taptr");
   GstBus* bus = gst_bus_new();
@@ -199,16 +200,5 @@ END_TEST
 
 int main(int argc, char** argv) {
   gst_init(&argc, &argv);
-  Suite* suite = suite_create("track-output");
-  TCase* tc = tcase_create("output");
-  tcase_add_test(tc, test_meta_replaces_upstreams_and_applies_the_threshold);
-  tcase_add_test(tc, test_csv_rows_for_tracked_points);
-  tcase_add_test(tc, test_csv_write_error_throws);
-  tcase_add_test(tc, test_message_carries_the_frame);
-  suite_add_tcase(suite, tc);
-  SRunner* runner = srunner_create(suite);
-  srunner_run_all(runner, CK_NORMAL);
-  const int failed = srunner_ntests_failed(runner);
-  srunner_free(runner);
-  return failed == 0 ? 0 : 1;
+  return taptr_test::run_cases("track-output", {{"output", 0, false}});
 }

@@ -13,10 +13,11 @@
 #include <string>
 #include <vector>
 
-#include "taptr/error.h"
-#include "taptr/model_file.h"
-#include "taptr/online_tracker.h"
+#include "taptr/io/model_file.h"
+#include "taptr/runtime/error.h"
+#include "taptr/tracking/online_tracker.h"
 #include "tracking_session.h"
+#include "../test_common.h"
 
 #include <check.h>
 
@@ -92,7 +93,7 @@ const gsttaptr::FramePoint* find_point(const HeldItem& it, uint32_t id) {
 
 }  // namespace
 
-START_TEST(test_configured_points_take_the_first_ids) {
+TAPTR_TEST(test_configured_points_take_the_first_ids) {
   ConfiguredPoints c;
   c.listed = {{0, 10, 12}, {0, 30, 40}};
   c.grid_size = 2;
@@ -134,7 +135,7 @@ END_TEST
 
 // The session's tracks are those of the online tracker fed the same frames
 // and points with the same ids, however the points came.
-START_TEST(test_tracks_equal_the_online_tracker) {
+TAPTR_TEST(test_tracks_equal_the_online_tracker) {
   ConfiguredPoints c;
   c.listed = {{0, 10, 12}, {5, 30, 40}};
   c.from_file = {{2, 50, 20}};
@@ -176,7 +177,7 @@ START_TEST(test_tracks_equal_the_online_tracker) {
 END_TEST
 
 // Every item comes back exactly once, in order, whatever happens between.
-START_TEST(test_every_item_leaves_once_in_order) {
+TAPTR_TEST(test_every_item_leaves_once_in_order) {
   auto s = started_session({{0, 10, 12}});
   std::mt19937 rng(3);
   std::vector<HeldItem> out;
@@ -220,7 +221,7 @@ START_TEST(test_every_item_leaves_once_in_order) {
 }
 END_TEST
 
-START_TEST(test_cut_goes_on_from_the_last_positions) {
+TAPTR_TEST(test_cut_goes_on_from_the_last_positions) {
   auto s = started_session({{0, 10, 12}, {0, 40, 30}});
   std::vector<HeldItem> out;
   for (int t = 0; t < 10; ++t) feed(*s, t, out, 2 * t);
@@ -251,7 +252,7 @@ START_TEST(test_cut_goes_on_from_the_last_positions) {
 }
 END_TEST
 
-START_TEST(test_flush_starts_every_point_from_its_query) {
+TAPTR_TEST(test_flush_starts_every_point_from_its_query) {
   auto s = started_session({{0, 10, 12}, {4, 40, 30}});
   std::vector<HeldItem> out;
   std::string why;
@@ -275,7 +276,7 @@ START_TEST(test_flush_starts_every_point_from_its_query) {
 }
 END_TEST
 
-START_TEST(test_interrupt_stops_until_flush) {
+TAPTR_TEST(test_interrupt_stops_until_flush) {
   auto s = started_session({{0, 10, 12}});
   std::vector<HeldItem> out;
   for (int t = 0; t < 3; ++t) feed(*s, t, out, 2 * t);
@@ -294,7 +295,7 @@ START_TEST(test_interrupt_stops_until_flush) {
 }
 END_TEST
 
-START_TEST(test_without_points_frames_pass) {
+TAPTR_TEST(test_without_points_frames_pass) {
   auto s = make_session(ConfiguredPoints{});
   s->set_frame_size(kSize, kSize);
   std::vector<HeldItem> out;
@@ -318,20 +319,5 @@ END_TEST
 
 int main() {
   torch::set_num_threads(1);
-  Suite* suite = suite_create("tracking-session");
-  TCase* tc = tcase_create("session");
-  tcase_set_timeout(tc, 300);
-  tcase_add_test(tc, test_configured_points_take_the_first_ids);
-  tcase_add_test(tc, test_tracks_equal_the_online_tracker);
-  tcase_add_test(tc, test_every_item_leaves_once_in_order);
-  tcase_add_test(tc, test_cut_goes_on_from_the_last_positions);
-  tcase_add_test(tc, test_flush_starts_every_point_from_its_query);
-  tcase_add_test(tc, test_interrupt_stops_until_flush);
-  tcase_add_test(tc, test_without_points_frames_pass);
-  suite_add_tcase(suite, tc);
-  SRunner* runner = srunner_create(suite);
-  srunner_run_all(runner, CK_NORMAL);
-  const int failed = srunner_ntests_failed(runner);
-  srunner_free(runner);
-  return failed == 0 ? EXIT_SUCCESS : EXIT_FAILURE;
+  return taptr_test::run_cases("tracking-session", {{"session", 300, false}});
 }

@@ -1,7 +1,7 @@
 #include "taptr/model/backbone.h"
 
-#include "taptr/model/cpu_inference.h"
-#include "taptr/model/max_pool_cpu.h"
+#include "taptr/model/kernels/cpu_inference.h"
+#include "taptr/model/kernels/max_pool_cpu.h"
 
 namespace taptr {
 

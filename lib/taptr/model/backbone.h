@@ -6,7 +6,7 @@
 
 #include <vector>
 
-#include "taptr/config.h"
+#include "taptr/io/config.h"
 #include "taptr/model/frozen_batch_norm.h"
 
 namespace taptr {

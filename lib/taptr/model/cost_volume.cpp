@@ -6,11 +6,11 @@
 #include <cmath>
 #include <string>
 
-#include "taptr/error.h"
-#include "taptr/model/bilinear_grid.h"
-#include "taptr/model/fast_linear.h"
 #include "taptr/model/finite_grid.h"
-#include "taptr/model/local_correlation_cpu.h"
+#include "taptr/model/kernels/bilinear_grid.h"
+#include "taptr/model/kernels/fast_linear.h"
+#include "taptr/model/kernels/local_correlation_cpu.h"
+#include "taptr/runtime/error.h"
 
 namespace taptr {
 

@@ -8,7 +8,7 @@
 
 #include <vector>
 
-#include "taptr/config.h"
+#include "taptr/io/config.h"
 #include "taptr/model/feature_levels.h"
 
 namespace taptr {

@@ -1,7 +1,7 @@
 #include "taptr/model/deformable_encoder.h"
 
-#include "taptr/model/fast_linear.h"
-#include "taptr/model/residual_norm_cpu.h"
+#include "taptr/model/kernels/fast_linear.h"
+#include "taptr/model/kernels/residual_norm_cpu.h"
 
 namespace taptr {
 

@@ -4,7 +4,7 @@
 
 #include <torch/torch.h>
 
-#include "taptr/config.h"
+#include "taptr/io/config.h"
 #include "taptr/model/debug_sink.h"
 #include "taptr/model/feature_levels.h"
 #include "taptr/model/ms_deform_attn.h"

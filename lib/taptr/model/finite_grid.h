@@ -5,7 +5,7 @@
 
 #include <string>
 
-#include "taptr/error.h"
+#include "taptr/runtime/error.h"
 
 namespace taptr {
 

@@ -1,6 +1,6 @@
 #include "taptr/model/mlp.h"
 
-#include "taptr/model/fast_linear.h"
+#include "taptr/model/kernels/fast_linear.h"
 
 namespace taptr {
 

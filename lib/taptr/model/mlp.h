@@ -22,7 +22,7 @@ TORCH_MODULE(MLP);
 
 // nn.Sequential(Linear(in, hidden), ReLU, Linear(hidden, out)).
 torch::nn::Sequential two_layer_sequential(int64_t in_dim, int64_t hidden_dim, int64_t out_dim);
-// Its forward, with the linear layers through linear_rows (fast_linear.h).
+// Its forward, with the linear layers through linear_rows (kernels/fast_linear.h).
 torch::Tensor two_layer_forward(const torch::nn::Sequential& seq, const torch::Tensor& x);
 
 }  // namespace taptr

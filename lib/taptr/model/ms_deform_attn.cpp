@@ -1,8 +1,8 @@
 #include "taptr/model/ms_deform_attn.h"
 
-#include "taptr/error.h"
-#include "taptr/model/fast_linear.h"
-#include "taptr/model/ms_deform_attn_cpu.h"
+#include "taptr/model/kernels/fast_linear.h"
+#include "taptr/model/kernels/ms_deform_attn_cpu.h"
+#include "taptr/runtime/error.h"
 
 namespace taptr {
 

@@ -3,9 +3,9 @@
 #include <cmath>
 #include <limits>
 
-#include "taptr/model/fast_linear.h"
-#include "taptr/model/long_attention_cpu.h"
-#include "taptr/model/short_attention_cpu.h"
+#include "taptr/model/kernels/fast_linear.h"
+#include "taptr/model/kernels/long_attention_cpu.h"
+#include "taptr/model/kernels/short_attention_cpu.h"
 
 namespace taptr {
 

@@ -1,6 +1,6 @@
 #include "taptr/model/point_decoder.h"
 
-#include "taptr/model/fast_linear.h"
+#include "taptr/model/kernels/fast_linear.h"
 #include "taptr/model/logit.h"
 #include "taptr/model/position_encoding.h"
 

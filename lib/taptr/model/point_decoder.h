@@ -7,7 +7,7 @@
 #include <string>
 #include <vector>
 
-#include "taptr/config.h"
+#include "taptr/io/config.h"
 #include "taptr/model/cost_volume.h"
 #include "taptr/model/debug_sink.h"
 #include "taptr/model/feature_levels.h"

@@ -1,8 +1,8 @@
 #include "taptr/model/point_decoder_layer.h"
 
-#include "taptr/model/fast_linear.h"
+#include "taptr/model/kernels/fast_linear.h"
+#include "taptr/model/kernels/residual_norm_cpu.h"
 #include "taptr/model/mlp.h"
-#include "taptr/model/residual_norm_cpu.h"
 
 namespace taptr {
 

@@ -6,7 +6,7 @@
 
 #include <torch/torch.h>
 
-#include "taptr/config.h"
+#include "taptr/io/config.h"
 #include "taptr/model/feature_levels.h"
 #include "taptr/model/ms_deform_attn.h"
 #include "taptr/model/multihead_attention.h"

@@ -2,8 +2,8 @@
 
 #include <cmath>
 
-#include "taptr/model/cpu_inference.h"
-#include "taptr/model/sine_encode_cpu.h"
+#include "taptr/model/kernels/cpu_inference.h"
+#include "taptr/model/kernels/sine_encode_cpu.h"
 
 namespace taptr {
 

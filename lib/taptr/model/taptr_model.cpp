@@ -5,12 +5,12 @@
 
 #include <torch/cuda.h>
 
-#include "taptr/error.h"
-#include "taptr/model/cpu_inference.h"
 #include "taptr/model/finite_grid.h"
-#include "taptr/model/level_tokens_cpu.h"
+#include "taptr/model/kernels/cpu_inference.h"
+#include "taptr/model/kernels/level_tokens_cpu.h"
 #include "taptr/model/mlp.h"
 #include "taptr/model/position_encoding.h"
+#include "taptr/runtime/error.h"
 
 namespace taptr {
 

@@ -13,7 +13,7 @@
 
 #include <mutex>
 
-#include "taptr/config.h"
+#include "taptr/io/config.h"
 #include "taptr/model/backbone.h"
 #include "taptr/model/debug_sink.h"
 #include "taptr/model/feature_levels.h"

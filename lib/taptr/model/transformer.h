@@ -4,7 +4,7 @@
 
 #include <torch/torch.h>
 
-#include "taptr/config.h"
+#include "taptr/io/config.h"
 #include "taptr/model/deformable_encoder.h"
 #include "taptr/model/point_decoder.h"
 

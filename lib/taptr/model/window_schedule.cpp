@@ -1,6 +1,6 @@
 #include "taptr/model/window_schedule.h"
 
-#include "taptr/error.h"
+#include "taptr/runtime/error.h"
 
 namespace taptr {
 

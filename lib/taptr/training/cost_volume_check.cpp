@@ -1,7 +1,7 @@
 #include "taptr/training/cost_volume_check.h"
 
-#include "taptr/error.h"
-#include "taptr/frame_preprocessing.h"
+#include "taptr/runtime/error.h"
+#include "taptr/tracking/frame_preprocessing.h"
 #include "taptr/training/tracking_loss.h"
 #include "taptr/training/unrolled_tracker.h"
 

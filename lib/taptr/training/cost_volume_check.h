@@ -10,7 +10,7 @@
 #include <vector>
 
 #include "taptr/model/taptr_model.h"
-#include "taptr/synthetic_video.h"
+#include "taptr/synthetic/video.h"
 
 namespace taptr {
 

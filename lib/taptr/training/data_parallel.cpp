@@ -8,7 +8,7 @@
 #include <chrono>
 #include <thread>
 
-#include "taptr/error.h"
+#include "taptr/runtime/error.h"
 
 #include <c10/util/Logging.h>
 #include <signal.h>

@@ -3,7 +3,7 @@
 #include <map>
 #include <regex>
 
-#include "taptr/error.h"
+#include "taptr/runtime/error.h"
 
 namespace taptr {
 

@@ -2,7 +2,7 @@
 
 #include <cmath>
 
-#include "taptr/error.h"
+#include "taptr/runtime/error.h"
 
 namespace taptr {
 

@@ -12,13 +12,13 @@
 
 #include <sys/stat.h>
 
-#include "taptr/atomic_file.h"
-#include "taptr/error.h"
-#include "taptr/frame_preprocessing.h"
-#include "taptr/model_file.h"
-#include "taptr/online_tracker.h"
-#include "taptr/safetensors.h"
-#include "taptr/tapvid_metrics.h"
+#include "taptr/evaluation/tapvid_metrics.h"
+#include "taptr/io/atomic_file.h"
+#include "taptr/io/model_file.h"
+#include "taptr/io/safetensors.h"
+#include "taptr/runtime/error.h"
+#include "taptr/tracking/frame_preprocessing.h"
+#include "taptr/tracking/online_tracker.h"
 #include "taptr/training/decoder_growth.h"
 #include "taptr/training/model_init.h"
 #include "taptr/training/tracking_loss.h"

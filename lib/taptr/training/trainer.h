@@ -23,10 +23,10 @@
 #include <string>
 #include <vector>
 
-#include "taptr/config.h"
-#include "taptr/json.h"
+#include "taptr/io/config.h"
+#include "taptr/io/json.h"
 #include "taptr/model/taptr_model.h"
-#include "taptr/synthetic_video.h"
+#include "taptr/synthetic/video.h"
 #include "taptr/training/data_parallel.h"
 #include "taptr/training/training_augmentation.h"
 

@@ -9,8 +9,8 @@
 
 #include <torch/torch.h>
 
-#include "taptr/json.h"
-#include "taptr/synthetic_video.h"
+#include "taptr/io/json.h"
+#include "taptr/synthetic/video.h"
 
 namespace taptr {
 

@@ -4,10 +4,10 @@
 #include <cmath>
 #include <set>
 
-#include "taptr/error.h"
 #include "taptr/model/logit.h"
 #include "taptr/model/window_schedule.h"
 #include "taptr/model/window_update.h"
+#include "taptr/runtime/error.h"
 
 namespace taptr {
 

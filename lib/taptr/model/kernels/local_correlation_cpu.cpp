@@ -1,0 +1,148 @@
+#include "taptr/model/kernels/local_correlation_cpu.h"
+
+#include <ATen/Parallel.h>
+
+#include <algorithm>
+#include <cmath>
+
+#include "taptr/model/kernels/bilinear_grid.h"
+#include "taptr/model/kernels/cpu_clones.h"
+#include "taptr/model/kernels/float8.h"
+
+namespace taptr {
+
+namespace {
+
+// Eight independent partial sums, so that the compiler vectorises the loop
+// without reassociating a single float sum.
+TAPTR_ALWAYS_INLINE inline float dot(const float* __restrict a, const float* __restrict b, int64_t n) {
+  float acc[8] = {0.f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f};
+  int64_t c = 0;
+  for (; c + 8 <= n; c += 8)
+    for (int k = 0; k < 8; ++k) acc[k] += a[c + k] * b[c + k];
+  float tail = 0.f;
+  for (; c < n; ++c) tail += a[c] * b[c];
+  return ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail;
+}
+
+// The 8x8 block at (x0, y0) of a channel-major plane (p[(y*C + c)*W + x]):
+// the positions sit in the vector lanes, so there are no horizontal sums,
+// and the eight row sums share each broadcast channel value without waiting
+// on one another.
+TAPTR_ALWAYS_INLINE inline void correlate_block8(const float* __restrict q, const float* __restrict plane, int64_t W,
+                                                 int64_t C, int64_t x0, int64_t y0, float scale,
+                                                 float* __restrict grid, int64_t G) {
+  Float8 acc[8] = {};
+  const float* base = plane + y0 * C * W + x0;
+  for (int64_t c = 0; c < C; ++c) {
+    const Float8 qc = broadcast8(q[c]);
+#pragma GCC unroll 8
+    for (int64_t r = 0; r < 8; ++r) acc[r] += qc * load8(base + (r * C + c) * W);
+  }
+#pragma GCC unroll 8
+  for (int64_t r = 0; r < 8; ++r) store8(grid + r * G, acc[r] * scale);
+}
+
+struct LocalCorrelationArgs {
+  const float* queries;                     // [S*N, C]
+  const float* cx;                          // [S*N]
+  const float* cy;                          // [S*N]
+  const std::vector<const float*>* rows;    // [S*L] mapped features [H*W, C]
+  const std::vector<const float*>* planes;  // [S*L] the same as [H, C, W], or null
+  const std::vector<int64_t>* heights;
+  const std::vector<int64_t>* widths;
+  int64_t N, C, L, radius;
+  float scale;
+  float* out;  // [S*N, L*K*K]
+};
+
+// Queries [begin, end) of the flattened [S, N].
+TAPTR_CPU_CLONES
+void local_correlation_range(const LocalCorrelationArgs& a, int64_t begin, int64_t end) {
+  const int64_t N = a.N, C = a.C, L = a.L, radius = a.radius;
+  const int64_t K = 2 * radius + 1, G = K + 1;
+  const float scale = a.scale;
+  const auto& rows = *a.rows;
+  const auto& planes = *a.planes;
+  const auto& heights = *a.heights;
+  const auto& widths = *a.widths;
+  std::vector<float> grid(static_cast<size_t>(G * G));
+  for (int64_t sn = begin; sn < end; ++sn) {
+    const int64_t s = sn / N;
+    const float* q = a.queries + sn * C;
+    for (int64_t l = 0; l < L; ++l) {
+      const int64_t H = heights[l], W = widths[l];
+      const float div = static_cast<float>(int64_t(1) << l);
+      float* dst = a.out + sn * L * K * K + l * K * K;
+      const float cxl = a.cx[sn] / div, cyl = a.cy[sn] / div;
+      const int64_t ix = static_cast<int64_t>(std::floor(cxl)), iy = static_cast<int64_t>(std::floor(cyl));
+      // The integer positions every (clamped) sample reads lie in
+      // [x_lo, x_hi] x [y_lo, y_hi]: correlate those once.
+      auto clamp = [](int64_t v, int64_t hi) { return std::min(std::max(v, int64_t(0)), hi); };
+      const int64_t x_lo = clamp(ix - radius, W - 1), y_lo = clamp(iy - radius, H - 1);
+      const int64_t x_hi = std::max(clamp(ix + radius + 1, W - 1), std::min(x_lo + 1, W - 1));
+      const int64_t y_hi = std::max(clamp(iy + radius + 1, H - 1), std::min(y_lo + 1, H - 1));
+      // The grid holds the correlations from (gx, gy) on: [x_lo, x_hi] x
+      // [y_lo, y_hi] itself, or the 8x8 block that covers it inside the map.
+      int64_t gx = x_lo, gy = y_lo;
+      const float* plane = planes[s * L + l];
+      if (plane != nullptr) {
+        gx = std::min(x_lo, W - 8);
+        gy = std::min(y_lo, H - 8);
+        correlate_block8(q, plane, W, C, gx, gy, scale, grid.data(), G);
+      } else {
+        const float* f = rows[s * L + l];
+        for (int64_t y = y_lo; y <= y_hi; ++y)
+          for (int64_t x = x_lo; x <= x_hi; ++x)
+            grid[(y - gy) * G + (x - gx)] = dot(q, f + (y * W + x) * C, C) * scale;
+      }
+      if (grid_inside(ix, iy, W, H, radius)) {  // then (gx, gy) = (x_lo, y_lo)
+        const float fx = cxl - static_cast<float>(ix), fy = cyl - static_cast<float>(iy);
+        sample_grid_inside([&](int64_t b) { return grid.data() + b * G; }, fx, fy, radius, dst);
+      } else {
+        // A float sum that rounds onto an integer can put x1 (or y1) one
+        // past the range; its weight is then exactly zero, so the clamp
+        // changes nothing.
+        auto value_at = [&](int64_t x, int64_t y) {
+          return grid[(std::min(y, y_hi) - gy) * G + (std::min(x, x_hi) - gx)];
+        };
+        sample_grid_clamped(value_at, cxl, cyl, W, H, radius, dst);
+      }
+    }
+  }
+}
+
+}  // namespace
+
+std::vector<torch::Tensor> local_correlation_planes(const std::vector<torch::Tensor>& maps, int64_t radius) {
+  std::vector<torch::Tensor> planes;
+  for (const auto& m : maps) {
+    const bool block_fits = 2 * radius + 2 == 8 && m.size(1) >= 8 && m.size(2) >= 8;
+    planes.push_back(block_fits ? m.permute({1, 0, 2}).contiguous() : torch::Tensor());
+  }
+  return planes;
+}
+
+torch::Tensor local_correlation_cpu(const std::vector<std::vector<torch::Tensor>>& rows,
+                                    const std::vector<std::vector<torch::Tensor>>& planes,
+                                    const std::vector<int64_t>& heights, const std::vector<int64_t>& widths,
+                                    const torch::Tensor& queries, const torch::Tensor& cx_in, const torch::Tensor& cy_in,
+                                    int64_t radius, float scale) {
+  const int64_t S = queries.size(0), N = queries.size(1), C = queries.size(2);
+  const int64_t K = 2 * radius + 1, L = static_cast<int64_t>(heights.size());
+  auto cx = cx_in.contiguous(), cy = cy_in.contiguous();
+  auto out = torch::empty({S, N, L * K * K}, queries.options());
+  std::vector<const float*> row_ptrs(static_cast<size_t>(S * L)), plane_ptrs(static_cast<size_t>(S * L), nullptr);
+  for (int64_t s = 0; s < S; ++s)
+    for (int64_t l = 0; l < L; ++l) {
+      row_ptrs[s * L + l] = rows[s][l].data_ptr<float>();
+      if (!planes.empty() && planes[s][l].defined()) plane_ptrs[s * L + l] = planes[s][l].data_ptr<float>();
+    }
+  const LocalCorrelationArgs args{queries.data_ptr<float>(), cx.data_ptr<float>(), cy.data_ptr<float>(),
+                                  &row_ptrs, &plane_ptrs, &heights, &widths, N, C, L, radius, scale,
+                                  out.data_ptr<float>()};
+  at::parallel_for(0, S * N, 16, [&](int64_t begin, int64_t end) { local_correlation_range(args, begin, end); });
+  return out;
+}
+
+}  // namespace taptr
