@@ -50,6 +50,20 @@ default_input() {
   die "no input file given (and no sample video found); usage: $USAGE"
 }
 
+# in and out: the input file (the first argument, INPUT or a sample video;
+# readable) and the output file (the second argument, OUTPUT or
+# ./<input name>.$1) of a script that reads a video file. $1 = the output's
+# suffix, then the script's arguments.
+file_input_output() {
+  local suffix=$1
+  shift
+  in=${1:-${INPUT:-}}
+  [ -n "$in" ] || in=$(default_input)
+  [ -r "$in" ] || die "cannot read $in"
+  # shellcheck disable=SC2034  # out: for the script
+  out=${2:-${OUTPUT:-./$(stem "$in").$suffix}}
+}
+
 # TAPTR=(taptr prop=value ...) from the settings; $1 = the default grid size
 # when no points are given.
 taptr_element() {

@@ -12,10 +12,7 @@ USAGE="file-to-annotated-video.sh [INPUT [OUTPUT.mp4]]"
 # shellcheck source=pipelines/common.sh
 . "$(dirname "$0")/common.sh"
 
-in=${1:-${INPUT:-}}
-[ -n "$in" ] || in=$(default_input)
-[ -r "$in" ] || die "cannot read $in"
-out=${2:-${OUTPUT:-./$(stem "$in").tracked.mp4}}
+file_input_output tracked.mp4 "$@"
 taptr_element 8
 
 # shellcheck disable=SC2086  # OVERLAY_EXTRA: words on purpose

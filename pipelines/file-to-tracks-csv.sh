@@ -12,10 +12,7 @@ USAGE="file-to-tracks-csv.sh [INPUT [OUTPUT.csv]]"
 # shellcheck source=pipelines/common.sh
 . "$(dirname "$0")/common.sh"
 
-in=${1:-${INPUT:-}}
-[ -n "$in" ] || in=$(default_input)
-[ -r "$in" ] || die "cannot read $in"
-out=${2:-${OUTPUT:-./$(stem "$in").tracks.csv}}
+file_input_output tracks.csv "$@"
 TRACKS=$out
 taptr_element 8
 

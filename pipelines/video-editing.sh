@@ -17,10 +17,7 @@ USAGE="video-editing.sh [INPUT [OUTPUT.mp4]]"
 # shellcheck source=pipelines/common.sh
 . "$(dirname "$0")/common.sh"
 
-in=${1:-${INPUT:-}}
-[ -n "$in" ] || in=$(default_input)
-[ -r "$in" ] || die "cannot read $in"
-out=${2:-${OUTPUT:-./$(stem "$in").edited.mp4}}
+file_input_output edited.mp4 "$@"
 
 if [ -z "$GRID_REGION" ]; then
   # The centre quarter of the frame, from the file's own size.

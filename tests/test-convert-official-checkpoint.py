@@ -12,15 +12,20 @@ bad inputs are refused cleanly.  Exits non-zero and lists the failures if anythi
 import argparse
 import json
 import os
-import struct
 import subprocess
 import sys
 from collections import OrderedDict
+from pathlib import Path
 
 import numpy as np
 import torch
 
-FAILURES = []
+sys.path.insert(0, str(Path(__file__).resolve().parent / "common"))
+import taptr_safetensors  # noqa: E402
+from taptr_testing import Checks, run  # noqa: E402
+
+CHECKS = Checks()
+check = CHECKS.check
 
 CONFIG_KEYS = {
     "backbone", "hidden_dim", "dim_feedforward", "enc_layers", "dec_layers", "nheads", "num_feature_levels",
@@ -31,26 +36,14 @@ CONFIG_KEYS = {
 ELEMENT_SIZE = {"F16": 2, "BF16": 2, "F32": 4, "F64": 8, "U8": 1, "BOOL": 1, "I32": 4, "I64": 8}
 
 
-def check(cond, what):
-    if not cond:
-        FAILURES.append(what)
-        print("FAIL: " + what)
-    return cond
-
-
 class SafeTensors:
     """Minimal reader: raw bytes per tensor, plus header and metadata; checks the layout on the way."""
 
     def __init__(self, path):
         with open(path, "rb") as f:
-            data = f.read()
-        (n,) = struct.unpack("<Q", data[:8])
-        self.header_len = n
-        header = json.loads(data[8:8 + n].decode("utf-8"))
-        self.metadata = header.pop("__metadata__", {})
+            self.header_len, header, self.metadata, body = taptr_safetensors.split(f.read())
         self.entries = header
         self.raw = {}
-        body = data[8 + n:]
         end = 0
         for name in sorted(header):
             info = header[name]
@@ -78,7 +71,7 @@ class SafeTensors:
 
 
 def run_tool(tool, args):
-    p = subprocess.run([tool] + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, universal_newlines=True)
+    p = run([tool] + args)
     return p.returncode, p.stdout, p.stderr
 
 
@@ -318,11 +311,7 @@ def main():
           "bare state_dict without args: expected warning + level_embed error, got rc %d %r" % (rc, err))
     expect_failure(tool, "bare state_dict with default config", path, os.path.join(tmp, "bare.safetensors"))
 
-    if FAILURES:
-        print("%d check(s) failed" % len(FAILURES))
-        return 1
-    print("all checks passed")
-    return 0
+    return CHECKS.exit_status()
 
 
 if __name__ == "__main__":

@@ -8,33 +8,18 @@ from, and bad options that must be refused with one line.
 Exits non-zero and lists the failures.
 """
 
-import importlib.machinery
-import importlib.util
 import json
 import math
 import re
-import shutil
-import subprocess
 import sys
 from pathlib import Path
 
-FAILURES = []
+sys.path.insert(0, str(Path(__file__).resolve().parent / "common"))
+from taptr_photos import smooth_noise_photos  # noqa: E402
+from taptr_testing import Checks, arguments, fresh_dir, load_tool, run  # noqa: E402
 
-
-def check(cond, what):
-    if not cond:
-        FAILURES.append(what)
-        print("FAIL: " + what)
-    return cond
-
-
-def load_report(src):
-    path = str(Path(src) / "tools" / "evaluation-report")
-    loader = importlib.machinery.SourceFileLoader("evaluation_report", path)
-    spec = importlib.util.spec_from_loader("evaluation_report", loader)
-    mod = importlib.util.module_from_spec(spec)
-    loader.exec_module(mod)
-    return mod
+CHECKS = Checks()
+check = CHECKS.check
 
 
 def test_paired_difference(er):
@@ -54,28 +39,14 @@ def test_paired_difference(er):
 
 
 def run_report(src, args):
-    return subprocess.run([sys.executable, str(Path(src) / "tools" / "evaluation-report")] + args,
-                          capture_output=True, text=True, timeout=900)
-
-
-def noise_photos(tmp):
-    """Smooth random images standing in for the reserved photographs (not installed in CI)."""
-    import numpy as np
-    from PIL import Image
-    out = []
-    for i, size in enumerate((640, 480, 400)):
-        rng = np.random.default_rng(40 + i)
-        small = rng.integers(0, 256, size=(size // 8, size // 8, 3), dtype=np.uint8)
-        p = tmp / f"photo-{i}.png"
-        Image.fromarray(small).resize((size, size), Image.BICUBIC).save(p)
-        out.append(p)
-    return out
+    return run([sys.executable, Path(src) / "tools" / "evaluation-report"] + args, timeout=900)
 
 
 def test_quick_run(src, build, tmp):
     doc, work = tmp / "benchmarks.md", tmp / "work"
     photos = []
-    for p in noise_photos(tmp):
+    # Smooth random images standing in for the reserved photographs (not installed in CI).
+    for p in smooth_noise_photos(tmp, 40, "photo"):
         photos += ["--independent-photo", str(p)]
     r = run_report(src, ["--quick", "--long-clips", "2", "--bench-frames", "8", "--threads", "1",
                          "--bench-threads", "1", "--build", str(build), "--out-doc", str(doc), "--work", str(work)]
@@ -157,18 +128,13 @@ def test_bad_options(src, build, tmp):
 
 
 def main():
-    src, build, tmp = Path(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3])
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    er = load_report(src)
+    src, build, tmp = arguments("SRCDIR", "BUILDDIR", "TMPDIR")
+    fresh_dir(tmp)
+    er = load_tool(src, "evaluation-report")
     test_paired_difference(er)
     test_bad_options(src, build, tmp)
     test_quick_run(src, build, tmp)
-    if FAILURES:
-        print(f"{len(FAILURES)} failure(s)")
-        return 1
-    print("all checks passed")
-    return 0
+    return CHECKS.exit_status()
 
 
 if __name__ == "__main__":

@@ -21,44 +21,21 @@ ground truth must be exact.
 Exits non-zero and lists the failures.
 """
 
-import importlib.machinery
-import importlib.util
-import json
-import subprocess
-import sys
 import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
-FAILURES = []
-SKIPPED = []  # checks that could not run here, with the reason
+sys.path.insert(0, str(Path(__file__).resolve().parent / "common"))
+import taptr_safetensors  # noqa: E402
+from taptr_photos import smooth_noise_photos  # noqa: E402
+from taptr_testing import Checks, arguments, fresh_dir, load_tool, run  # noqa: E402
+
+CHECKS = Checks()
+check = CHECKS.check
 T, S, N = 14, 96, 64
-
-
-def check(cond, what):
-    if not cond:
-        FAILURES.append(what)
-        print("FAIL: " + what)
-    return cond
-
-
-def load_tool(src):
-    path = str(Path(src) / "tools" / "make-independent-set")
-    loader = importlib.machinery.SourceFileLoader("make_independent_set", path)
-    spec = importlib.util.spec_from_loader("make_independent_set", loader)
-    mod = importlib.util.module_from_spec(spec)
-    loader.exec_module(mod)
-    return mod
-
-
-def smooth_noise_png(path, seed, size):
-    """Random noise at 1/8 of the size, enlarged bicubically: smooth, with gradients of a few
-    grey levels per pixel, so that half a pixel is visible in the colour."""
-    rng = np.random.default_rng(seed)
-    small = rng.integers(0, 256, size=(size // 8, size // 8, 3), dtype=np.uint8)
-    Image.fromarray(small).resize((size, size), Image.BICUBIC).save(path)
 
 
 def sample(img, x, y):
@@ -185,20 +162,6 @@ def test_truth(tool, photos, non_rigid=False):
     check(all(np.array_equal(a[k], b[k]) for k in a), "two renderings of one clip differ")
 
 
-def read_st(path):
-    with open(path, "rb") as f:
-        n = int.from_bytes(f.read(8), "little")
-        h = json.loads(f.read(n))
-        h.pop("__metadata__", None)
-        base = 8 + n
-        out = {}
-        for k, v in h.items():
-            f.seek(base + v["data_offsets"][0])
-            b = f.read(v["data_offsets"][1] - v["data_offsets"][0])
-            out[k] = np.frombuffer(b, {"U8": np.uint8, "F32": np.float32}[v["dtype"]]).reshape(v["shape"])
-    return out
-
-
 def test_cli(tool, src, build, tmp, photos):
     prog = str(Path(src) / "tools" / "make-independent-set")
     out = tmp / "set"
@@ -206,11 +169,11 @@ def test_cli(tool, src, build, tmp, photos):
             "--points", "16", "--seed", "5"]
     for p in photos:
         args += ["--photo", str(p)]
-    r = subprocess.run(args, capture_output=True, text=True)
+    r = run(args)
     if not check(r.returncode == 0, f"make-independent-set failed: {r.stderr[-1000:]}"):
         return
     clip = out / "clip-0000.safetensors"
-    t = read_st(clip)
+    t, _ = taptr_safetensors.read(clip)
     for k, dt, shape in (("video", np.uint8, (8, 64, 64, 3)), ("queries", np.float32, (16, 3)),
                          ("gt.tracks", np.float32, (16, 8, 2)), ("gt.occluded", np.uint8, (16, 8)),
                          ("gt.query_group", np.uint8, (16,)), ("gt.query_edge_distance", np.float32, (16,))):
@@ -219,25 +182,22 @@ def test_cli(tool, src, build, tmp, photos):
     tool.write_safetensors(str(tmp / "pred.safetensors"), {"tracks": t["gt.tracks"], "occluded": t["gt.occluded"]}, {})
     ev = Path(build) / "tools" / "taptr-eval"
     if not ev.exists():
-        SKIPPED.append(f"taptr-eval on the clip: {ev} is not built")
+        CHECKS.skip(f"taptr-eval on the clip: {ev} is not built")
     else:
-        r = subprocess.run([str(ev), "--gt", str(clip), "--pred", str(tmp / "pred.safetensors")],
-                           capture_output=True, text=True)
+        r = run([ev, "--gt", clip, "--pred", tmp / "pred.safetensors"])
         check(r.returncode == 0 and "AJ=100.0 DAVG=100.0 OA=100.0" in r.stdout, f"taptr-eval: {r.stdout} {r.stderr}")
     tr = Path(build) / "tools" / "taptr-track"
     model = Path(src) / "models" / "taptr-default.safetensors"
     if not (tr.exists() and model.exists()):
-        SKIPPED.append(f"taptr-track on the clip: {tr if not tr.exists() else model} is missing")
+        CHECKS.skip(f"taptr-track on the clip: {tr if not tr.exists() else model} is missing")
     else:
-        r = subprocess.run([str(tr), "--model", str(model), "--clip", str(clip), "--out", str(tmp / "track.safetensors"),
-                            "--threads", "1"], capture_output=True, text=True)
+        r = run([tr, "--model", model, "--clip", clip, "--out", tmp / "track.safetensors", "--threads", "1"])
         check(r.returncode == 0, f"taptr-track refused the clip: {r.stderr[-500:]}")
     # refused photographs
     bad = tmp / "opencv" / "lena.png"
     bad.parent.mkdir(parents=True, exist_ok=True)
     shutil.copy(photos[0], bad)
-    r = subprocess.run([sys.executable, prog, "--out", str(tmp / "refused"), "--photo", str(bad), "--photo",
-                        str(photos[1])], capture_output=True, text=True)
+    r = run([sys.executable, prog, "--out", tmp / "refused", "--photo", bad, "--photo", photos[1]])
     check(r.returncode == 1 and "refused" in r.stderr and not (tmp / "refused").exists(),
           f"an opencv path was not refused: {r.returncode} {r.stderr}")
 
@@ -260,28 +220,15 @@ def test_disjointness(tool, tmp, photos):
 
 
 def main():
-    src, build, tmp = Path(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3])
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    photos = []
-    for i, size in enumerate((640, 480, 400)):
-        p = tmp / f"noise-{i}.png"
-        smooth_noise_png(p, 100 + i, size)
-        photos.append(p)
-    tool = load_tool(src)
+    src, build, tmp = arguments("SRCDIR", "BUILDDIR", "TMPDIR")
+    fresh_dir(tmp)
+    photos = smooth_noise_photos(tmp, 100, "noise")
+    tool = load_tool(src, "make-independent-set")
     test_truth(tool, photos)
     test_truth(tool, photos, non_rigid=True)
     test_cli(tool, src, build, tmp, photos)
     test_disjointness(tool, tmp, photos)
-    if FAILURES:
-        print(f"{len(FAILURES)} failure(s)")
-        return 1
-    if SKIPPED:
-        for s in SKIPPED:
-            print(f"SKIP: {s}")
-        return 77  # meson: SKIP
-    print("all checks passed")
-    return 0
+    return CHECKS.exit_status()
 
 
 if __name__ == "__main__":

@@ -6,24 +6,21 @@ near-duplicate). SKIP (exit 77) where the photo packages are not installed.
     test-photo-disjointness.py SRCDIR
 """
 
-import importlib.machinery
-import importlib.util
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent / "common"))
+from taptr_testing import arguments, load_tool, skip  # noqa: E402
+
 
 def main():
-    path = str(Path(sys.argv[1]) / "tools" / "make-independent-set")
-    loader = importlib.machinery.SourceFileLoader("make_independent_set", path)
-    spec = importlib.util.spec_from_loader("make_independent_set", loader)
-    tool = importlib.util.module_from_spec(spec)
-    loader.exec_module(tool)
+    (src,) = arguments("SRCDIR")
+    tool = load_tool(src, "make-independent-set")
     try:
         print("\n".join(tool.check_disjoint()))
     except tool.Failure as e:
         if "installed" in str(e):
-            print(f"SKIP: {e}")
-            return 77
+            skip(e)
         print(f"FAIL: {e}")
         return 1
     return 0

@@ -8,15 +8,14 @@ and one moving point; an occluded frame far away that must not count; then bad i
 Exits non-zero and lists the failures.
 """
 import os
-import subprocess
 import sys
+from pathlib import Path
 
-FAILURES = []
+sys.path.insert(0, str(Path(__file__).resolve().parent / "common"))
+from taptr_testing import Checks, arguments, run  # noqa: E402
 
-
-def check(cond, what):
-    if not cond:
-        FAILURES.append(what)
+CHECKS = Checks()
+check = CHECKS.check
 
 
 def write_csv(path, jitter, frames=10):
@@ -34,18 +33,14 @@ def write_csv(path, jitter, frames=10):
                 f.write(f"{t},{t * 40000000},{i},{x:.3f},{y:.3f},{visible},{0.9 if visible else 0.1}\n")
 
 
-def run(tool, *args):
-    return subprocess.run([tool, *args], capture_output=True, text=True)
-
-
 def main():
-    src, tmp = sys.argv[1], sys.argv[2]
+    src, tmp = arguments("SRCDIR", "TMPDIR")
     os.makedirs(tmp, exist_ok=True)
     tool = os.path.join(src, "tools", "still-point-spread")
     ref, other = os.path.join(tmp, "ref.csv"), os.path.join(tmp, "other.csv")
     write_csv(ref, 1.0)
     write_csv(other, 0.1)
-    p = run(tool, ref, other)
+    p = run([tool, ref, other])
     check(p.returncode == 0, f"exit {p.returncode}: {p.stderr}")
     lines = p.stdout.splitlines()
     check(len(lines) == 3, f"output lines: {lines}")
@@ -54,7 +49,7 @@ def main():
         check("median spread 1.00 px, 90th percentile 1.00 px" in lines[1], f"reference: {lines[1]}")
         check("median spread 0.10 px, 90th percentile 0.10 px" in lines[2] and "3 of 3 points" in lines[2],
               f"other: {lines[2]}")
-    p = run(tool, "--max-p90", "0.5", ref)
+    p = run([tool, "--max-p90", "0.5", ref])
     check(p.returncode == 0 and p.stdout.startswith("0 of 4 points"), f"--max-p90 0.5: {p.stdout} {p.stderr}")
 
     bad = os.path.join(tmp, "bad.csv")
@@ -68,14 +63,10 @@ def main():
                        ((ref, short), "other frames"),
                        (("--max-p90", "-1", ref), "positive number"),
                        (("--max-p90",), "needs a value")):
-        p = run(tool, *args)
+        p = run([tool, *args])
         check(p.returncode == 1 and want in p.stderr and len(p.stderr.strip().splitlines()) == 1,
               f"{args}: exit {p.returncode}, stderr {p.stderr!r}")
-    if FAILURES:
-        print("\n".join("FAIL: " + f for f in FAILURES))
-        return 1
-    print("ok: still-point-spread")
-    return 0
+    return CHECKS.exit_status("ok: still-point-spread")
 
 
 if __name__ == "__main__":

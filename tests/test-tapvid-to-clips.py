@@ -11,60 +11,20 @@ inputs are refused with one line and nothing written.  Exits non-zero and lists 
 """
 
 import io
-import json
 import os
 import pickle
-import shutil
-import struct
-import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
-FAILURES = []
+sys.path.insert(0, str(Path(__file__).resolve().parent / "common"))
+from taptr_safetensors import read as read_safetensors, write as write_safetensors  # noqa: E402
+from taptr_testing import Checks, arguments, fresh_dir, run  # noqa: E402
 
-
-def check(cond, what):
-    if not cond:
-        FAILURES.append(what)
-        print("FAIL: " + what)
-    return cond
-
-
-DTYPES = {"U8": np.uint8, "F32": np.float32, "I64": np.int64}
-
-
-def read_safetensors(path):
-    with open(path, "rb") as f:
-        data = f.read()
-    (n,) = struct.unpack("<Q", data[:8])
-    header = json.loads(data[8:8 + n].decode("utf-8"))
-    meta = header.pop("__metadata__", {})
-    base = 8 + n
-    tensors = {}
-    for name, e in header.items():
-        b, end = e["data_offsets"]
-        tensors[name] = np.frombuffer(data[base + b:base + end], dtype=np.dtype(DTYPES[e["dtype"]]).newbyteorder("<"))
-        tensors[name] = tensors[name].reshape(e["shape"])
-    return tensors, meta
-
-
-def write_safetensors(path, tensors):
-    codes = {np.dtype(np.uint8): "U8", np.dtype(np.float32): "F32"}
-    header, blobs, off = {}, [], 0
-    for k in sorted(tensors):
-        a = np.ascontiguousarray(tensors[k])
-        header[k] = {"dtype": codes[a.dtype], "shape": list(a.shape), "data_offsets": [off, off + a.nbytes]}
-        blobs.append(a.tobytes())
-        off += a.nbytes
-    text = json.dumps(header).encode()
-    with open(path, "wb") as f:
-        f.write(struct.pack("<Q", len(text)) + text + b"".join(blobs))
-
-
-def run(tool, args):
-    return subprocess.run([tool] + args, capture_output=True, text=True)
+CHECKS = Checks()
+check = CHECKS.check
 
 
 # One video's ground truth, designed for the query sampling checks (T = 12):
@@ -178,7 +138,7 @@ def perfect_predictions(clips_dir, pred_dir):
 
 
 def expect_failure(tool, args, needle, out_dir, what):
-    r = run(tool, args)
+    r = run([tool] + args)
     lines = r.stderr.splitlines()
     check(r.returncode == 1, f"{what}: exit status {r.returncode}")
     check(len(lines) == 1 and lines[0].startswith("tapvid-to-clips: error: ") and needle in lines[0],
@@ -190,10 +150,9 @@ def expect_failure(tool, args, needle, out_dir, what):
 
 
 def main():
-    src_dir, tmp, taptr_eval = sys.argv[1:4]
+    src_dir, tmp, taptr_eval = arguments("SRCDIR", "TMPDIR", "TAPTR_EVAL")
     tool = os.path.join(src_dir, "tools", "tapvid-to-clips")
-    shutil.rmtree(tmp, ignore_errors=True)
-    os.makedirs(tmp)
+    fresh_dir(tmp)
     rng = np.random.default_rng(3)
     inputs = os.path.join(tmp, "in")
     os.makedirs(inputs)
@@ -204,7 +163,7 @@ def main():
     for mode, coords, size_arg, size in (("first", "taptr", "256", (256, 256)), ("strided", "tapnet", "256", (256, 256)),
                                          ("first", "taptr", "native", None)):
         out = os.path.join(tmp, f"clips-{mode}-{coords}-{size_arg}")
-        r = run(tool, ["--input"] + pkls + ["--out", out, "--query-mode", mode, "--coords", coords, "--size", size_arg])
+        r = run([tool, "--input"] + pkls + ["--out", out, "--query-mode", mode, "--coords", coords, "--size", size_arg])
         if not check(r.returncode == 0, f"{mode}/{coords}: tapvid-to-clips failed: {r.stderr}"):
             continue
         check(len(r.stderr.splitlines()) == 1 and "5 clips" in r.stderr, f"{mode}/{coords}: summary {r.stderr!r}")
@@ -227,7 +186,7 @@ def main():
         # taptr-eval accepts the clips and scores a perfect prediction at 100.
         preds = out + "-pred"
         perfect_predictions(out, preds)
-        e = run(taptr_eval, ["--gt", out, "--pred", preds, "--mode", mode])
+        e = run([taptr_eval, "--gt", out, "--pred", preds, "--mode", mode])
         last = e.stdout.strip().splitlines()[-1] if e.stdout.strip() else ""
         check(e.returncode == 0 and last == "AJ=100.0 DAVG=100.0 OA=100.0",
               f"{mode}/{coords}: taptr-eval: {e.returncode} {e.stdout!r} {e.stderr!r}")
@@ -240,11 +199,11 @@ def main():
     with open(os.path.join(inputs, "empty.pkl"), "wb") as f:
         pickle.dump(empty, f)
     out = os.path.join(tmp, "clips-empty")
-    r = run(tool, ["--input", os.path.join(inputs, "empty.pkl"), "--out", out])
+    r = run([tool, "--input", os.path.join(inputs, "empty.pkl"), "--out", out])
     check(r.returncode == 0 and "warning: none: no point is ever visible" in r.stderr, f"empty video: {r.stderr!r}")
     check(os.listdir(out) == ["some.safetensors"] if os.path.isdir(out) else False, "empty video: output files")
     out = os.path.join(tmp, "clips-limit")
-    r = run(tool, ["--input"] + pkls + ["--out", out, "--limit", "2"])
+    r = run([tool, "--input"] + pkls + ["--out", out, "--limit", "2"])
     check(r.returncode == 0 and sorted(os.listdir(out)) == ["bear.safetensors", "dog_jump_1.safetensors"],
           f"--limit 2: {r.stderr!r}")
 
@@ -274,11 +233,8 @@ def main():
     expect_failure(tool, ["--input", pkls[0], "--out", out, "--size", "big"], "--size", out, "bad size")
     expect_failure(tool, ["--input", pkls[0], pkls[0], "--out", out], "a second video is named bear", out, "duplicate")
 
-    if FAILURES:
-        print(f"{len(FAILURES)} failure(s)")
-        sys.exit(1)
-    print("all tapvid-to-clips checks passed")
+    return CHECKS.exit_status("all tapvid-to-clips checks passed")
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -7,35 +7,25 @@ camera's truth against a rendered dot, and bad input.
 No video is needed (the camera is checked on a synthetic frame). Exits non-zero and lists the
 failures.
 """
-import importlib.machinery
-import importlib.util
 import os
-import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 
-FAILURES = []
+sys.path.insert(0, str(Path(__file__).resolve().parent / "common"))
+import taptr_safetensors  # noqa: E402
+from taptr_testing import Checks, arguments, load_tool, run  # noqa: E402
 
-
-def check(cond, what):
-    if not cond:
-        FAILURES.append(what)
-
-
-def load(path, name):
-    loader = importlib.machinery.SourceFileLoader(name, path)
-    spec = importlib.util.spec_from_loader(name, loader)
-    mod = importlib.util.module_from_spec(spec)
-    loader.exec_module(mod)
-    return mod
+CHECKS = Checks()
+check = CHECKS.check
 
 
 def main():
-    src, tmp = sys.argv[1], sys.argv[2]
+    src, tmp = arguments("SRCDIR", "TMPDIR")
     os.makedirs(tmp, exist_ok=True)
     tool = os.path.join(src, "tools", "vtest-truth")
-    vt = load(tool, "vtest_truth")
+    vt = load_tool(src, "vtest-truth")
 
     # 10 still points, 21 frames, queried at 0. Point 0 is dragged 30 px while walked over
     # (frames 5-9 hidden in truth, then visible and still 30 px off); the others are exact but
@@ -88,24 +78,19 @@ def main():
     clip = os.path.join(tmp, "clip.safetensors")
     vt.write_clip(clip, np.zeros((T, 64, 256, 3), np.uint8), q, gt, gt_occ, {"vtest.kind": "still"})
     small = os.path.join(tmp, "pred.safetensors")
-    mod = load(os.path.join(src, "tools", "make-independent-set"), "mis")
-    mod.write_safetensors(small, {"tracks": pred[:5].astype(np.float32), "occluded": pred_occ[:5].astype(np.uint8)}, {})
-    r = subprocess.run([tool, "score", "--clip", clip, "--pred", small], capture_output=True, text=True)
+    taptr_safetensors.write(small, {"tracks": pred[:5].astype(np.float32), "occluded": pred_occ[:5].astype(np.uint8)})
+    r = run([tool, "score", "--clip", clip, "--pred", small])
     check(r.returncode == 1 and "do not match" in r.stderr, f"shape mismatch: {r.returncode} {r.stderr}")
     full = os.path.join(tmp, "pred-full.safetensors")
-    mod.write_safetensors(full, {"tracks": pred.astype(np.float32), "occluded": pred_occ.astype(np.uint8)}, {})
-    r = subprocess.run([tool, "score", "--clip", clip, "--pred", full, "--json", os.path.join(tmp, "s.json")],
-                       capture_output=True, text=True)
+    taptr_safetensors.write(full, {"tracks": pred.astype(np.float32), "occluded": pred_occ.astype(np.uint8)})
+    r = run([tool, "score", "--clip", clip, "--pred", full, "--json", os.path.join(tmp, "s.json")])
     check(r.returncode == 0 and "dragged > 16 px: 1" in r.stdout, f"score: {r.returncode} {r.stdout} {r.stderr}")
-    r = subprocess.run([tool, "score", "--clip", os.path.join(tmp, "none.safetensors"), "--pred", full],
-                       capture_output=True, text=True)
+    r = run([tool, "score", "--clip", os.path.join(tmp, "none.safetensors"), "--pred", full])
     check(r.returncode == 1 and "none.safetensors" in r.stderr and "Traceback" not in r.stderr, f"missing: {r.stderr}")
-    r = subprocess.run([tool, "make", "--out", tmp, "--video", os.path.join(tmp, "none.avi")], capture_output=True, text=True)
+    r = run([tool, "make", "--out", tmp, "--video", os.path.join(tmp, "none.avi")])
     check(r.returncode == 1 and "no such file" in r.stderr, f"missing video: {r.stderr}")
 
-    for f in FAILURES:
-        print("FAIL:", f)
-    return 1 if FAILURES else 0
+    return CHECKS.exit_status(passed=None)
 
 
 if __name__ == "__main__":

@@ -18,20 +18,17 @@ Usage: test-ges.py SCRATCH_DIR MODEL. Exits 77 (meson: SKIP) without
 ges-launch-1.0 or the video, saying why."""
 
 import csv
-import os
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "common"))
+from taptr_testing import Checks, arguments, fresh_dir, skip  # noqa: E402
+
 VIDEO = Path("/usr/share/doc/opencv-doc/examples/data/vtest.avi")
 GRID = 3
 CLIPS = ((5.0, 1.0), (10.0, 1.0))  # (in-point, duration) in seconds
-
-
-def skip(why):
-    print(f"SKIP: {why}")
-    sys.exit(77)
 
 
 def rendered_timestamps(path):
@@ -52,14 +49,13 @@ def rendered_timestamps(path):
 
 
 def main():
-    scratch, model = Path(sys.argv[1]), sys.argv[2]
+    scratch, model = arguments("SCRATCH_DIR", "MODEL")
     ges = shutil.which("ges-launch-1.0")
     if ges is None:
         skip("ges-launch-1.0 is not installed (Debian package ges1.0-tools)")
     if not VIDEO.is_file():
         skip(f"{VIDEO} is missing (Debian package opencv-doc)")
-    shutil.rmtree(scratch, ignore_errors=True)
-    scratch.mkdir(parents=True)
+    fresh_dir(scratch)
     out = scratch / "edit.mkv"
     cmd = [ges, "-t", "video"]
     csvs = []
@@ -72,14 +68,14 @@ def main():
     cmd += ["-o", out.as_uri(), "-f", "video/x-matroska:image/jpeg"]
     print(" ".join(cmd), flush=True)
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    failures = []
+    checks = Checks()
     if r.returncode != 0 or not out.is_file():
         print(r.stdout[-2000:], r.stderr[-2000:])
         raise SystemExit(f"FAIL: ges-launch-1.0 exited {r.returncode}")
     stamps = rendered_timestamps(out)
     print(f"rendered {len(stamps)} frames, {stamps[0]} .. {stamps[-1]} ns")
     if not stamps or stamps[-1] > sum(d for _, d in CLIPS) * 1e9:
-        failures.append(f"rendered timestamps up to {stamps[-1] if stamps else None} ns")
+        checks.fail(f"rendered timestamps up to {stamps[-1] if stamps else None} ns")
 
     # Each clip's CSV: unique keys; the frames of its last segment (after
     # GES's seek to the in-point) are the rendered ones at their timeline time.
@@ -91,21 +87,21 @@ def main():
             rows = list(csv.DictReader(f))
         header = open(tracks).readline().strip()
         if header != "frame,pts_ns,id,x,y,visible,visibility,segment,stream_time_ns":
-            failures.append(f"{tracks.name}: header {header}")
+            checks.fail(f"{tracks.name}: header {header}")
             continue
         keys = [(r["segment"], r["frame"], r["id"]) for r in rows]
         if len(set(keys)) != len(keys):
-            failures.append(f"{tracks.name}: {len(keys) - len(set(keys))} duplicate (segment, frame, id) keys")
+            checks.fail(f"{tracks.name}: {len(keys) - len(set(keys))} duplicate (segment, frame, id) keys")
         segments = sorted({int(r["segment"]) for r in rows})
         last = [r for r in rows if int(r["segment"]) == segments[-1]]
         print(f"{tracks.name}: {len(rows)} rows, segments {segments}, {len(last)} rows in the last")
         if len(segments) < 2:
-            failures.append(f"{tracks.name}: one segment only: GES did not flush?")
+            checks.fail(f"{tracks.name}: one segment only: GES did not flush?")
         frames = {}
         for r in last:
             if int(r["pts_ns"]) - round(inpoint * 1e9) != int(r["stream_time_ns"]):
-                failures.append(f"{tracks.name}: pts_ns {r['pts_ns']}, stream_time_ns {r['stream_time_ns']}, "
-                                f"in-point {inpoint} s")
+                checks.fail(f"{tracks.name}: pts_ns {r['pts_ns']}, stream_time_ns {r['stream_time_ns']}, "
+                            f"in-point {inpoint} s")
                 break
         for r in last:
             # The timeline time, as the rendered file keeps it (milliseconds).
@@ -117,18 +113,13 @@ def main():
     for t in stamps:
         got = by_time.get(round(t / 1e6) * 1000000, [])
         if len(got) != 1:
-            failures.append(f"rendered frame at {t} ns: {len(got)} CSV frames at that time")
+            checks.fail(f"rendered frame at {t} ns: {len(got)} CSV frames at that time")
         elif got[0][1] != set(range(GRID * GRID)):
-            failures.append(f"rendered frame at {t} ns: points {sorted(got[0][1])}")
+            checks.fail(f"rendered frame at {t} ns: points {sorted(got[0][1])}")
     extra = sorted(set(by_time) - {round(t / 1e6) * 1000000 for t in stamps})
     if extra:
-        failures.append(f"CSV frames at {len(extra)} times not in the rendered file: {extra[:5]}")
-    for f in failures:
-        print(f"FAIL: {f}")
-    if failures:
-        return 1
-    print("all checks passed")
-    return 0
+        checks.fail(f"CSV frames at {len(extra)} times not in the rendered file: {extra[:5]}")
+    return checks.exit_status()
 
 
 if __name__ == "__main__":

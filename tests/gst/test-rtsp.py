@@ -18,18 +18,20 @@ import csv
 import math
 import os
 import select
-import shutil
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import gi
 
 gi.require_version("Gst", "1.0")
 from gi.repository import Gst  # noqa: E402
 
-SKIP = 77
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "common"))
+from taptr_testing import Checks, fresh_dir, skip  # noqa: E402
+
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 DATA = os.environ.get("TAPTR_TEST_DATA", os.path.join(ROOT, "tests", "data"))
 MODEL = os.path.join(DATA, "official-v1", "tiny-r18.weights.safetensors")
@@ -40,13 +42,9 @@ TEST_STREAM = ["videotestsrc", "is-live=true", "pattern=ball", "!",
                "x264enc", "tune=zerolatency", "speed-preset=ultrafast", "key-int-max=15", "!",
                "rtph264pay", "name=pay0", "pt=96", "config-interval=-1"]
 
-failures = []
+CHECKS = Checks(file=sys.stderr)
+fail = CHECKS.fail
 groups = []  # the process groups started (servers, clients, scripts), killed on a SIGTERM
-
-
-def fail(message):
-    print(f"FAIL: {message}", file=sys.stderr, flush=True)
-    failures.append(message)
 
 
 def step(message):
@@ -58,14 +56,12 @@ def skip_unless_available():
         gi.require_version("GstRtspServer", "1.0")
         from gi.repository import GstRtspServer  # noqa: F401
     except (ValueError, ImportError) as e:
-        print(f"SKIP: no GstRtspServer-1.0 typelib ({e}); setup.sh installs gir1.2-gst-rtsp-server-1.0")
-        sys.exit(SKIP)
+        skip(f"no GstRtspServer-1.0 typelib ({e}); setup.sh installs gir1.2-gst-rtsp-server-1.0")
     missing = [name for name in ("videotestsrc", "x264enc", "rtph264pay", "rtspsrc", "rtph264depay", "avdec_h264",
                                  "matroskamux", "matroskademux", "mp4mux", "identity")
                if Gst.ElementFactory.find(name) is None]
     if missing:
-        print(f"SKIP: GStreamer elements missing: {' '.join(missing)} (setup.sh installs their packages)")
-        sys.exit(SKIP)
+        skip(f"GStreamer elements missing: {' '.join(missing)} (setup.sh installs their packages)")
     # The plugin under test is part of the build: its absence is a failure, not a skip.
     if Gst.ElementFactory.find("taptr") is None or Gst.ElementFactory.find("taptroverlay") is None:
         sys.exit("FAIL: GStreamer does not find taptr/taptroverlay (GST_PLUGIN_PATH: "
@@ -467,8 +463,7 @@ def main():
     Gst.init(None)
     skip_unless_available()
     work = os.path.join(os.environ.get("TAPTR_TEST_SCRATCH", "/tmp"), f"rtsp-{case}")
-    shutil.rmtree(work, ignore_errors=True)
-    os.makedirs(work)
+    fresh_dir(work)
     # meson stops a test that runs past its timeout with SIGTERM, and SIGKILL half a second later:
     # the servers' groups are killed at once then.
     def terminated(*_):
@@ -495,8 +490,8 @@ def main():
             fail(f"{server.name}: its process group is still there")
         except ProcessLookupError:
             pass
-    if failures:
-        print(f"{len(failures)} failures; logs in {work}", file=sys.stderr)
+    if CHECKS.failures:
+        print(f"{len(CHECKS.failures)} failures; logs in {work}", file=sys.stderr)
         sys.exit(1)
     print(f"rtsp {case}: passed in {time.monotonic() - started:.1f} s", file=sys.stderr)
 
