@@ -5,6 +5,7 @@
 
 #include <torch/torch.h>
 
+#include <dirent.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 
@@ -39,6 +40,19 @@ inline std::string slurp(const std::string& path) {
   std::stringstream ss;
   ss << f.rdbuf();
   return ss.str();
+}
+
+// Names in a directory other than . and .. (none when it cannot be read).
+inline std::vector<std::string> entries(const std::string& dir) {
+  std::vector<std::string> v;
+  if (DIR* d = ::opendir(dir.c_str())) {
+    while (dirent* e = ::readdir(d)) {
+      std::string n = e->d_name;
+      if (n != "." && n != "..") v.push_back(n);
+    }
+    ::closedir(d);
+  }
+  return v;
 }
 
 inline bool exists(const std::string& path) {

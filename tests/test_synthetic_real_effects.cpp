@@ -87,7 +87,7 @@ TAPTR_TEST_IN("core", test_first_visible_queries) {
     o.frames = 16;
     o.first_visible_query_fraction = 1;
     const auto v = taptr::generate_synthetic_video(o, seed);
-    const int64_t N = o.points, T = o.frames;
+    const int64_t N = o.points;
     auto q = v.queries.accessor<float, 2>();
     auto oc = v.occluded.accessor<bool, 2>();
     auto tr = v.tracks.accessor<float, 3>();

@@ -3,7 +3,6 @@
 // recover the motion (checked directly and through taptr-eval), flag an
 // occluding patch (forward-backward and appearance checks), follow the output format
 // of taptr-track, and refuse bad input with one line and no output.
-#include <dirent.h>
 #include <sys/stat.h>
 
 #include <cmath>
@@ -240,18 +239,7 @@ void check_occlusion_flagged(const char* method) {
   }
 }
 
-// Names in a directory other than . and ..
-std::vector<std::string> entries(const std::string& dir) {
-  std::vector<std::string> v;
-  if (DIR* d = ::opendir(dir.c_str())) {
-    while (dirent* e = ::readdir(d)) {
-      std::string n = e->d_name;
-      if (n != "." && n != "..") v.push_back(n);
-    }
-    ::closedir(d);
-  }
-  return v;
-}
+using taptr_test::entries;
 
 // Failure: non-zero exit, exactly one line on stderr naming the fault, nothing at `out`.
 void expect_failure(const std::string& args, const std::string& dir, const std::string& out, const char* needle) {

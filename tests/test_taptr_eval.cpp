@@ -1,7 +1,6 @@
 // The taptr-eval command-line contract: the summary line, the JSON file,
 // directories of clips, both modes, NaN, a visibility threshold, and a
 // one-line error with no JSON left behind for every kind of bad input.
-#include <dirent.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 
@@ -56,18 +55,7 @@ bool has_line(const std::string& s, const std::string& line) {
   return false;
 }
 
-// Names in a directory other than . and ..
-std::vector<std::string> entries(const std::string& dir) {
-  std::vector<std::string> v;
-  if (DIR* d = ::opendir(dir.c_str())) {
-    while (dirent* e = ::readdir(d)) {
-      std::string n = e->d_name;
-      if (n != "." && n != "..") v.push_back(n);
-    }
-    ::closedir(d);
-  }
-  return v;
-}
+using taptr_test::entries;
 
 std::string make_dir(const std::string& dir) {
   ::mkdir(dir.c_str(), 0755);

@@ -11,21 +11,26 @@ from pathlib import Path
 from evalreport.common import INDEPENDENT, MAKE_INDEPENDENT, POINTS, SIZE, Failure, display_path, run_tool
 
 
+def is_rendered(d, params, clips):
+    """Whether set folder d holds its clips, made with these parameters (its params.json)."""
+    stamp = d / "params.json"
+    if not stamp.is_file():
+        return False
+    try:
+        old = json.loads(stamp.read_text())
+    except ValueError:
+        return False
+    present = sorted(p.name for p in d.glob("*.safetensors"))
+    return old == params and present == [f"clip-{i:04d}.safetensors" for i in range(clips)]
+
+
 def ensure_set(tools, work, name, clips, frames, seed, progress_note):
     d = work / "sets" / name
     params = {"generator": "taptr-synth", "clips": clips, "frames": frames, "size": SIZE,
               "points": POINTS, "seed": seed}
-    names = [f"clip-{i:04d}.safetensors" for i in range(clips)]
-    stamp = d / "params.json"
-    if stamp.is_file():
-        try:
-            old = json.loads(stamp.read_text())
-        except ValueError:
-            old = None
-        present = sorted(p.name for p in d.glob("*.safetensors"))
-        if old == params and present == names:
-            progress_note(f"set '{name}': reusing {clips} clips in {display_path(d)}")
-            return d, params, False
+    if is_rendered(d, params, clips):
+        progress_note(f"set '{name}': reusing {clips} clips in {display_path(d)}")
+        return d, params, False
     progress_note(f"set '{name}': generating {clips} clips x {frames} frames (seed {seed})")
     tmp = work / "sets" / (name + ".tmp")
     if tmp.exists():
@@ -71,17 +76,10 @@ def ensure_independent_set(work, name, clips, frames, photos, explicit, progress
     want = {"generator": tool.PROG, "set": which, "clips": clips, "frames": frames, "size": SIZE,
             "points": POINTS, "seed": seed, "clean": False, "photos": photos,
             "source_crc": zlib.crc32(MAKE_INDEPENDENT.read_bytes())}
-    names = [f"clip-{i:04d}.safetensors" for i in range(clips)]
     stamp = d / "params.json"
-    if stamp.is_file():
-        try:
-            old = json.loads(stamp.read_text())
-        except ValueError:
-            old = None
-        present = sorted(p.name for p in d.glob("*.safetensors"))
-        if old == want and present == names:
-            progress_note(f"set '{name}': reusing {clips} clips in {display_path(d)}")
-            return d, want
+    if is_rendered(d, want, clips):
+        progress_note(f"set '{name}': reusing {clips} clips in {display_path(d)}")
+        return d, want
     progress_note(f"set '{name}': rendering {clips} clips x {frames} frames (seed {seed})")
     argv = [sys.executable, MAKE_INDEPENDENT, "--set", which, "--clips", clips, "--frames", frames,
             "--size", SIZE, "--points", POINTS, "--out", d]

@@ -1,9 +1,6 @@
 #include "taptr/model/taptr_model.h"
 
-#include <chrono>
 #include <mutex>
-
-#include <torch/cuda.h>
 
 #include "taptr/model/finite_grid.h"
 #include "taptr/model/kernels/cpu_inference.h"
@@ -11,6 +8,7 @@
 #include "taptr/model/mlp.h"
 #include "taptr/model/position_encoding.h"
 #include "taptr/runtime/error.h"
+#include "taptr/runtime/phase_clock.h"
 
 namespace taptr {
 
@@ -112,15 +110,7 @@ torch::Tensor TaptrModelImpl::project_input(size_t level, const torch::Tensor& f
 
 torch::Tensor TaptrModelImpl::encode_frames(const torch::Tensor& frames, const DebugSink& sink, int64_t debug_index,
                                             EncodeTiming* timing) {
-  using Clock = std::chrono::steady_clock;
-  auto t0 = Clock::now();
-  auto lap = [&](double* acc) {
-    if (!timing) return;
-    if (frames.is_cuda()) torch::cuda::synchronize();
-    auto now = Clock::now();
-    *acc += std::chrono::duration<double>(now - t0).count();
-    t0 = now;
-  };
+  PhaseClock lap(timing != nullptr, frames.is_cuda());
   const bool debug = sink && debug_index >= 0;
   auto emit = [&](const std::string& name, const torch::Tensor& batch_map) {
     if (debug) sink(name, batch_map[debug_index]);

@@ -1,6 +1,5 @@
 #include "taptr/training/unrolled_tracker.h"
 
-#include <chrono>
 #include <cmath>
 #include <set>
 
@@ -8,6 +7,7 @@
 #include "taptr/model/window_schedule.h"
 #include "taptr/model/window_update.h"
 #include "taptr/runtime/error.h"
+#include "taptr/runtime/phase_clock.h"
 
 namespace taptr {
 
@@ -27,15 +27,7 @@ void put_rows(std::vector<torch::Tensor>& rows, int64_t head, const torch::Tenso
 
 UnrolledOutput run_unrolled_windows(TaptrModel& model, const torch::Tensor& frames, const torch::Tensor& queries,
                                     bool training, bool query_correlation, UnrolledTiming* timing) {
-  using Clock = std::chrono::steady_clock;
-  auto t0 = Clock::now();
-  auto lap = [&](double* acc) {
-    if (!timing) return;
-    if (frames.is_cuda()) torch::cuda::synchronize();
-    auto now = Clock::now();
-    if (acc) *acc += std::chrono::duration<double>(now - t0).count();
-    t0 = now;
-  };
+  PhaseClock lap(timing != nullptr, frames.is_cuda());
   const ModelConfig& cfg = model->config();
   const int64_t S = cfg.sliding_window_size, stride = cfg.sliding_window_stride, D = cfg.dec_layers;
   const int64_t T = frames.size(0), N = queries.size(0);
