@@ -13,7 +13,7 @@ packages="g++ pkg-config cmake meson ninja-build check libtorch-dev libgloo-dev 
   python3-pil python3-matplotlib"
 # GStreamer plugin, point metadata (with GObject introspection), overlay and baselines (OpenCV),
 # pipelines (encoders, RTP, decoders), the evaluation videos of opencv-doc and ges-launch-1.0
-# (ges1.0-tools: the element under a GES timeline, tests/gst/test-ges.sh).
+# (ges1.0-tools: the element under a GES timeline, tests/gst/test-ges.py).
 packages="$packages libgstreamer1.0-dev libgstreamer-plugins-base1.0-dev gstreamer1.0-tools
   gstreamer1.0-plugins-base gstreamer1.0-plugins-good gstreamer1.0-plugins-ugly gstreamer1.0-libav
   gobject-introspection libgirepository1.0-dev gir1.2-gstreamer-1.0 gir1.2-gst-plugins-base-1.0
