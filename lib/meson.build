@@ -109,6 +109,6 @@ libtaptr_train = library('taptr-train', libtaptr_train_sources,
   link_whole : data_parallel_lib,
   link_with : libtaptr,
   dependencies : [torch_dep, openmp_dep],
-  install : true)
+  install : true, install_rpath : taptr_install_rpath)
 libtaptr_train_dep = declare_dependency(link_with : [libtaptr_train, libtaptr],
   include_directories : libtaptr_inc, dependencies : torch_dep)
