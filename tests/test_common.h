@@ -128,7 +128,6 @@ inline int run_suite(Suite* s) {
   return EXIT_SUCCESS;
 }
 
-
 // The tests of a program, in the order they are defined: TAPTR_TEST defines
 // a Check test and registers it, so that no test is defined and never run.
 struct RegisteredTest {
