@@ -815,6 +815,19 @@ TAPTR_TEST(test_long_validation_set) {
     auto resumed = taptr_test::run_tool(tool, run + "--panning-probability 0", root);
     ck_assert_msg(resumed.status == 0, "status %d, stderr: %s", resumed.status, resumed.err.c_str());
     ck_assert(recorded() == (std::vector<double>{0.5, 0.25, 0}));
+    // The clip shares too: each one given on resumption changes only itself.
+    auto shares = [&] {
+      auto j = taptr::Json::parse(taptr_test::slurp(official + "/trainer.json")).at("options");
+      return std::vector<double>{j.at("first_visible_queries").as_number(), j.at("crossing_clips").as_number(),
+                                 j.at("ground_crossings").as_number()};
+    };
+    ck_assert(shares() == (std::vector<double>{0, 0.3, 0}));
+    auto reshared = taptr_test::run_tool(tool, run + "--crossing-clips 0.15 --first-visible-queries 0.6", root);
+    ck_assert_msg(reshared.status == 0, "status %d, stderr: %s", reshared.status, reshared.err.c_str());
+    ck_assert_msg(reshared.err.find("--crossing-clips") == std::string::npos &&
+                      reshared.err.find("--first-visible-queries") == std::string::npos,
+                  "stderr: %s", reshared.err.c_str());
+    ck_assert(shares() == (std::vector<double>{0.6, 0.15, 0}));
   }
 
   const std::string log = root + "/old-log.csv";

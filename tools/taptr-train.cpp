@@ -78,11 +78,13 @@ const char* kUsage =
     "                       where the run's bank is now\n"
     "  --texture-fraction F share of the clip layers textured from the bank (default 0.5)\n"
     "  --real-effects       clips with the effects of real footage: motion blur, JPEG\n"
-    "                       artefacts, 30 % with a still camera and objects crossing the view\n"
+    "                       artefacts, and still-camera clips with objects crossing the view\n"
+    "  --crossing-clips F   share of those crossing clips (--real-effects; default 0.3)\n"
     "  --first-visible-queries F  share of points queried at their first visible frame\n"
     "                       (emerging from behind an occluder or entering the view; default 0)\n"
     "  --ground-crossings F share of the still-camera crossing clips (--real-effects) whose\n"
-    "                       background is a low-texture ground: asphalt, gravel, grass (default 0)\n"
+    "                       background is a low-texture ground: asphalt, gravel, grass (default 0);\n"
+    "                       the three shares given when resuming apply from then on\n"
     "  --threads N          CPU threads (default all cores), per rank\n"
     "  --nproc N            run N data-parallel ranks on this machine (default 1); each\n"
     "                       trains on its own --accumulate clips of every step\n"
@@ -129,7 +131,8 @@ int main(int argc, char** argv) {
     int input_h = 0, input_w = 0;
     bool drops_given = false, frames_given = false, points_given = false, paste_given = false, blur_given = false,
          panning_given = false,
-         matching_given = false, long_clips_given = false, long_frames_given = false;
+         matching_given = false, long_clips_given = false, long_frames_given = false,
+         first_visible_given = false, crossing_given = false, ground_given = false;
     int nproc = 1;
     double dist_timeout = 900;
     std::vector<std::string> launch_args{argv[0]};  // the command line of each local rank
@@ -147,7 +150,8 @@ int main(int argc, char** argv) {
                                          "--val-long-clips",            "--val-long-frames",           "--validate-only",
                                          "--paste-probability",         "--blur-probability",
                                          "--panning-probability",       "--official-augmentation", "--nproc",
-                                         "--dist-timeout",              "--help", "-h"};
+                                         "--dist-timeout",              "--first-visible-queries",
+                                         "--crossing-clips",            "--ground-crossings",  "--help", "-h"};
       if (f.rfind("--", 0) == 0 && std::find(std::begin(kResumable), std::end(kResumable), f) == std::end(kResumable))
         kept_on_resume.push_back(f);
       if (f == "--nproc") {
@@ -203,8 +207,10 @@ int main(int argc, char** argv) {
       else if (f == "--textures") o.texture_bank = value();
       else if (f == "--texture-fraction") o.texture_fraction = taptr_cli::parse_number(f, value(), 0, 1);
       else if (f == "--real-effects") o.real_effects = true;
-      else if (f == "--first-visible-queries") o.first_visible_queries = taptr_cli::parse_number(f, value(), 0, 1);
-      else if (f == "--ground-crossings") o.ground_crossings = taptr_cli::parse_number(f, value(), 0, 1);
+      else if (f == "--first-visible-queries")
+        o.first_visible_queries = taptr_cli::parse_number(f, value(), 0, 1), first_visible_given = true;
+      else if (f == "--crossing-clips") o.crossing_clips = taptr_cli::parse_number(f, value(), 0, 1), crossing_given = true;
+      else if (f == "--ground-crossings") o.ground_crossings = taptr_cli::parse_number(f, value(), 0, 1), ground_given = true;
       else if (f == "--threads") threads = taptr_cli::parse_int(f, value(), 1, 1024);
       else if (f == "--device") device_name = value();
       else if (f == "--max-minutes") max_minutes = taptr_cli::parse_number(f, value(), 0, 1e6);
@@ -265,8 +271,8 @@ int main(int argc, char** argv) {
       throw taptr::Error("--validate-only needs a checkpoint in " + out_dir);
     taptr::Trainer trainer(o, out_dir, device, group);
     // A resumed run keeps its options, except the length and, when given,
-    // the schedule, the clip size, the input size, the matching-loss weight
-    // and the augmentation.
+    // the schedule, the clip size, the input size, the matching-loss weight,
+    // the augmentation and the clip shares.
     if (trainer.resumed() && input_h > 0) trainer.set_input_size(input_h, input_w);
     if (trainer.resumed() && matching_given) trainer.set_matching_loss(o.matching_loss);
     if (trainer.resumed() && drops_given) trainer.set_lr_drop_steps(o.lr_drop_steps);
@@ -279,6 +285,12 @@ int main(int argc, char** argv) {
                                              blur_given ? o.augmentation.blur_probability : kept.blur_probability,
                                              panning_given ? o.augmentation.panning_probability
                                                            : kept.panning_probability);
+    }
+    if (trainer.resumed() && (first_visible_given || crossing_given || ground_given)) {
+      const auto& kept = trainer.options();
+      trainer.set_clip_shares(first_visible_given ? o.first_visible_queries : kept.first_visible_queries,
+                              crossing_given ? o.crossing_clips : kept.crossing_clips,
+                              ground_given ? o.ground_crossings : kept.ground_crossings);
     }
     if (trainer.resumed() && (long_clips_given || long_frames_given)) {
       const auto& kept = trainer.options();
