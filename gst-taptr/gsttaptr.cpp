@@ -100,6 +100,7 @@ GST_DEBUG_CATEGORY_STATIC(gst_taptr_debug);
 #define DEFAULT_VISIBILITY_THRESHOLD 0.5
 #define DEFAULT_POST_MESSAGES FALSE
 #define DEFAULT_REFINE TRUE
+#define DEFAULT_SUPPORT_POINTS 256
 
 enum {
   PROP_0,
@@ -113,6 +114,7 @@ enum {
   PROP_QUERY_FILE,
   PROP_LATENCY_MODE,
   PROP_REFINE,
+  PROP_SUPPORT_POINTS,
   PROP_VISIBILITY_THRESHOLD,
   PROP_TRACKS_LOCATION,
   PROP_POST_MESSAGES,
@@ -154,6 +156,7 @@ struct Config {
   guint grid_size = DEFAULT_GRID_SIZE;
   GstTaptrLatencyMode latency_mode = DEFAULT_LATENCY_MODE;
   bool refine = DEFAULT_REFINE;
+  guint support_points = DEFAULT_SUPPORT_POINTS;
 };
 
 }  // namespace
@@ -198,6 +201,7 @@ struct _GstTaptr {
   gchar* query_file;
   GstTaptrLatencyMode latency_mode;
   gboolean refine;
+  guint support_points;
   gdouble visibility_threshold;
   gchar* tracks_location;
   gboolean post_messages;
@@ -767,6 +771,7 @@ static Config gst_taptr_read_config(GstTaptr* self) {
   c.query_file = self->query_file ? self->query_file : "";
   c.latency_mode = self->latency_mode;
   c.refine = self->refine;
+  c.support_points = self->support_points;
   c.tracks_location = self->tracks_location ? self->tracks_location : "";
   GST_OBJECT_UNLOCK(self);
   return c;
@@ -780,6 +785,7 @@ static bool gst_taptr_start_unguarded(GstTaptr* self) {
   if (c.input_size > 0) options.input_height = options.input_width = c.input_size;
   options.mode = c.latency_mode == GST_TAPTR_LATENCY_MODE_LOW_LATENCY ? taptr::EmitMode::LowLatency : taptr::EmitMode::Final;
   options.subpixel_refinement = c.refine;
+  options.support_points = c.refine ? c.support_points : 0;  // refine=false: the model alone
   try {
     options.device = taptr::parse_device(c.device);
   } catch (const std::exception& e) {
@@ -1034,6 +1040,10 @@ static void gst_taptr_set_property(GObject* object, guint prop_id, const GValue*
         self->refine = g_value_get_boolean(value);
         gst_taptr_note_if_running(self, "refine");
         break;
+      case PROP_SUPPORT_POINTS:
+        self->support_points = g_value_get_uint(value);
+        gst_taptr_note_if_running(self, "support-points");
+        break;
       case PROP_VISIBILITY_THRESHOLD:
         self->visibility_threshold = g_value_get_double(value);
         break;
@@ -1067,6 +1077,7 @@ static void gst_taptr_get_property(GObject* object, guint prop_id, GValue* value
     case PROP_QUERY_FILE: g_value_set_string(value, self->query_file); break;
     case PROP_LATENCY_MODE: g_value_set_enum(value, self->latency_mode); break;
     case PROP_REFINE: g_value_set_boolean(value, self->refine); break;
+    case PROP_SUPPORT_POINTS: g_value_set_uint(value, self->support_points); break;
     case PROP_VISIBILITY_THRESHOLD: g_value_set_double(value, self->visibility_threshold); break;
     case PROP_TRACKS_LOCATION: g_value_set_string(value, self->tracks_location); break;
     case PROP_POST_MESSAGES: g_value_set_boolean(value, self->post_messages); break;
@@ -1120,6 +1131,7 @@ static void gst_taptr_init(GstTaptr* self) {
   self->query_file = nullptr;
   self->latency_mode = DEFAULT_LATENCY_MODE;
   self->refine = DEFAULT_REFINE;
+  self->support_points = DEFAULT_SUPPORT_POINTS;
   self->visibility_threshold = DEFAULT_VISIBILITY_THRESHOLD;
   self->tracks_location = nullptr;
   self->post_messages = DEFAULT_POST_MESSAGES;
@@ -1273,17 +1285,39 @@ static void gst_taptr_class_init(GstTaptrClass* klass) {
    * against 41.2 plain (48 frames) and 38.3 against 33.9 (240 frames), and
    * on real footage (a still camera) the background points' median spread
    * is 0.14 px refined against 1.35 px plain (docs/online-tracker.md). The
-   * refinement is an addition to TAPTR: refine=false gives the plain TAPTR
-   * output, the model's own positions as the official code computes them.
-   * Visibilities are the model's either way.
+   * refinement is an addition to TAPTR, as are the #GstTaptr:support-points
+   * that come with it: refine=false gives the plain TAPTR output, the
+   * model's own positions and visibilities for the points asked for, as the
+   * official code computes them.
    */
   g_object_class_install_property(
       gobject_class, PROP_REFINE,
       g_param_spec_boolean("refine", "Sub-pixel refinement",
                            "Refine each visible point's position by aligning a small patch (Lucas-Kanade) from "
-                           "the model's position; kept where trustworthy. On by default; off: the plain TAPTR output "
-                           "(the model's own positions, as the official code computes them)",
+                           "the model's position; kept where trustworthy; with support-points. On by default; off: the "
+                           "plain TAPTR output (the model alone on the points asked for, as the official code computes it)",
                            DEFAULT_REFINE, conf));
+  /**
+   * GstTaptr:support-points:
+   *
+   * With #GstTaptr:refine: when tracking starts with fewer points than this,
+   * a grid over the first tracked frame fills the rest (about as many cells).
+   * The grid's points are tracked with the others but never reported: the
+   * model's spatial self-attention sees the scene's motion through them, as
+   * in training, where every clip had 256 points. With the shipped model,
+   * 256 instead of none raises AJ from 45.6 to 46.6 on the development split
+   * of the independent set and from 51.2 to 52.6 on the second independent
+   * set, 64 points a clip (docs/online-tracker.md). The cost is that of
+   * tracking this many points (taptr-bench measures 256); a selection of this
+   * many points or more adds none. 0: no support points.
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_SUPPORT_POINTS,
+      g_param_spec_uint("support-points", "Support points",
+                        "With refine: when tracking starts with fewer points than this, a grid over the first "
+                        "frame fills the rest, tracked but not reported (context for the model's attention, as in "
+                        "training); 0 = none",
+                        0, taptr::OnlineTracker::kMaxPoints, DEFAULT_SUPPORT_POINTS, conf));
   /**
    * GstTaptr:visibility-threshold:
    *

@@ -146,12 +146,13 @@ TAPTR_TEST(test_bidirectional) {
 }
 END_TEST
 
-// The refinement is the default: no flag and --refine give the same
-// tracks, --no-refine the plain TAPTR output, with the same occlusion flags
-// and, the alignment alone (--no-recovery --no-hold), positions moved by at
-// most the refinement's limit (5 px of the model input, which is clip-a's
-// 128x128); recorded in the metadata; not with the reference path, which is
-// the model alone without any flag.
+// The refinement is the default, with 256 support points: no flag and
+// --refine give the same tracks, --no-refine the plain TAPTR output; without
+// the support points the same occlusion flags and, the alignment alone
+// (--no-recovery --no-hold), positions moved by at most the refinement's
+// limit (5 px of the model input, which is clip-a's 128x128); with them the
+// model's output changes, visibilities included; recorded in the metadata;
+// not with the reference path, which is the model alone without any flag.
 TAPTR_TEST(test_refine) {
   const std::string dir = taptr_test::scratch_dir("cli-refine");
   const std::string m = "--model '" + model_path() + "' --clip '" + taptr_test::fixture("clip-a.safetensors") + "' ";
@@ -161,7 +162,7 @@ TAPTR_TEST(test_refine) {
   ck_assert_msg(d.status == 0, "no flag failed: %s", d.err.c_str());
   Run r = run(m + "--out '" + dir + "/refined.safetensors' --refine", dir);
   ck_assert_msg(r.status == 0, "--refine failed: %s", r.err.c_str());
-  Run a = run(m + "--out '" + dir + "/aligned.safetensors' --no-recovery --no-hold", dir);
+  Run a = run(m + "--out '" + dir + "/aligned.safetensors' --no-recovery --no-hold --support-points 0", dir);
   ck_assert_msg(a.status == 0, "--no-recovery --no-hold failed: %s", a.err.c_str());
   auto plain = read_safetensors(dir + "/plain.safetensors");
   auto by_default = read_safetensors(dir + "/default.safetensors");
@@ -176,8 +177,15 @@ TAPTR_TEST(test_refine) {
                 "the default differs from --refine");
   ck_assert_msg(!torch::equal(by_default.tensors.at("tracks"), plain.tensors.at("tracks")),
                 "the default is the plain output: the refinement is not on by default");
-  ck_assert(torch::equal(plain.tensors.at("occluded"), refined.tensors.at("occluded")));
-  ck_assert(torch::equal(plain.tensors.at("visibility"), refined.tensors.at("visibility")));
+  Run s = run(m + "--out '" + dir + "/unsupported.safetensors' --support-points 0", dir);
+  ck_assert_msg(s.status == 0, "--support-points 0 failed: %s", s.err.c_str());
+  auto unsupported = read_safetensors(dir + "/unsupported.safetensors");
+  ck_assert(torch::equal(plain.tensors.at("occluded"), unsupported.tensors.at("occluded")));
+  ck_assert(torch::equal(plain.tensors.at("visibility"), unsupported.tensors.at("visibility")));
+  ck_assert_msg(!torch::equal(plain.tensors.at("visibility"), refined.tensors.at("visibility")),
+                "the support points change no visibility");
+  ck_assert(refined.metadata.at("taptr.support_points") == "256");
+  ck_assert(unsupported.metadata.at("taptr.support_points") == "0");
   const auto moved = (plain.tensors.at("tracks") - aligned.tensors.at("tracks")).abs().max().item<double>();
   ck_assert_msg(std::isfinite(moved) && moved <= 5.0 + 1e-3, "refinement moved a point by %g px", moved);
   ck_assert(refined.metadata.count("taptr.subpixel_refinement") == 1);
@@ -197,6 +205,8 @@ TAPTR_TEST(test_refine) {
   expect_failure(m + "--refine --no-refine", dir + "/x.safetensors", dir, "cannot be combined");
   expect_failure(m + "--no-refine --no-hold", dir + "/x.safetensors", dir, "--no-refine and --offline leave out");
   expect_failure(m + "--offline --no-recovery", dir + "/x.safetensors", dir, "--no-refine and --offline leave out");
+  expect_failure(m + "--no-refine --support-points 16", dir + "/x.safetensors", dir, "--no-refine and --offline leave out");
+  expect_failure(m + "--support-points 5000", dir + "/x.safetensors", dir, "--support-points");
   expect_failure(m + "--refine --refine-at model", dir + "/x.safetensors", dir, "expected frame or input");
   expect_failure(m + "--refine-at model", dir + "/x.safetensors", dir, "expected frame or input");
 
@@ -205,8 +215,8 @@ TAPTR_TEST(test_refine) {
   // 10 frame pixels; --refine-at input leaves it out.
   const std::string half = m + "--input-size 64x64 --out '" + dir;
   ck_assert_int_eq(run(half + "/plain64.safetensors' --no-refine", dir).status, 0);
-  ck_assert_int_eq(run(half + "/frame64.safetensors' --no-recovery --no-hold", dir).status, 0);
-  ck_assert_int_eq(run(half + "/input64.safetensors' --refine-at input --no-recovery --no-hold", dir).status, 0);
+  ck_assert_int_eq(run(half + "/frame64.safetensors' --no-recovery --no-hold --support-points 0", dir).status, 0);
+  ck_assert_int_eq(run(half + "/input64.safetensors' --refine-at input --no-recovery --no-hold --support-points 0", dir).status, 0);
   auto plain64 = read_safetensors(dir + "/plain64.safetensors");
   auto frame64 = read_safetensors(dir + "/frame64.safetensors");
   auto input64 = read_safetensors(dir + "/input64.safetensors");

@@ -376,6 +376,100 @@ TAPTR_TEST(test_continue_after_cut) {
 }
 END_TEST
 
+// Support points: tracked with the caller's points (the tracks change) but
+// never reported, counted or given ids the caller could use; with as many
+// points of the caller's own, or none at the first frame, nothing changes.
+TAPTR_TEST(test_support_points) {
+  SafetensorsFile f = read_safetensors(taptr_test::fixture("clip-a.safetensors"));
+  const auto video = f.tensors.at("video");  // 13 frames
+  const int64_t T = video.size(0), W = video.size(2), H = video.size(1);
+  struct Run {
+    std::vector<FrameResult> frames;
+    int64_t late_id = -1;
+  };
+  // Points 0-2 queried at frame first_at, given before the first frame (none
+  // when first_at < 0); one more added at frame 7.
+  auto run = [&](int64_t support, EmitMode mode, int64_t cut_at, int64_t first_at, bool clear_at_8) {
+    OnlineOptions opts;
+    opts.input_height = opts.input_width = 128;
+    opts.support_points = support;
+    opts.mode = mode;
+    OnlineTracker tracker(fixture_model(), opts);
+    for (int64_t k = 0; k < 3 && first_at >= 0; ++k)
+      tracker.add_point_with_id(k, first_at, 20.0 + 30 * k, 40.0 + 10 * k, W, H);
+    Run r;
+    for (int64_t t = 0; t < T; ++t) {
+      if (t == 7) {
+        r.late_id = tracker.add_point(7, 60, 60, W, H);
+        ck_assert_int_eq(tracker.num_points(), first_at >= 0 ? 4 : 1);
+        ck_assert(!tracker.has_point(OnlineTracker::kFirstSupportId));
+      }
+      if (t == 8 && clear_at_8) {
+        tracker.clear_points();
+        tracker.add_point_with_id(9, 8, 30, 30, W, H);
+      }
+      if (t == cut_at)
+        for (auto& x : tracker.continue_after_cut()) r.frames.push_back(x);
+      for (auto& x : tracker.push(video[t], t)) r.frames.push_back(x);
+    }
+    for (auto& x : tracker.finish()) r.frames.push_back(x);
+    ck_assert_int_eq(static_cast<int>(r.frames.size()), static_cast<int>(T));
+    return r;
+  };
+  auto ids_are = [](const FrameResult& fr, std::vector<int64_t> ids) {
+    if (fr.points.size() != ids.size()) return false;
+    for (size_t k = 0; k < ids.size(); ++k)
+      if (fr.points[k].id != ids[k]) return false;
+    return true;
+  };
+  auto max_diff = [](const Run& a, const Run& b) {
+    double d = 0;
+    for (size_t i = 0; i < a.frames.size(); ++i)
+      for (size_t k = 0; k < a.frames[i].points.size(); ++k) {
+        ck_assert_int_eq(a.frames[i].points.size(), b.frames[i].points.size());
+        d = std::max<double>(d, std::fabs(a.frames[i].points[k].x - b.frames[i].points[k].x));
+        d = std::max<double>(d, std::fabs(a.frames[i].points[k].y - b.frames[i].points[k].y));
+        d = std::max<double>(d, std::fabs(a.frames[i].points[k].visibility - b.frames[i].points[k].visibility));
+      }
+    return d;
+  };
+  for (EmitMode mode : {EmitMode::Final, EmitMode::LowLatency}) {
+    const Run plain = run(0, mode, -1, 0, false), supported = run(64, mode, -1, 0, false);
+    ck_assert_int_eq(supported.late_id, 3);  // the support points took no id of the caller's
+    for (const FrameResult& fr : supported.frames)
+      ck_assert_msg(ids_are(fr, {0, 1, 2, 3}) || (fr.index <= 7 && ids_are(fr, {0, 1, 2})),
+                    "frame %lld reports %zu points", (long long)fr.index, fr.points.size());
+    const double d = max_diff(plain, supported);
+    std::fprintf(stderr, "support points move the tracks by up to %.3g\n", d);
+    ck_assert_msg(d > 1e-3, "the support points change nothing (%g)", d);
+    // As many points of the caller's own as asked for: no support points.
+    ck_assert(max_diff(plain, run(3, mode, -1, 0, false)) == 0);
+    // Points queried later but given before the first frame count; with
+    // none at all at the first frame there is no grid.
+    ck_assert(max_diff(run(0, mode, -1, 5, false), run(64, mode, -1, 5, false)) > 1e-3);
+    ck_assert(max_diff(run(0, mode, -1, -1, false), run(64, mode, -1, -1, false)) == 0);
+  }
+  // A cut drops the grid and lays a new one at the next frame; a clear
+  // removes the caller's points and keeps the grid.
+  const Run cut = run(64, EmitMode::Final, 5, 0, false);
+  for (const FrameResult& fr : cut.frames)
+    ck_assert(ids_are(fr, {0, 1, 2}) || ids_are(fr, {0, 1, 2, 3}));
+  ck_assert(max_diff(run(0, EmitMode::Final, 5, 0, false), cut) > 1e-3);
+  const Run cleared = run(64, EmitMode::Final, -1, 0, true);
+  for (const FrameResult& fr : cleared.frames)
+    if (fr.index >= 12) ck_assert_msg(ids_are(fr, {9}), "frame %lld after a clear", (long long)fr.index);
+  // The reserved ids are refused.
+  OnlineTracker t(fixture_model(), {});
+  bool refused = false;
+  try {
+    t.add_point_with_id(OnlineTracker::kFirstSupportId, 0, 1, 1, W, H);
+  } catch (const Error& e) {
+    refused = std::string(e.what()).find("reserved") != std::string::npos;
+  }
+  ck_assert(refused);
+}
+END_TEST
+
 // A detail image (the picture at the frame's size, for the second
 // alignment) may come as uint8, as the element's GRAY8 does, or as float32:
 // the same values give the same tracks, and it is what the alignment reads.

@@ -58,8 +58,9 @@ const char* kUsage =
     "                      tracker: a Lucas-Kanade alignment of a small patch from the model's position,\n"
     "                      kept where it is trustworthy (docs/online-tracker.md); the flag is accepted\n"
     "                      and changes nothing. Not with --offline, which is the model alone\n"
-    "  --no-refine         the plain TAPTR output: the model's own positions, as the official code\n"
-    "                      computes them (visibilities are the same either way)\n"
+    "  --no-refine         the plain TAPTR output: the model alone on the clip's points, as the official\n"
+    "                      code computes it (no support points; with --support-points 0 the refined\n"
+    "                      output has the same visibilities)\n"
     "  --refine-at S       where the refinement aligns: frame (default: at the model input, then again\n"
     "                      at the clip's own size when its frames are larger) or input (the model input\n"
     "                      only); not with --no-refine or --offline\n"
@@ -67,10 +68,17 @@ const char* kUsage =
     "                      away from where its query patch is still seen is not sent back there)\n"
     "  --no-hold           the refinement without its still hold (under a still camera, a point\n"
     "                      whose surface is seen unchanged is not held where it is)\n"
+    "  --support-points N  with the refinement: when the clip's first frame has fewer points than\n"
+    "                      N, a grid queried there fills the rest, tracked with them but not written\n"
+    "                      (the model was trained on 256 points a clip and tracks few points worse;\n"
+    "                      default 256, 0 = none); --no-refine and --offline track the clip's points alone\n"
     "  --help              this text\n"
     "\n"
     "A summary (frames, points, time, points/s) goes to stderr. On bad input the exit status is 1\n"
     "with a one-line reason, and nothing is written at OUT.\n";
+
+// Points the refined tracker fills a clip up to (--support-points).
+constexpr int64_t kDefaultSupportPoints = 256;
 
 struct Args {
   std::string model, clip, out, device = "cpu", input_size;
@@ -84,6 +92,7 @@ struct Args {
   bool no_refine = false;  // --no-refine given
   std::string refine_at;
   bool no_recovery = false, no_hold = false;
+  int64_t support_points = -1;  // -1: not given
   int64_t content_gap = taptr::kLiveContentPaddingGap;
 };
 
@@ -106,6 +115,7 @@ Args parse_args(int argc, char** argv) {
     else if (f == "--refine-at") a.refine_at = value();
     else if (f == "--no-recovery") a.no_recovery = true;
     else if (f == "--no-hold") a.no_hold = true;
+    else if (f == "--support-points") a.support_points = taptr_cli::parse_int(f, value(), 0, taptr::OnlineTracker::kMaxPoints);
     else if (f == "--content-gap") a.content_gap = taptr_cli::parse_int(f, value(), 1, 1000000);
     else return false;
     return true;
@@ -125,7 +135,10 @@ Args parse_args(int argc, char** argv) {
   // The refinement is the online tracker's default; --offline is the model alone.
   if ((a.no_recovery || a.no_hold) && (a.no_refine || a.offline))
     throw taptr::Error("--no-recovery and --no-hold apply to the refinement, which --no-refine and --offline leave out");
+  if (a.support_points >= 0 && (a.no_refine || a.offline))
+    throw taptr::Error("--support-points applies with the refinement, which --no-refine and --offline leave out");
   a.refine = !a.no_refine && !a.offline;
+  if (a.support_points < 0) a.support_points = a.refine ? kDefaultSupportPoints : 0;
   return a;
 }
 
@@ -157,6 +170,7 @@ int main(int argc, char** argv) {
     opts.subpixel_refinement_at_frame_size = args.refine_at != "input";
     opts.subpixel_refinement_recovery = !args.no_recovery;
     opts.subpixel_refinement_still_hold = !args.no_hold;
+    opts.support_points = args.support_points;
 
     if (args.model == "default") args.model = taptr::default_model_path();
     taptr::TaptrModel model = taptr::load_model_file(args.model);
@@ -177,6 +191,7 @@ int main(int argc, char** argv) {
       meta["taptr.subpixel_refinement_at"] = args.refine_at == "input" ? "input" : "frame";
       meta["taptr.subpixel_refinement_recovery"] = args.no_recovery ? "0" : "1";
       meta["taptr.subpixel_refinement_still_hold"] = args.no_hold ? "0" : "1";
+      meta["taptr.support_points"] = std::to_string(args.support_points);
     }
     taptr::write_safetensors(args.out,
                              {{"tracks", tracks.tracks}, {"visibility", tracks.visibility}, {"occluded", tracks.occluded}},

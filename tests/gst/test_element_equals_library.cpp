@@ -63,6 +63,7 @@ struct Query {
   uint32_t id;
   int64_t frame;
   double x, y;
+  bool signalled = false;  // by add-point while running (else configured before the first frame)
 };
 
 // Where the points come from, and the queries they make (pixels of frame 0), in id order.
@@ -106,7 +107,7 @@ PointSources sources(int width, int height) {
   std::fclose(f);
   s.add_at[10] = {px(90), py(150)};
   s.add_at[23] = {px(30), py(230)};
-  for (const auto& [t, xy] : s.add_at) s.queries.push_back({id++, t, xy.first, xy.second});
+  for (const auto& [t, xy] : s.add_at) s.queries.push_back({id++, t, xy.first, xy.second, true});
   return s;
 }
 
@@ -200,13 +201,16 @@ taptr::TaptrModel& model() {
   return m;
 }
 
-// The online tracker as a live stream, the points added before their query
-// frame with the element's ids. frame(t) gives frame t and its detail image;
-// positions come back in pixels of frame_w x frame_h.
+// The online tracker as a live stream, with the element's ids: the points
+// the element is configured with given before the first frame (as it gives
+// them, which decides how many support points fill up to the default), the
+// signalled ones before their query frame. frame(t) gives frame t and its
+// detail image; positions come back in pixels of frame_w x frame_h.
 template <typename FrameOf>
 Tracks run_library(int64_t T, int frame_w, int frame_h, const PointSources& src, FrameOf frame) {
   taptr::OnlineOptions o;
-  o.subpixel_refinement = true;  // the element's default
+  o.subpixel_refinement = true;  // the element's defaults
+  o.support_points = 256;
   taptr::OnlineTracker tracker(model(), o);
   Tracks out;
   auto collect = [&](const std::vector<taptr::FrameResult>& results) {
@@ -222,7 +226,8 @@ Tracks run_library(int64_t T, int frame_w, int frame_h, const PointSources& src,
     const auto [rgb, detail] = frame(t);
     const double sx = (rgb.size(1) - 1.0) / (frame_w - 1), sy = (rgb.size(0) - 1.0) / (frame_h - 1);
     for (const Query& q : src.queries)
-      if (q.frame == t) tracker.add_point_with_id(q.id, t, q.x * sx, q.y * sy, rgb.size(1), rgb.size(0));
+      if (q.signalled ? q.frame == t : t == 0)
+        tracker.add_point_with_id(q.id, q.frame, q.x * sx, q.y * sy, rgb.size(1), rgb.size(0));
     collect(tracker.push(rgb, t, detail));
   }
   collect(tracker.finish());

@@ -401,13 +401,15 @@ GST_START_TEST (test_serialized_events_in_order)
 }
 GST_END_TEST;
 
-/* refine is on by default: an element left at its default gives the same
- * points as refine=TRUE. Against refine=FALSE (the plain TAPTR output) it
+/* refine is on by default, with 256 support points: an element left at its
+ * defaults gives the same points as refine=TRUE support-points=256. Against
+ * refine=FALSE (the plain TAPTR output) the alignment alone (support-points=0)
  * leaves every buffer, its meta and the visibilities as they are; only
- * positions move, and they stay finite and close. */
+ * positions move, and they stay finite and close. The support points change
+ * the model's output itself, visibilities included. */
 GST_START_TEST (test_refine)
 {
-  GstBuffer *plain[12], *refined[12], *by_default[12];
+  GstBuffer *plain[12], *refined[12], *by_default[12], *supported[12];
   gboolean def;
   guint i, run, k;
   /* At the model input, then frames twice its size: a second alignment on a
@@ -425,33 +427,40 @@ GST_START_TEST (test_refine)
     fail_unless (def, "refine is off by default");
     spec = g_object_class_find_property (G_OBJECT_GET_CLASS (e), "refine");
     fail_unless (spec != NULL && G_PARAM_SPEC_BOOLEAN (spec)->default_value, "refine's default value is FALSE");
+    spec = g_object_class_find_property (G_OBJECT_GET_CLASS (e), "support-points");
+    fail_unless (spec != NULL && G_PARAM_SPEC_UINT (spec)->default_value == 256);
     gst_object_unref (e);
   }
   for (k = 0; k < 2; k++) {
     const double limit = 5.0 * 64 / input_sizes[k];
-    gboolean moved = FALSE;
-    /* run 0: refine=FALSE, 1: refine=TRUE, 2: refine left at its default */
-    for (run = 0; run < 3; run++) {
+    gboolean moved = FALSE, supported_moved = FALSE;
+    /* run 0: refine=FALSE, 1: refine=TRUE support-points=0, 2: the defaults,
+     * 3: refine=TRUE support-points=256 */
+    for (run = 0; run < 4; run++) {
       GstElement *e = make_taptr ("points", "20,20;40,30", "input-size", input_sizes[k], NULL);
       GstHarness *h;
 
-      if (run < 2)
-        g_object_set (e, "refine", run == 1, NULL);
+      if (run != 2)
+        g_object_set (e, "refine", run != 0, NULL);
+      if (run == 1 || run == 3)
+        g_object_set (e, "support-points", run == 1 ? 0 : 256, NULL);
       h = harness_for (e, NULL);
       push_frames (h, 0, 12);
       fail_unless (gst_harness_push_event (h, gst_event_new_eos ()));
       for (i = 0; i < 12; i++)
-        (run == 0 ? plain : run == 1 ? refined : by_default)[i] = pull_checked (h, i, i, 2, 64, 64);
+        (run == 0 ? plain : run == 1 ? refined : run == 2 ? by_default : supported)[i] = pull_checked (h, i, i, 2, 64, 64);
       gst_harness_teardown (h);
     }
     for (i = 0; i < 12; i++) {
       guint id;
       for (id = 0; id < 2; id++) {
-        GstTaptrPoint a, b, d;
-        fail_unless (point_of (plain[i], id, &a) && point_of (refined[i], id, &b) && point_of (by_default[i], id, &d));
-        fail_unless (d.x == b.x && d.y == b.y && d.visibility == b.visibility,
-            "input %d, frame %u point %u: the default gives (%g, %g), refine=TRUE (%g, %g)", input_sizes[k], i, id,
-            d.x, d.y, b.x, b.y);
+        GstTaptrPoint a, b, d, g;
+        fail_unless (point_of (plain[i], id, &a) && point_of (refined[i], id, &b) && point_of (by_default[i], id, &d)
+            && point_of (supported[i], id, &g));
+        fail_unless (d.x == g.x && d.y == g.y && d.visibility == g.visibility,
+            "input %d, frame %u point %u: the default gives (%g, %g), refine=TRUE support-points=256 (%g, %g)",
+            input_sizes[k], i, id, d.x, d.y, g.x, g.y);
+        supported_moved |= g.visibility != b.visibility;
         fail_unless (a.visibility == b.visibility && a.visible == b.visible && a.status == b.status,
             "input %d, frame %u point %u: visibility changed by refine", input_sizes[k], i, id);
         fail_unless (isfinite (b.x) && isfinite (b.y) && hypot (b.x - a.x, b.y - a.y) <= limit + 1e-3,
@@ -462,8 +471,10 @@ GST_START_TEST (test_refine)
       gst_buffer_unref (plain[i]);
       gst_buffer_unref (refined[i]);
       gst_buffer_unref (by_default[i]);
+      gst_buffer_unref (supported[i]);
     }
     fail_unless (moved, "input %d: refine moved no point (the default equals refine=FALSE)", input_sizes[k]);
+    fail_unless (supported_moved, "input %d: the support points change no visibility", input_sizes[k]);
   }
 
   /* A caps change mid-stream with refine on (the default): the gray copy

@@ -155,6 +155,7 @@ int64_t OnlineTracker::add_point(int64_t frame_index, double x, double y, int64_
 void OnlineTracker::add_point_with_id(int64_t id, int64_t frame_index, double x, double y, int64_t width,
                                       int64_t height) {
   if (id < 0) throw Error("point id " + std::to_string(id) + " is negative");
+  if (id >= kFirstSupportId) throw Error("point id " + std::to_string(id) + " is too large (ids from 2^62 on are reserved)");
   if (has_point(id)) throw Error("point id " + std::to_string(id) + " is already in use");
   if (pending_points_ >= kMaxPoints)
     throw Error("too many points: at most " + std::to_string(kMaxPoints) +
@@ -178,6 +179,7 @@ void OnlineTracker::add_point_with_id(int64_t id, int64_t frame_index, double x,
 }
 
 bool OnlineTracker::has_point(int64_t id) const {
+  if (id >= kFirstSupportId) return false;  // support points are not the caller's
   // Known = active, or added and not yet applied, and not removed since.
   bool known = false;
   for (const auto& p : points_) known = known || p->id == id;
@@ -205,6 +207,28 @@ torch::Tensor OnlineTracker::init_loc(const Point& p) const {
   return torch::cat({inverse_sigmoid(xy), torch::zeros({2}, xy.options())});
 }
 
+// A grid over the first frame, with about as many cells as the caller's
+// points fall short of support_points, in the frame's aspect.
+void OnlineTracker::add_support_points(int64_t width, int64_t height) {
+  const int64_t wanted = std::min(options_.support_points, kMaxPoints) - pending_points_;
+  if (pending_points_ == 0 || wanted <= 0) return;
+  const double aspect = static_cast<double>(width) / static_cast<double>(height);
+  const int64_t cols = std::max<int64_t>(1, std::llround(std::sqrt(static_cast<double>(wanted) * aspect)));
+  const int64_t rows = std::max<int64_t>(1, (wanted + cols - 1) / cols);
+  int64_t id = kFirstSupportId;
+  for (int64_t r = 0; r < rows; ++r)
+    for (int64_t c = 0; c < cols; ++c) {
+      Edit e;
+      e.kind = Edit::Add;
+      e.id = id++;
+      e.frame = 0;
+      e.x = (static_cast<double>(c) + 0.5) / static_cast<double>(cols);
+      e.y = (static_cast<double>(r) + 0.5) / static_cast<double>(rows);
+      e.normalised = true;
+      edits_.push_back(e);
+    }
+}
+
 void OnlineTracker::apply_edits() {
   std::vector<Edit> keep;
   auto remove_columns = [&](const std::vector<int64_t>& cols) {
@@ -216,11 +240,13 @@ void OnlineTracker::apply_edits() {
     select_columns(kept);
   };
   for (auto& e : edits_) {
-    if (e.kind == Edit::Clear) {
+    if (e.kind == Edit::Clear) {  // the caller's points; support points stay
       std::vector<int64_t> all;
-      for (int64_t n = 0; n < static_cast<int64_t>(points_.size()); ++n) all.push_back(n);
+      for (int64_t n = 0; n < static_cast<int64_t>(points_.size()); ++n)
+        if (points_[n]->id < kFirstSupportId) all.push_back(n);
       remove_columns(all);
-      keep.clear();  // pending adds before a clear are dropped too
+      // Pending adds before a clear are dropped too.
+      keep.erase(std::remove_if(keep.begin(), keep.end(), [](const Edit& k) { return k.id < kFirstSupportId; }), keep.end());
       continue;
     }
     if (e.kind == Edit::Remove) {
@@ -344,7 +370,10 @@ std::vector<FrameResult> OnlineTracker::push(const torch::Tensor& frame, int64_t
   f->loc = carry_loc_.clone();
   f->vis = carry_vis_.clone();
   f->content = carry_content_.clone();
+  const bool first_frame = f->index == 0;
+  const int64_t width = f->width, height = f->height;
   frames_.push_back(std::move(f));
+  if (first_frame) add_support_points(width, height);
 
   std::vector<FrameResult> out;
   const int64_t t = next_index_ - 1;
@@ -402,8 +431,9 @@ std::vector<FrameResult> OnlineTracker::continue_after_cut() {
     apply_edits();
   emit_ready(out, true);
   // decode_window applied every edit of a held frame: what is left is for frames to come.
-  std::vector<Edit> again;
+  std::vector<Edit> again;  // support points are not carried: a new grid comes with the next frame
   for (const auto& p : points_) {
+    if (p->id >= kFirstSupportId) continue;
     Edit e{Edit::Add, p->id};
     e.normalised = true;
     e.x = p->xn;
@@ -422,6 +452,7 @@ std::vector<FrameResult> OnlineTracker::continue_after_cut() {
     again.push_back(e);
   }
   for (Edit e : edits_) {
+    if (e.kind == Edit::Add && e.id >= kFirstSupportId) continue;
     if (e.kind == Edit::Add) e.frame -= L;
     again.push_back(e);
   }
@@ -608,6 +639,9 @@ void OnlineTracker::emit_ready(std::vector<FrameResult>& out, bool everything) {
 // Every result leaves through here, in frame order, which the refinement needs.
 void OnlineTracker::emit(Frame& f, FrameResult r, std::vector<FrameResult>& out) {
   f.emitted = true;
+  r.points.erase(std::remove_if(r.points.begin(), r.points.end(),
+                                [](const PointResult& p) { return p.id >= kFirstSupportId; }),
+                 r.points.end());
   const double w1 = static_cast<double>(f.width - 1), h1 = static_cast<double>(f.height - 1);
   if (options_.subpixel_refinement && f.gray.defined()) {
     const auto t0 = Clock::now();
@@ -698,6 +732,7 @@ ClipTracks track_clip_online(TaptrModel& model, const torch::Tensor& video, cons
   o.subpixel_refinement_at_frame_size = options.subpixel_refinement_at_frame_size;
   o.subpixel_refinement_recovery = options.subpixel_refinement_recovery;
   o.subpixel_refinement_still_hold = options.subpixel_refinement_still_hold;
+  o.support_points = options.support_points;
   if (options.input_height < 0 || options.input_width < 0) {
     o.input_height = H;
     o.input_width = W;

@@ -87,6 +87,15 @@ struct OnlineOptions {
   // Its still hold (SubpixelRefinementOptions::still_hold): under a still
   // camera, a point whose surface is seen unchanged stays where it is.
   bool subpixel_refinement_still_hold = true;
+  // Support points: when the stream's first frame arrives with fewer points
+  // than this (at least one, queried at any frame), a grid of points queried
+  // there fills the rest
+  // (about as many; after a cut, a new grid at the first frame after it).
+  // They are tracked with the others, so that the spatial self-attention
+  // sees the scene's motion as in training (256 points per clip), but they
+  // are never returned, refined or counted. 0 = none: the caller's points
+  // alone, as the official code tracks them.
+  int64_t support_points = 0;
 };
 
 struct PointResult {
@@ -115,6 +124,8 @@ class OnlineTracker {
   // At most this many points at once: spatial self-attention holds
   // S x heads x N^2 scores per layer (1 GiB for 8 frames, 8 heads, 2048 points).
   static constexpr int64_t kMaxPoints = 2048;
+  // Ids from here on are the support points' (OnlineOptions::support_points).
+  static constexpr int64_t kFirstSupportId = int64_t{1} << 62;
 
   OnlineTracker(TaptrModel model, OnlineOptions options = {});
   ~OnlineTracker();
@@ -141,7 +152,8 @@ class OnlineTracker {
   // at the start when its query frame is newer than the last decoded
   // window's last frame (always true for future frames); a query frame
   // inside an already decoded window joins from the next window on.
-  // Returns its id: one more than the largest id used so far.
+  // Returns its id: one more than the largest id used so far. Ids are below
+  // kFirstSupportId.
   int64_t add_point(int64_t frame_index, double x, double y, int64_t width = 0, int64_t height = 0);
   // The same with an id the caller chooses (>= 0, not the id of a point
   // known now, active or pending). Points are kept in id order inside the
@@ -207,6 +219,7 @@ class OnlineTracker {
   void keep_points_in_id_order();
   void select_columns(const std::vector<int64_t>& columns);
   void add_edit(int64_t id, int64_t frame, double x, double y, int64_t width, int64_t height);
+  void add_support_points(int64_t width, int64_t height);
 
   void check_interrupt(const char* stage) const;
 
