@@ -88,13 +88,12 @@ struct OnlineOptions {
   // camera, a point whose surface is seen unchanged stays where it is.
   bool subpixel_refinement_still_hold = true;
   // Support points: when the stream's first frame arrives with fewer points
-  // than this (at least one, queried at any frame), a grid of points queried
-  // there fills the rest
-  // (about as many; after a cut, a new grid at the first frame after it).
-  // They are tracked with the others, so that the spatial self-attention
-  // sees the scene's motion as in training (256 points per clip), but they
-  // are never returned, refined or counted. 0 = none: the caller's points
-  // alone, as the official code tracks them.
+  // than this (at least one, queried at any frame), a grid of about as many
+  // points queried there fills the rest (after a cut, a new grid at the first
+  // frame after it). They are tracked with the others, so that the spatial
+  // self-attention sees the scene's motion as in training (256 points per
+  // clip), but they are never returned, refined or counted. 0 = none: the
+  // caller's points alone, as the official code tracks them.
   int64_t support_points = 0;
 };
 
