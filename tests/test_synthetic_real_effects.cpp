@@ -275,19 +275,20 @@ TAPTR_TEST_IN("core", test_options) {
   t.first_visible_queries = 0.4;
   t.ground_crossings = 0.6;
   t.crossing_clips = 0.15;
+  t.still_camera_clips = 0.05;
   const auto back = taptr::TrainOptions::from_json(taptr::Json::parse(t.to_json().dump()));
   ck_assert(back.texture_fraction == 0.85 && back.real_effects && back.first_visible_queries == 0.4 &&
-            back.ground_crossings == 0.6 && back.crossing_clips == 0.15);
+            back.ground_crossings == 0.6 && back.crossing_clips == 0.15 && back.still_camera_clips == 0.05);
   // Older trainer.json files (without the keys) read as the defaults.
   taptr::Json j = taptr::Json::object();
   const taptr::Json full = t.to_json();
   for (const auto& [key, value] : full.as_object())
     if (key != "texture_fraction" && key != "real_effects" && key != "first_visible_queries" && key != "ground_crossings" &&
-        key != "crossing_clips")
+        key != "crossing_clips" && key != "still_camera_clips")
       j[key] = value;
   const auto old = taptr::TrainOptions::from_json(j);
   ck_assert(old.texture_fraction == 0.5 && !old.real_effects && old.first_visible_queries == 0 && old.ground_crossings == 0 &&
-            old.crossing_clips == 0.3);
+            old.crossing_clips == 0.3 && old.still_camera_clips == 0.15);
 }
 END_TEST
 

@@ -819,15 +819,18 @@ TAPTR_TEST(test_long_validation_set) {
     auto shares = [&] {
       auto j = taptr::Json::parse(taptr_test::slurp(official + "/trainer.json")).at("options");
       return std::vector<double>{j.at("first_visible_queries").as_number(), j.at("crossing_clips").as_number(),
-                                 j.at("ground_crossings").as_number()};
+                                 j.at("ground_crossings").as_number(), j.at("still_camera_clips").as_number()};
     };
-    ck_assert(shares() == (std::vector<double>{0, 0.3, 0}));
+    ck_assert(shares() == (std::vector<double>{0, 0.3, 0, 0.15}));
     auto reshared = taptr_test::run_tool(tool, run + "--crossing-clips 0.15 --first-visible-queries 0.6", root);
     ck_assert_msg(reshared.status == 0, "status %d, stderr: %s", reshared.status, reshared.err.c_str());
     ck_assert_msg(reshared.err.find("--crossing-clips") == std::string::npos &&
                       reshared.err.find("--first-visible-queries") == std::string::npos,
                   "stderr: %s", reshared.err.c_str());
-    ck_assert(shares() == (std::vector<double>{0.6, 0.15, 0}));
+    ck_assert(shares() == (std::vector<double>{0.6, 0.15, 0, 0.15}));
+    auto still = taptr_test::run_tool(tool, run + "--still-camera-clips 0", root);
+    ck_assert_msg(still.status == 0, "status %d, stderr: %s", still.status, still.err.c_str());
+    ck_assert(shares() == (std::vector<double>{0.6, 0.15, 0, 0}));
   }
 
   const std::string log = root + "/old-log.csv";

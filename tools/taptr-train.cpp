@@ -80,11 +80,12 @@ const char* kUsage =
     "  --real-effects       clips with the effects of real footage: motion blur, JPEG\n"
     "                       artefacts, and still-camera clips with objects crossing the view\n"
     "  --crossing-clips F   share of those crossing clips (--real-effects; default 0.3)\n"
+    "  --still-camera-clips F  share of the other clips whose camera does not move (default 0.15)\n"
     "  --first-visible-queries F  share of points queried at their first visible frame\n"
     "                       (emerging from behind an occluder or entering the view; default 0)\n"
     "  --ground-crossings F share of the still-camera crossing clips (--real-effects) whose\n"
     "                       background is a low-texture ground: asphalt, gravel, grass (default 0);\n"
-    "                       the three shares given when resuming apply from then on\n"
+    "                       the four shares given when resuming apply from then on\n"
     "  --threads N          CPU threads (default all cores), per rank\n"
     "  --nproc N            run N data-parallel ranks on this machine (default 1); each\n"
     "                       trains on its own --accumulate clips of every step\n"
@@ -132,7 +133,7 @@ int main(int argc, char** argv) {
     bool drops_given = false, frames_given = false, points_given = false, paste_given = false, blur_given = false,
          panning_given = false,
          matching_given = false, long_clips_given = false, long_frames_given = false,
-         first_visible_given = false, crossing_given = false, ground_given = false;
+         first_visible_given = false, crossing_given = false, ground_given = false, still_given = false;
     int nproc = 1;
     double dist_timeout = 900;
     std::vector<std::string> launch_args{argv[0]};  // the command line of each local rank
@@ -151,7 +152,8 @@ int main(int argc, char** argv) {
                                          "--paste-probability",         "--blur-probability",
                                          "--panning-probability",       "--official-augmentation", "--nproc",
                                          "--dist-timeout",              "--first-visible-queries",
-                                         "--crossing-clips",            "--ground-crossings",  "--help", "-h"};
+                                         "--crossing-clips",            "--ground-crossings",  "--still-camera-clips",
+                                         "--help", "-h"};
       if (f.rfind("--", 0) == 0 && std::find(std::begin(kResumable), std::end(kResumable), f) == std::end(kResumable))
         kept_on_resume.push_back(f);
       if (f == "--nproc") {
@@ -211,6 +213,8 @@ int main(int argc, char** argv) {
         o.first_visible_queries = taptr_cli::parse_number(f, value(), 0, 1), first_visible_given = true;
       else if (f == "--crossing-clips") o.crossing_clips = taptr_cli::parse_number(f, value(), 0, 1), crossing_given = true;
       else if (f == "--ground-crossings") o.ground_crossings = taptr_cli::parse_number(f, value(), 0, 1), ground_given = true;
+      else if (f == "--still-camera-clips")
+        o.still_camera_clips = taptr_cli::parse_number(f, value(), 0, 1), still_given = true;
       else if (f == "--threads") threads = taptr_cli::parse_int(f, value(), 1, 1024);
       else if (f == "--device") device_name = value();
       else if (f == "--max-minutes") max_minutes = taptr_cli::parse_number(f, value(), 0, 1e6);
@@ -286,11 +290,12 @@ int main(int argc, char** argv) {
                                              panning_given ? o.augmentation.panning_probability
                                                            : kept.panning_probability);
     }
-    if (trainer.resumed() && (first_visible_given || crossing_given || ground_given)) {
+    if (trainer.resumed() && (first_visible_given || crossing_given || ground_given || still_given)) {
       const auto& kept = trainer.options();
       trainer.set_clip_shares(first_visible_given ? o.first_visible_queries : kept.first_visible_queries,
                               crossing_given ? o.crossing_clips : kept.crossing_clips,
-                              ground_given ? o.ground_crossings : kept.ground_crossings);
+                              ground_given ? o.ground_crossings : kept.ground_crossings,
+                              still_given ? o.still_camera_clips : kept.still_camera_clips);
     }
     if (trainer.resumed() && (long_clips_given || long_frames_given)) {
       const auto& kept = trainer.options();

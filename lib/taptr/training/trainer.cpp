@@ -126,6 +126,7 @@ Json TrainOptions::to_json() const {
   j["real_effects"] = real_effects;
   j["first_visible_queries"] = first_visible_queries;
   j["crossing_clips"] = crossing_clips;
+  j["still_camera_clips"] = still_camera_clips;
   j["ground_crossings"] = ground_crossings;
   j["augmentation"] = augmentation.to_json();
   return j;
@@ -159,6 +160,7 @@ TrainOptions TrainOptions::from_json(const Json& j) {
   if (j.contains("real_effects")) o.real_effects = j.at("real_effects").as_bool();
   if (j.contains("first_visible_queries")) o.first_visible_queries = j.at("first_visible_queries").as_number();
   if (j.contains("crossing_clips")) o.crossing_clips = j.at("crossing_clips").as_number();
+  if (j.contains("still_camera_clips")) o.still_camera_clips = j.at("still_camera_clips").as_number();
   if (j.contains("ground_crossings")) o.ground_crossings = j.at("ground_crossings").as_number();
   if (j.contains("augmentation")) o.augmentation = AugmentationOptions::from_json(j.at("augmentation"));
   else o.augmentation = AugmentationOptions::from_json(Json::object());
@@ -269,7 +271,8 @@ void Trainer::load_from_directory(const TrainOptions& options) {
     set_matching_loss(options_.matching_loss);
     set_augmentation_probabilities(options_.augmentation.paste_probability, options_.augmentation.blur_probability,
                                    options_.augmentation.panning_probability);
-    set_clip_shares(options_.first_visible_queries, options_.crossing_clips, options_.ground_crossings);
+    set_clip_shares(options_.first_visible_queries, options_.crossing_clips, options_.ground_crossings,
+                    options_.still_camera_clips);
     model_ = TaptrModel(options_.config);
     if (options_.init_weights.empty()) {
       initialize_for_training(model_, options_.seed);
@@ -391,12 +394,15 @@ void Trainer::set_augmentation_probabilities(double paste, double blur, double p
   options_.augmentation.panning_probability = panning;
 }
 
-void Trainer::set_clip_shares(double first_visible_queries, double crossing_clips, double ground_crossings) {
-  for (double share : {first_visible_queries, crossing_clips, ground_crossings})
-    if (!(share >= 0 && share <= 1)) throw Error("clip shares (first-visible queries, crossing clips, ground crossings) must be in [0, 1]");
+void Trainer::set_clip_shares(double first_visible_queries, double crossing_clips, double ground_crossings,
+                              double still_camera_clips) {
+  for (double share : {first_visible_queries, crossing_clips, ground_crossings, still_camera_clips})
+    if (!(share >= 0 && share <= 1))
+      throw Error("clip shares (first-visible queries, crossing clips, ground crossings, still-camera clips) must be in [0, 1]");
   options_.first_visible_queries = first_visible_queries;
   options_.crossing_clips = crossing_clips;
   options_.ground_crossings = ground_crossings;
+  options_.still_camera_clips = still_camera_clips;
 }
 
 void Trainer::build_optimizer() {
@@ -461,6 +467,7 @@ StepStats Trainer::train_step() {
     vo.textures = textures_.get();
     vo.texture_bank_fraction = options_.texture_fraction;
     vo.first_visible_query_fraction = options_.first_visible_queries;
+    vo.still_camera_fraction = options_.still_camera_clips;
     if (options_.real_effects) {
       enable_real_effects(vo);
       vo.crossing_clip_fraction = options_.crossing_clips;

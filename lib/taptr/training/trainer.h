@@ -60,6 +60,7 @@ struct TrainOptions {
   bool real_effects = false;          // motion blur, JPEG artefacts, crossing occluders (enable_real_effects)
   double first_visible_queries = 0;   // share of points queried at their first visible frame
   double crossing_clips = 0.3;        // with real_effects: share of clips from a still camera with objects crossing
+  double still_camera_clips = 0.15;   // share of the other clips whose camera does not move (the generator's default)
   double ground_crossings = 0;        // share of crossing clips over a low-texture ground (needs real_effects)
   AugmentationOptions augmentation;
 
@@ -129,8 +130,10 @@ class Trainer {
   void set_augmentation_probabilities(double paste, double blur, double panning);
   // The shares of the clip recipe from the next step on: points queried at
   // their first visible frame, still-camera crossing clips (with
-  // real_effects), and of those, clips over a low-texture ground.
-  void set_clip_shares(double first_visible_queries, double crossing_clips, double ground_crossings);
+  // real_effects), of those, clips over a low-texture ground, and of the
+  // other clips, those from a still camera.
+  void set_clip_shares(double first_visible_queries, double crossing_clips, double ground_crossings,
+                       double still_camera_clips);
   // Another long validation set from here on (0 clips = none).
   void set_long_validation(int64_t clips, int64_t frames);
 
