@@ -18,6 +18,8 @@ cat "$tmp/out/session.log"
 grep -q 'parity on cpu: passed (5 clips)' "$tmp/out/session.log" || { tail -20 "$tmp/out/parity.log"; fail "parity not passed"; }
 [ "$(grep -c '^fps=' "$tmp/out/bench.log")" -eq 2 ] || { cat "$tmp/out/bench.log"; fail "bench.log lacks the two benchmarks"; }
 grep -q '"step": 3' "$tmp/out/run/trainer.json" || fail "the run did not go from step 1 to 3"
+# Its stretch ends annealed at the campaign's next curve point, as the driver's do.
+grep -q '"lr_drop_steps": \[350, 450\]' "$tmp/out/run/trainer.json" || fail "not the driver's schedule for step 500"
 [ -f "$tmp/out/run/model-step3.safetensors" ] || fail "no exported model"
 grep -q '"step": 1' "$tmp/state/trainer.json" || fail "the given state was changed"
 # Bad input: no OUT, a bad MINUTES, a missing bank.

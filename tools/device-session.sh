@@ -100,20 +100,37 @@ if [ ! -f "$run/trainer.json" ]; then
   # The campaign's recipe (tools/training-campaign), from the shipped model.
   recipe=(--init default --warmup-steps 100 --frames 48 --points 256 --accumulate 1 --lr 1e-4 --backbone-lr 1e-4
           --clip-norm 1 --ema-decay 0.995 --matching-loss 1 --texture-fraction 0.8 --real-effects
-          --first-visible-queries 0.5 --ground-crossings 0.5 --lr-drops 100000000 --seed 38 --val-clips 0
+          --first-visible-queries 0.5 --ground-crossings 0.5 --seed 38 --val-clips 0
           --validate-every 0 --checkpoint-every 20)
 fi
-first=$(grep -o '"step": [0-9]*' "$run/trainer.json" 2>/dev/null | grep -o '[0-9]*$' || echo 0)
-target=100000000
-[ -n "$steps" ] && target=$((first + steps))
+checkpoint_step() { grep -o '"step": [0-9]*' "$run/trainer.json" 2>/dev/null | grep -o '[0-9]*$'; }
+export_ema() {  # the EMA weights of the checkpoint as run/model-stepN.safetensors
+  local copy=$out/export-copy
+  rm -rf "$copy" && cp -r "$run" "$copy"
+  "$build/tools/taptr-train" --out "$copy" --steps "$1" "${bank[@]}" --device "$device" \
+    --export "$run/model-step$1.safetensors" >>"$log" 2>&1 || say "export of step $1 failed"
+  rm -rf "$copy"
+}
+first=$(checkpoint_step || echo 0)
+step=$first
+last=100000000
+[ -n "$steps" ] && last=$((first + steps))
 say "training on $device for $train_minutes minutes from step $first"
-"$build/tools/taptr-train" --out "$run" --steps "$target" "${bank[@]}" --device "$device" \
-  --max-minutes "$train_minutes" "${recipe[@]}" >"$out/train.log" 2>&1 ||
-  fail "training failed: $(tr '\r' '\n' <"$out/train.log" | tail -1)"
-step=$(grep -o '"step": [0-9]*' "$run/trainer.json" 2>/dev/null | grep -o '[0-9]*$') || fail "the run left no checkpoint (see train.log)"
-copy=$out/export-copy
-rm -rf "$copy" && cp -r "$run" "$copy"
-"$build/tools/taptr-train" --out "$copy" --steps "$step" "${bank[@]}" --device "$device" \
-  --export "$run/model-step$step.safetensors" >>"$log" 2>&1 || say "export failed"
-rm -rf "$copy"
+# In stretches that end at the campaign's curve points (every 500 steps), annealed as the driver
+# anneals them (x0.1 150 and 50 steps before); the EMA weights of each curve point reached are
+# exported for tools/training-campaign to score.
+while [ "$step" -lt "$last" ]; do
+  left=$(left_minutes | awk '{ m = $1 - 1; if (m < 0) m = 0; printf "%.2f", m }')
+  awk "BEGIN { exit !($left >= 0.5) }" || break
+  point=$(( (step / 500 + 1) * 500 ))
+  target=$(( point < last ? point : last ))
+  "$build/tools/taptr-train" --out "$run" --steps "$target" "${bank[@]}" --device "$device" \
+    --lr-drops "$((point - 150)),$((point - 50))" --max-minutes "$left" "${recipe[@]}" >>"$out/train.log" 2>&1 ||
+    fail "training failed: $(tr '\r' '\n' <"$out/train.log" | tail -1)"
+  recipe=()
+  step=$(checkpoint_step) || fail "the run left no checkpoint (see train.log)"
+  [ "$step" -eq "$point" ] && export_ema "$step"
+  [ "$step" -lt "$target" ] && break  # the clock stopped it
+done
+[ -f "$run/model-step$step.safetensors" ] || export_ema "$step"
 say "steps $first -> $step in run/ ($(tail -1 "$out/train.log" | tr '\r' '\n' | tail -1))"
