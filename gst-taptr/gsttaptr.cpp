@@ -1316,7 +1316,7 @@ static void gst_taptr_class_init(GstTaptrClass* klass) {
       g_param_spec_uint("support-points", "Support points",
                         "With refine: when tracking starts with fewer points than this, a grid over the first "
                         "frame fills the rest, tracked but not reported (context for the model's attention, as in "
-                        "training); 0 = none",
+                        "training); in points, default 256; 0 = none",
                         0, taptr::OnlineTracker::kMaxPoints, DEFAULT_SUPPORT_POINTS, conf));
   /**
    * GstTaptr:visibility-threshold:
