@@ -157,6 +157,8 @@ void OnlineTracker::add_point_with_id(int64_t id, int64_t frame_index, double x,
   if (id < 0) throw Error("point id " + std::to_string(id) + " is negative");
   if (id >= kFirstSupportId) throw Error("point id " + std::to_string(id) + " is too large (ids from 2^62 on are reserved)");
   if (has_point(id)) throw Error("point id " + std::to_string(id) + " is already in use");
+  // The caller's points; support points, laid only when there were fewer than
+  // support_points at the first frame, may add at most that many more.
   if (pending_points_ >= kMaxPoints)
     throw Error("too many points: at most " + std::to_string(kMaxPoints) +
                 " (spatial self-attention memory grows with the square of the number of points)");
