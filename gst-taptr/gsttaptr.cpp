@@ -101,6 +101,7 @@ GST_DEBUG_CATEGORY_STATIC(gst_taptr_debug);
 #define DEFAULT_POST_MESSAGES FALSE
 #define DEFAULT_REFINE TRUE
 #define DEFAULT_SUPPORT_POINTS 256
+#define DEFAULT_LATE_QUERY_MOTION TRUE
 
 enum {
   PROP_0,
@@ -115,6 +116,7 @@ enum {
   PROP_LATENCY_MODE,
   PROP_REFINE,
   PROP_SUPPORT_POINTS,
+  PROP_LATE_QUERY_MOTION,
   PROP_VISIBILITY_THRESHOLD,
   PROP_TRACKS_LOCATION,
   PROP_POST_MESSAGES,
@@ -157,6 +159,7 @@ struct Config {
   GstTaptrLatencyMode latency_mode = DEFAULT_LATENCY_MODE;
   bool refine = DEFAULT_REFINE;
   guint support_points = DEFAULT_SUPPORT_POINTS;
+  bool late_query_motion = DEFAULT_LATE_QUERY_MOTION;
 };
 
 }  // namespace
@@ -202,6 +205,7 @@ struct _GstTaptr {
   GstTaptrLatencyMode latency_mode;
   gboolean refine;
   guint support_points;
+  gboolean late_query_motion;
   gdouble visibility_threshold;
   gchar* tracks_location;
   gboolean post_messages;
@@ -772,6 +776,7 @@ static Config gst_taptr_read_config(GstTaptr* self) {
   c.latency_mode = self->latency_mode;
   c.refine = self->refine;
   c.support_points = self->support_points;
+  c.late_query_motion = self->late_query_motion;
   c.tracks_location = self->tracks_location ? self->tracks_location : "";
   GST_OBJECT_UNLOCK(self);
   return c;
@@ -786,6 +791,7 @@ static bool gst_taptr_start_unguarded(GstTaptr* self) {
   options.mode = c.latency_mode == GST_TAPTR_LATENCY_MODE_LOW_LATENCY ? taptr::EmitMode::LowLatency : taptr::EmitMode::Final;
   options.subpixel_refinement = c.refine;
   options.support_points = c.refine ? c.support_points : 0;  // refine=false: the model alone
+  options.late_query_motion = c.late_query_motion;           // applies with the refinement only
   try {
     options.device = taptr::parse_device(c.device);
   } catch (const std::exception& e) {
@@ -1044,6 +1050,10 @@ static void gst_taptr_set_property(GObject* object, guint prop_id, const GValue*
         self->support_points = g_value_get_uint(value);
         gst_taptr_note_if_running(self, "support-points");
         break;
+      case PROP_LATE_QUERY_MOTION:
+        self->late_query_motion = g_value_get_boolean(value);
+        gst_taptr_note_if_running(self, "late-query-motion");
+        break;
       case PROP_VISIBILITY_THRESHOLD:
         self->visibility_threshold = g_value_get_double(value);
         break;
@@ -1078,6 +1088,7 @@ static void gst_taptr_get_property(GObject* object, guint prop_id, GValue* value
     case PROP_LATENCY_MODE: g_value_set_enum(value, self->latency_mode); break;
     case PROP_REFINE: g_value_set_boolean(value, self->refine); break;
     case PROP_SUPPORT_POINTS: g_value_set_uint(value, self->support_points); break;
+    case PROP_LATE_QUERY_MOTION: g_value_set_boolean(value, self->late_query_motion); break;
     case PROP_VISIBILITY_THRESHOLD: g_value_set_double(value, self->visibility_threshold); break;
     case PROP_TRACKS_LOCATION: g_value_set_string(value, self->tracks_location); break;
     case PROP_POST_MESSAGES: g_value_set_boolean(value, self->post_messages); break;
@@ -1132,6 +1143,7 @@ static void gst_taptr_init(GstTaptr* self) {
   self->latency_mode = DEFAULT_LATENCY_MODE;
   self->refine = DEFAULT_REFINE;
   self->support_points = DEFAULT_SUPPORT_POINTS;
+  self->late_query_motion = DEFAULT_LATE_QUERY_MOTION;
   self->visibility_threshold = DEFAULT_VISIBILITY_THRESHOLD;
   self->tracks_location = nullptr;
   self->post_messages = DEFAULT_POST_MESSAGES;
@@ -1318,6 +1330,30 @@ static void gst_taptr_class_init(GstTaptrClass* klass) {
                         "frame fills the rest, tracked but not reported (context for the model's attention, as in "
                         "training); in points, default 256; 0 = none",
                         0, taptr::OnlineTracker::kMaxPoints, DEFAULT_SUPPORT_POINTS, conf));
+  /**
+   * GstTaptr:late-query-motion:
+   *
+   * With #GstTaptr:refine: a point queried after others were being tracked
+   * (one that comes into view or out from behind something, added while
+   * playing) also has a second hypothesis, its query position moved with the
+   * median motion of its 16 nearest earlier points (support points included);
+   * where that hypothesis looks more alike from frame to frame than the
+   * model's track, summed since the query, it is reported. The model tends to
+   * carry such a point away with whatever just uncovered it. With the shipped
+   * model it raises the AJ of the points queried after frame 0 from 26.3 to
+   * 37.5 on real footage (vtest, points that come out from under people or
+   * into a moving view) and from 24.4 to 27.6 on the development split of the
+   * independent set, where a point on an object that moves by itself loses a
+   * little (41.2 to 39.5; docs/online-tracker.md). Points queried at the
+   * first frame are not changed.
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_LATE_QUERY_MOTION,
+      g_param_spec_boolean("late-query-motion", "Late-query motion",
+                           "With refine: a point queried after others were tracked follows the median motion of its "
+                           "nearest earlier points wherever that looks more consistent from frame to frame than the "
+                           "model's track. On by default",
+                           DEFAULT_LATE_QUERY_MOTION, conf));
   /**
    * GstTaptr:visibility-threshold:
    *

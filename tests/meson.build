@@ -51,6 +51,10 @@ test_subpixel_refinement = executable('test_subpixel_refinement', 'test_subpixel
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
 test('subpixel-refinement', test_subpixel_refinement, env : test_env, timeout : 120)
 
+test_late_query_motion = executable('test_late_query_motion', 'test_late_query_motion.cpp',
+  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+test('late-query-motion', test_late_query_motion, env : test_env, timeout : 120)
+
 test_taptr_eval = executable('test_taptr_eval', 'test_taptr_eval.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
 eval_env = test_env

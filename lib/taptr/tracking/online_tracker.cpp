@@ -111,6 +111,7 @@ void OnlineTracker::reset() {
   carry_content_ = torch::zeros({0, C_}, opts);
   refinement_.reset();
   frame_size_refinement_.reset();
+  late_query_motion_.reset();
   last_position_.clear();
 }
 
@@ -641,9 +642,11 @@ void OnlineTracker::emit_ready(std::vector<FrameResult>& out, bool everything) {
 // Every result leaves through here, in frame order, which the refinement needs.
 void OnlineTracker::emit(Frame& f, FrameResult r, std::vector<FrameResult>& out) {
   f.emitted = true;
-  r.points.erase(std::remove_if(r.points.begin(), r.points.end(),
-                                [](const PointResult& p) { return p.id >= kFirstSupportId; }),
-                 r.points.end());
+  // Support points are not the caller's; the late-query motion reads them as neighbours.
+  const auto first_support = std::stable_partition(r.points.begin(), r.points.end(),
+                                                   [](const PointResult& p) { return p.id < kFirstSupportId; });
+  const std::vector<PointResult> support(first_support, r.points.end());
+  r.points.erase(first_support, r.points.end());
   const double w1 = static_cast<double>(f.width - 1), h1 = static_cast<double>(f.height - 1);
   if (options_.subpixel_refinement && f.gray.defined()) {
     const auto t0 = Clock::now();
@@ -661,6 +664,7 @@ void OnlineTracker::emit(Frame& f, FrameResult r, std::vector<FrameResult>& out)
       if (frame_size_refinement_.options().max_shift != o.max_shift) frame_size_refinement_ = SubpixelRefinement(o);
       refine(frame_size_refinement_, f, large, r, &model_points);
     }
+    if (options_.late_query_motion) follow_neighbours(f, r, support);
     timings_.refinement_s += std::chrono::duration<double>(Clock::now() - t0).count();
   }
   f.gray = torch::Tensor();
@@ -712,6 +716,41 @@ void OnlineTracker::refine(SubpixelRefinement& refinement, const Frame& f, const
   }
 }
 
+// Late queries' neighbour motion on r's (refined) positions, at the model
+// input; support points are neighbours only.
+void OnlineTracker::follow_neighbours(const Frame& f, FrameResult& r, const std::vector<PointResult>& support) {
+  const int64_t h = f.gray.size(0), w = f.gray.size(1);
+  std::unordered_map<int64_t, const Point*> point_of;
+  for (const auto& p : points_) point_of[p->id] = p.get();
+  const float to_x = static_cast<float>(w - 1) / static_cast<float>(f.width - 1);
+  const float to_y = static_cast<float>(h - 1) / static_cast<float>(f.height - 1);
+  std::vector<MotionPoint> mp;
+  std::vector<PointResult*> of;  // r's point of each entry of mp (null: a support point)
+  auto add = [&](const PointResult& p, PointResult* mine) {
+    auto found = point_of.find(p.id);
+    if (found == point_of.end() || p.status != PointStatus::Tracking) return;
+    MotionPoint m;
+    m.id = p.id;
+    m.x = p.x * to_x;
+    m.y = p.y * to_y;
+    m.visible = p.visibility > 0.5f;
+    m.query_frame = found->second->query_frame;
+    m.query_x = found->second->xn * static_cast<float>(w - 1);
+    m.query_y = found->second->yn * static_cast<float>(h - 1);
+    m.changeable = mine != nullptr;
+    mp.push_back(m);
+    of.push_back(mine);
+  };
+  for (PointResult& p : r.points) add(p, &p);
+  for (const PointResult& p : support) add(p, nullptr);
+  late_query_motion_.track_frame(f.index, f.gray.to(torch::kFloat32).contiguous(), mp);
+  for (size_t i = 0; i < mp.size(); ++i)
+    if (mp[i].replaced) {
+      of[i]->x = mp[i].x / to_x;
+      of[i]->y = mp[i].y / to_y;
+    }
+}
+
 void OnlineTracker::release_unneeded() {
   const int64_t first_needed = first_needed_frame();
   while (!frames_.empty() && frames_.front()->emitted && frames_.front()->index < first_needed) frames_.pop_front();
@@ -734,6 +773,7 @@ ClipTracks track_clip_online(TaptrModel& model, const torch::Tensor& video, cons
   o.subpixel_refinement_at_frame_size = options.subpixel_refinement_at_frame_size;
   o.subpixel_refinement_recovery = options.subpixel_refinement_recovery;
   o.subpixel_refinement_still_hold = options.subpixel_refinement_still_hold;
+  o.late_query_motion = options.late_query_motion;
   o.support_points = options.support_points;
   if (options.input_height < 0 || options.input_width < 0) {
     o.input_height = H;

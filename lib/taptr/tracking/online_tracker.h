@@ -41,6 +41,7 @@
 #include "taptr/model/point_decoder.h"
 #include "taptr/model/taptr_model.h"
 #include "taptr/tracking/offline_tracker.h"
+#include "taptr/tracking/late_query_motion.h"
 #include "taptr/tracking/subpixel_refinement.h"
 
 namespace taptr {
@@ -87,6 +88,11 @@ struct OnlineOptions {
   // Its still hold (SubpixelRefinementOptions::still_hold): under a still
   // camera, a point whose surface is seen unchanged stays where it is.
   bool subpixel_refinement_still_hold = true;
+  // With the refinement: neighbour motion for late queries
+  // (taptr/tracking/late_query_motion.h). A point queried after others were
+  // tracked follows the median motion of its nearest ones wherever that
+  // hypothesis looks more consistent from frame to frame than the model's.
+  bool late_query_motion = true;
   // Support points: when the stream's first frame arrives with fewer points
   // than this (at least one, queried at any frame), a grid of about as many
   // points queried there fills the rest (after a cut, a new grid at the first
@@ -209,6 +215,7 @@ class OnlineTracker {
   void emit(Frame& f, FrameResult r, std::vector<FrameResult>& out);
   void refine(SubpixelRefinement& refinement, const Frame& f, const torch::Tensor& gray, FrameResult& r,
               const std::vector<PointResult>* limit_from = nullptr);
+  void follow_neighbours(const Frame& f, FrameResult& r, const std::vector<PointResult>& support);
   void release_unneeded();
   Frame* held(int64_t index);
   void check_query(double x, double y, int64_t width, int64_t height) const;
@@ -247,6 +254,7 @@ class OnlineTracker {
   torch::Tensor carry_loc_, carry_vis_, carry_content_;
   SubpixelRefinement refinement_;             // at the model input
   SubpixelRefinement frame_size_refinement_;  // at the frame's size, when larger
+  LateQueryMotion late_query_motion_;         // at the model input
   OnlineTimings timings_;
 };
 
