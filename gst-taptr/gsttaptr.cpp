@@ -1342,7 +1342,7 @@ static void gst_taptr_class_init(GstTaptrClass* klass) {
    * carry such a point away with whatever just uncovered it. With the shipped
    * model it raises the AJ of the points queried after frame 0 from 26.3 to
    * 37.5 on real footage (vtest, points that come out from under people or
-   * into a moving view) and from 24.4 to 27.6 on the development split of the
+   * into a moving view) and from 24.5 to 27.6 on the development split of the
    * independent set, where a point on an object that moves by itself loses a
    * little (41.2 to 39.5; docs/online-tracker.md). Points queried at the
    * first frame are not changed.

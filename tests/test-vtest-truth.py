@@ -74,6 +74,47 @@ def main():
         truth = inv @ np.array([p[0], p[1], 1.0])
         check(np.hypot(*(centroid - truth)) < 0.2, f"frame {t}: dot at {centroid}, truth {truth}")
 
+    # Late queries. emerging_frames: the first frame after 0 visible after a hidden one.
+    occ = np.array([[0, 1, 1, 0, 0, 1, 0], [1, 1, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0, 0], [0, 1, 1, 1, 1, 1, 1]], bool)
+    check(list(vt.emerging_frames(occ, 6)) == [3, 2, -1, -1], f"emerging frames: {vt.emerging_frames(occ, 6)}")
+    # The still clip's late points: a box over some grid points at frames 3-6; the points under it
+    # are queried at frame 7 (emerging), those never covered or uncovered too late are left out.
+    Tl, Hl, Wl = 24, 64, 96
+    masks = np.zeros((Tl, Hl, Wl), bool)
+    masks[3:7, 0:40, 0:40] = True     # grid points (16, 16), (32, 16), (16, 32), (32, 32): emerge at 7
+    masks[0:20, 40:56, 60:90] = True  # (64, 48), (80, 48): emerge at 20, fewer than 8 frames before the end
+    ql, tl, ol, gl = vt.still_late_clip(np.zeros((Tl, Hl, Wl, 3), np.uint8), masks, 16)
+    got = sorted((int(f), int(x), int(y)) for f, x, y in ql)
+    check(got == [(7, 16, 16), (7, 16, 32), (7, 32, 16), (7, 32, 32)], f"still late queries: {got}")
+    check((gl == 1).all() and np.allclose(tl, ql[:, None, 1:]) and ol[:, 3:7].all() and not ol[:, 7:].any(),
+          "still late points: group, truth or occlusion")
+    # The camera clips' late points enter the view: outside it a frame before the query, inside at it.
+    maps = vt.camera_maps(np.random.default_rng(11), 60, W, H)
+    qc, tcam, ocam, gc = vt.camera_late(maps, np.zeros((60, H, W), bool), 24)
+    check(len(qc) > 0 and (gc == 2).all(), f"camera late points: {len(qc)}, groups {set(gc.tolist())}")
+    f = qc[:, 0].astype(int)
+    idx = np.arange(len(qc))
+    inside = lambda p: (p[:, 0] >= 0) & (p[:, 1] >= 0) & (p[:, 0] <= vt.VIEW_W - 1) & (p[:, 1] <= vt.VIEW_H - 1)
+    check(inside(tcam[idx, f]).all() and not inside(tcam[idx, f - 1]).any() and not ocam[idx, f].any(),
+          "camera late points are not queried where they come into the view")
+    check(np.allclose(qc[:, 1:], tcam[idx, f]) and (f >= 1).all() and (f <= 60 - 9).all(), "camera late queries")
+    # A late clip holds the frame-0 points first (group 0), then the late ones.
+    vt.write_late(os.path.join(tmp, "late.safetensors"), np.zeros((Tl, Hl, Wl, 3), np.uint8),
+                  (q, np.repeat(gt[:, :1], Tl, 1), np.zeros((N, Tl), bool)),
+                  (ql, tl, ol, gl), {"vtest.kind": "still-late"})
+    late_clip = taptr_safetensors.read(os.path.join(tmp, "late.safetensors"))[0]
+    check(list(late_clip["gt.query_group"]) == [0] * N + [1] * len(ql) and len(late_clip["queries"]) == N + len(ql),
+          "late clip layout")
+    # score --later: the late points alone (a frame-0 point dragged off does not count there).
+    lp = np.array(late_clip["gt.tracks"], np.float32)
+    lp[0, 5:, 0] += 30
+    late_pred = os.path.join(tmp, "late-pred.safetensors")
+    taptr_safetensors.write(late_pred, {"tracks": lp, "occluded": np.array(late_clip["gt.occluded"], np.uint8)})
+    r = run([tool, "score", "--clip", os.path.join(tmp, "late.safetensors"), "--pred", late_pred, "--later"])
+    check(r.returncode == 0 and "points 4 " in r.stdout and "dragged > 16 px: 0" in r.stdout, f"--later: {r.stdout} {r.stderr}")
+    r = run([tool, "score", "--clip", os.path.join(tmp, "late.safetensors"), "--pred", late_pred])
+    check(r.returncode == 0 and "dragged > 16 px: 1" in r.stdout, f"all points: {r.stdout} {r.stderr}")
+
     # Bad input: a prediction of another shape; a missing file.
     clip = os.path.join(tmp, "clip.safetensors")
     vt.write_clip(clip, np.zeros((T, 64, 256, 3), np.uint8), q, gt, gt_occ, {"vtest.kind": "still"})
@@ -85,6 +126,8 @@ def main():
     taptr_safetensors.write(full, {"tracks": pred.astype(np.float32), "occluded": pred_occ.astype(np.uint8)})
     r = run([tool, "score", "--clip", clip, "--pred", full, "--json", os.path.join(tmp, "s.json")])
     check(r.returncode == 0 and "dragged > 16 px: 1" in r.stdout, f"score: {r.returncode} {r.stdout} {r.stderr}")
+    r = run([tool, "score", "--clip", clip, "--pred", full, "--later"])
+    check(r.returncode == 1 and "gt.query_group" in r.stderr and "Traceback" not in r.stderr, f"--later on a clip without groups: {r.stderr}")
     r = run([tool, "score", "--clip", os.path.join(tmp, "none.safetensors"), "--pred", full])
     check(r.returncode == 1 and "none.safetensors" in r.stderr and "Traceback" not in r.stderr, f"missing: {r.stderr}")
     r = run([tool, "make", "--out", tmp, "--video", os.path.join(tmp, "none.avi")])
