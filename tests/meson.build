@@ -95,6 +95,10 @@ test('device-session', find_program('bash'),
           meson.current_build_dir() / 'scratch' / 'device-session'],
   timeout : 900, is_parallel : false, depends : [taptr_train, taptr_bench, test_parity])
 
+test('training-campaign', python3,
+  args : [files('test-training-campaign.py'), meson.project_source_root(), meson.current_build_dir() / 'scratch' / 'training-campaign'],
+  timeout : 60)
+
 test('vtest-truth', python3,
   args : [files('test-vtest-truth.py'), meson.project_source_root(), meson.current_build_dir() / 'scratch' / 'vtest-truth'],
   timeout : 120)

@@ -386,6 +386,8 @@ TAPTR_TEST(test_support_points) {
   struct Run {
     std::vector<FrameResult> frames;
     int64_t late_id = -1;
+    std::vector<int64_t> support;  // num_support_points() after each push
+    int64_t support_before_cut = -1, support_after_cut = -1, support_before_clear = -1, support_after_clear = -1;
   };
   // Points 0-2 queried at frame first_at, given before the first frame (none
   // when first_at < 0); one more added at frame 7.
@@ -405,12 +407,18 @@ TAPTR_TEST(test_support_points) {
         ck_assert(!tracker.has_point(OnlineTracker::kFirstSupportId));
       }
       if (t == 8 && clear_at_8) {
+        r.support_before_clear = tracker.num_support_points();
         tracker.clear_points();
+        r.support_after_clear = tracker.num_support_points();
         tracker.add_point_with_id(9, 8, 30, 30, W, H);
       }
-      if (t == cut_at)
+      if (t == cut_at) {
+        r.support_before_cut = tracker.num_support_points();
         for (auto& x : tracker.continue_after_cut()) r.frames.push_back(x);
+        r.support_after_cut = tracker.num_support_points();
+      }
       for (auto& x : tracker.push(video[t], t)) r.frames.push_back(x);
+      r.support.push_back(tracker.num_support_points());
     }
     for (auto& x : tracker.finish()) r.frames.push_back(x);
     ck_assert_int_eq(static_cast<int>(r.frames.size()), static_cast<int>(T));
@@ -455,9 +463,18 @@ TAPTR_TEST(test_support_points) {
   for (const FrameResult& fr : cut.frames)
     ck_assert(ids_are(fr, {0, 1, 2}) || ids_are(fr, {0, 1, 2, 3}));
   ck_assert(max_diff(run(0, EmitMode::Final, 5, 0, false), cut) > 1e-3);
+  const int64_t grid = cut.support.front();
+  ck_assert_msg(grid >= 61 - 8 && grid <= 61 + 8, "a grid of %lld points for 61 missing", (long long)grid);
+  ck_assert_int_eq(cut.support_before_cut, grid);
+  ck_assert_int_eq(cut.support_after_cut, 0);  // dropped at the cut
+  ck_assert_int_eq(cut.support[5], grid);      // a new grid with the next frame
+  for (int64_t n : run(0, EmitMode::Final, 5, 0, false).support) ck_assert_int_eq(n, 0);
   const Run cleared = run(64, EmitMode::Final, -1, 0, true);
   for (const FrameResult& fr : cleared.frames)
     if (fr.index >= 12) ck_assert_msg(ids_are(fr, {9}), "frame %lld after a clear", (long long)fr.index);
+  ck_assert_int_eq(cleared.support_before_clear, grid);
+  ck_assert_int_eq(cleared.support_after_clear, grid);  // the grid stays
+  for (int64_t n : cleared.support) ck_assert_int_eq(n, grid);
   // The reserved ids are refused.
   OnlineTracker t(fixture_model(), {});
   bool refused = false;

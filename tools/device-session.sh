@@ -95,14 +95,6 @@ mkdir -p "$run"
 if [ -f "$state/trainer.json" ] && [ ! -f "$run/trainer.json" ]; then
   cp -r "$state"/. "$run"/
 fi
-recipe=()
-if [ ! -f "$run/trainer.json" ]; then
-  # The campaign's recipe (tools/training-campaign), from the shipped model.
-  recipe=(--init default --warmup-steps 100 --frames 48 --points 256 --accumulate 1 --lr 1e-4 --backbone-lr 1e-4
-          --clip-norm 1 --ema-decay 0.995 --matching-loss 1 --texture-fraction 0.8 --real-effects
-          --first-visible-queries 0.5 --ground-crossings 0.5 --seed 38 --val-clips 0
-          --validate-every 0 --checkpoint-every 20)
-fi
 checkpoint_step() { grep -o '"step": [0-9]*' "$run/trainer.json" 2>/dev/null | grep -o '[0-9]*$'; }
 export_ema() {  # the EMA weights of the checkpoint as run/model-stepN.safetensors
   local copy=$out/export-copy
@@ -116,18 +108,22 @@ step=$first
 last=100000000
 [ -n "$steps" ] && last=$((first + steps))
 say "training on $device for $train_minutes minutes from step $first"
-# In stretches that end at the campaign's curve points (every 500 steps), annealed as the driver
-# anneals them (x0.1 150 and 50 steps before); the EMA weights of each curve point reached are
-# exported for tools/training-campaign to score.
+# In the driver's stretches (tools/training-campaign --stretch-args): each ends annealed at the
+# campaign's next curve point, with the recipe changes due (and the recipe itself for a new run);
+# the EMA weights of each curve point reached are exported for tools/training-campaign to score.
 while [ "$step" -lt "$last" ]; do
   left=$(left_minutes | awk '{ m = $1 - 1; if (m < 0) m = 0; printf "%.2f", m }')
   awk "BEGIN { exit !($left >= 0.5) }" || break
-  point=$(( (step / 500 + 1) * 500 ))
+  from=$step
+  [ -f "$run/trainer.json" ] || from=new
+  mapfile -t stretch < <("$python" tools/training-campaign --stretch-args "$from")
+  [ "${stretch[0]:-}" = --steps ] || fail "tools/training-campaign --stretch-args $from gave no stretch"
+  point=${stretch[1]}
   target=$(( point < last ? point : last ))
-  "$build/tools/taptr-train" --out "$run" --steps "$target" "${bank[@]}" --device "$device" \
-    --lr-drops "$((point - 150)),$((point - 50))" --max-minutes "$left" "${recipe[@]}" >>"$out/train.log" 2>&1 ||
+  stretch[1]=$target  # the session's own limit; the schedule stays the curve point's
+  "$build/tools/taptr-train" --out "$run" "${stretch[@]}" "${bank[@]}" --device "$device" \
+    --max-minutes "$left" >>"$out/train.log" 2>&1 ||
     fail "training failed: $(tr '\r' '\n' <"$out/train.log" | tail -1)"
-  recipe=()
   step=$(checkpoint_step) || fail "the run left no checkpoint (see train.log)"
   [ "$step" -eq "$point" ] && export_ema "$step"
   [ "$step" -lt "$target" ] && break  # the clock stopped it

@@ -126,6 +126,13 @@ int64_t OnlineTracker::frames_held() const { return static_cast<int64_t>(frames_
 
 int64_t OnlineTracker::num_points() const { return pending_points_; }
 
+int64_t OnlineTracker::num_support_points() const {
+  int64_t n = 0;
+  for (const auto& p : points_) n += p->id >= kFirstSupportId;
+  for (const auto& e : edits_) n += e.kind == Edit::Add && e.id >= kFirstSupportId;  // only ever added
+  return n;
+}
+
 OnlineTracker::Frame* OnlineTracker::held(int64_t index) {
   for (auto& f : frames_)
     if (f->index == index) return f.get();

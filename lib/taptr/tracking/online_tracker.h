@@ -169,6 +169,7 @@ class OnlineTracker {
   void remove_point(int64_t id);  // applied at the next window; unknown ids throw
   void clear_points();
   int64_t num_points() const;  // points after the pending edits
+  int64_t num_support_points() const;  // support points laid (tracked or to be), not counted by num_points()
   bool has_point(int64_t id) const;  // active or pending, after the pending edits
 
   // A cut in the stream (an edit, a gap, a new frame size): decodes and
