@@ -9,6 +9,7 @@ No training or scoring is run. Exits non-zero and lists the failures.
 """
 import csv
 import os
+import shutil
 import sys
 from pathlib import Path
 
@@ -53,6 +54,29 @@ def main():
     target, o = tc.stretch_options(1400, steps=1450)
     check(target == 1450 and value(o, "--lr-drops") == "1300,1400", f"capped: {o}")
     check(value(tc.stretch_options(10, steps=40)[1], "--lr-drops") == "1,1", "drops before step 1 are clamped")
+
+    # A new run's recipe trains half of its steps on 48-frame clips.
+    check(value(tc.RECIPE, "--frames") == "48" or value(tc.RECIPE, "--alternate-frames") == "48",
+          f"48-frame clips: {tc.RECIPE}")
+
+    # A run of another lineage is refused (its recipe changes are not this driver's); no run, or one
+    # of this lineage, is not.
+    state = os.path.join(tmp, "state")
+    rundir = os.path.join(state, "run")
+    shutil.rmtree(state, ignore_errors=True)
+    os.makedirs(rundir)
+    tc.check_lineage(state, rundir)  # no checkpoint
+    with open(os.path.join(rundir, "trainer.json"), "w") as f:
+        f.write('{"step": 40}')
+    try:
+        tc.check_lineage(state, rundir)
+        check(False, "a run without a lineage file (lineage A) was continued")
+    except tc.Failure as e:
+        check("lineage A" in str(e) and "move it aside" in str(e), f"refusal: {e}")
+    Path(state, "lineage").write_text(tc.LINEAGE + "\n")
+    tc.check_lineage(state, rundir)
+    r = run(["/usr/bin/python3", tool, "--state", state, "--plot"])
+    check(r.returncode != 0 and f"no rows of lineage {tc.LINEAGE}" in r.stderr, f"--plot without rows: {r.stderr}")
 
     # --stretch-args prints the same, one per line, for a step or a new run.
     r = run(["/usr/bin/python3", tool, "--stretch-args", "2120"])

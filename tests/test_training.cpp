@@ -521,7 +521,7 @@ TAPTR_TEST(test_resume_takes_the_same_steps) {
     taptr::Trainer t(o, root + "/b");  // resumes at step 2
     ck_assert(t.options().augmentation.paste_probability == 0.5 && t.options().augmentation.blur_probability == 0.5);
     ck_assert(t.options().augmentation.panning_probability == 0.5);
-    t.set_clip_size(10, 7);
+    t.set_clip_size(10, 7, 12);
     t.set_augmentation_probabilities(0.25, 0, 1);
     t.set_input_size(96, 80);
     t.set_matching_loss(0.5);
@@ -537,6 +537,10 @@ TAPTR_TEST(test_resume_takes_the_same_steps) {
     ck_assert_int_eq(t.step(), 3);
     ck_assert_int_eq(t.options().frames, 10);
     ck_assert_int_eq(t.options().points, 7);
+    ck_assert_int_eq(t.options().alternate_frames, 12);
+    // Half of the steps on each length: the odd ones on the alternate.
+    ck_assert_int_eq(t.clip_frames(3), 12);
+    ck_assert_int_eq(t.clip_frames(4), 10);
     ck_assert(t.options().augmentation.paste_probability == 0.25 && t.options().augmentation.blur_probability == 0);
     ck_assert(t.options().augmentation.panning_probability == 1);
     ck_assert_int_eq(t.options().config.input_height, 96);
@@ -555,8 +559,13 @@ TAPTR_TEST(test_resume_takes_the_same_steps) {
     ck_assert_int_eq(t.ema_model()->config().input_height, 96);
     ck_assert_msg(refused([&] { t.set_augmentation_probabilities(1.5, 0, 0); }), "a paste probability of 1.5 was accepted");
     ck_assert_msg(refused([&] { t.set_augmentation_probabilities(0, 0, -0.5); }), "a panning probability of -0.5 was accepted");
-    ck_assert_msg(refused([&] { t.set_clip_size(o.config.sliding_window_size - 1, 7); }),
+    ck_assert_msg(refused([&] { t.set_clip_size(o.config.sliding_window_size - 1, 7, 0); }),
                   "clips shorter than a window were accepted");
+    ck_assert_msg(refused([&] { t.set_clip_size(10, 7, o.config.sliding_window_size - 1); }),
+                  "alternate clips shorter than a window were accepted");
+    ck_assert_int_eq(t.options().alternate_frames, 12);
+    t.set_clip_size(10, 7, 0);
+    ck_assert_int_eq(t.clip_frames(3), 10);
     ck_assert_msg(refused([&] { t.set_matching_loss(-1); }), "a negative matching-loss weight was accepted");
   }
 }

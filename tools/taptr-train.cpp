@@ -47,6 +47,9 @@ const char* kUsage =
     "  --frames T           training clip length (default 24)\n"
     "  --points N           points per training clip (default 128); --frames and --points\n"
     "                       given when resuming change the run's clips from then on\n"
+    "  --alternate-frames T the odd steps train on T-frame clips instead, so that half of\n"
+    "                       the steps are each length (default 0: every step --frames);\n"
+    "                       given when resuming, applies from then on\n"
     "  --motion-scale F     scale of the synthetic motion (default 1)\n"
     "  --matching-loss W    weight of the matching loss on the query correlation, which\n"
     "                       teaches a from-scratch backbone to match (default 0: the\n"
@@ -130,7 +133,7 @@ int main(int argc, char** argv) {
     double max_minutes = 0;
     bool validate_only = false;
     int input_h = 0, input_w = 0;
-    bool drops_given = false, frames_given = false, points_given = false, paste_given = false, blur_given = false,
+    bool drops_given = false, frames_given = false, points_given = false, alternate_given = false, paste_given = false, blur_given = false,
          panning_given = false,
          matching_given = false, long_clips_given = false, long_frames_given = false,
          first_visible_given = false, crossing_given = false, ground_given = false, still_given = false;
@@ -145,7 +148,7 @@ int main(int argc, char** argv) {
         if (f != "--nproc") launch_args.push_back(v);
         return v;
       };
-      static const char* kResumable[] = {"--out",      "--steps",       "--lr-drops",          "--frames",
+      static const char* kResumable[] = {"--out",      "--steps",       "--lr-drops",          "--frames",  "--alternate-frames",
                                          "--points",   "--input-size",  "--matching-loss",     "--textures",
                                          "--threads",  "--device",      "--max-minutes",       "--export",  "--step-profile",
                                          "--val-long-clips",            "--val-long-frames",           "--validate-only",
@@ -178,6 +181,8 @@ int main(int argc, char** argv) {
       } else if (f == "--steps") o.steps = taptr_cli::parse_int(f, value(), 0, 100000000);
       else if (f == "--accumulate") o.accumulate = taptr_cli::parse_int(f, value(), 1, 1024);
       else if (f == "--frames") o.frames = taptr_cli::parse_int(f, value(), 1, 1000), frames_given = true;
+      else if (f == "--alternate-frames")
+        o.alternate_frames = taptr_cli::parse_int(f, value(), 0, 1000), alternate_given = true;
       else if (f == "--points") o.points = taptr_cli::parse_int(f, value(), 1, 4096), points_given = true;
       else if (f == "--motion-scale") o.motion_scale = taptr_cli::parse_number(f, value(), 0, 10);
       else if (f == "--matching-loss") o.matching_loss = taptr_cli::parse_number(f, value(), 0, 1e6), matching_given = true;
@@ -280,9 +285,10 @@ int main(int argc, char** argv) {
     if (trainer.resumed() && input_h > 0) trainer.set_input_size(input_h, input_w);
     if (trainer.resumed() && matching_given) trainer.set_matching_loss(o.matching_loss);
     if (trainer.resumed() && drops_given) trainer.set_lr_drop_steps(o.lr_drop_steps);
-    if (trainer.resumed() && (frames_given || points_given))
+    if (trainer.resumed() && (frames_given || points_given || alternate_given))
       trainer.set_clip_size(frames_given ? o.frames : trainer.options().frames,
-                            points_given ? o.points : trainer.options().points);
+                            points_given ? o.points : trainer.options().points,
+                            alternate_given ? o.alternate_frames : trainer.options().alternate_frames);
     if (trainer.resumed() && (paste_given || blur_given || panning_given)) {
       const auto& kept = trainer.options().augmentation;
       trainer.set_augmentation_probabilities(paste_given ? o.augmentation.paste_probability : kept.paste_probability,
@@ -326,10 +332,11 @@ int main(int argc, char** argv) {
     }
     if (root)
     std::fprintf(stderr, "taptr-train: %s %s at step %lld of %lld, %s (hidden %d, %d/%d enc/dec layers), input %dx%d, "
-                 "%lld frames x %lld points x %lld clips per step, matching loss %g, paste %g, blur %g, panning %g, %d threads, %s%s\n",
+                 "%lld%s frames x %lld points x %lld clips per step, matching loss %g, paste %g, blur %g, panning %g, %d threads, %s%s\n",
                  trainer.resumed() ? "resuming" : "new run in", out_dir.c_str(), (long long)trainer.step(),
                  (long long)opt.steps, opt.config.backbone.c_str(), opt.config.hidden_dim, opt.config.enc_layers,
                  opt.config.dec_layers, opt.config.input_height, opt.config.input_width, (long long)opt.frames,
+                 opt.alternate_frames > 0 ? ("/" + std::to_string(opt.alternate_frames)).c_str() : "",
                  (long long)opt.points, (long long)opt.accumulate, opt.matching_loss, opt.augmentation.paste_probability,
                  opt.augmentation.blur_probability, opt.augmentation.panning_probability, torch::get_num_threads(), device_name.c_str(),
                  env.distributed() ? (", " + std::to_string(env.world_size) + " ranks (x" + std::to_string(opt.accumulate) +

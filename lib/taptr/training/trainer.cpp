@@ -66,6 +66,14 @@ std::vector<SyntheticVideo> make_validation_set(int64_t clips, int64_t frames, u
   return set;
 }
 
+void check_clip_length(const ModelConfig& config, int64_t frames, int64_t alternate_frames) {
+  for (int64_t t : {frames, alternate_frames})
+    if (t != 0 && t < config.sliding_window_size)
+      throw Error("training clips need at least " + std::to_string(config.sliding_window_size) + " frames, not " +
+                  std::to_string(t));
+  if (frames == 0) throw Error("training clips need at least " + std::to_string(config.sliding_window_size) + " frames");
+}
+
 void check_long_validation(const ModelConfig& config, int64_t clips, int64_t frames) {
   if (clips < 0 || clips > 1000) throw Error("long validation clips: 0 to 1000, not " + std::to_string(clips));
   if (frames < config.sliding_window_size || frames > 10000)
@@ -112,6 +120,7 @@ Json TrainOptions::to_json() const {
   j["lr_drop_steps"] = drops;
   j["warmup_steps"] = warmup_steps;
   j["frames"] = frames;
+  j["alternate_frames"] = alternate_frames;
   j["points"] = points;
   j["motion_scale"] = motion_scale;
   j["matching_loss"] = matching_loss;
@@ -146,6 +155,7 @@ TrainOptions TrainOptions::from_json(const Json& j) {
   for (const auto& s : j.at("lr_drop_steps").as_array()) o.lr_drop_steps.push_back(s.as_int());
   if (j.contains("warmup_steps")) o.warmup_steps = j.at("warmup_steps").as_int();
   o.frames = j.at("frames").as_int();
+  if (j.contains("alternate_frames")) o.alternate_frames = j.at("alternate_frames").as_int();
   o.points = j.at("points").as_int();
   if (j.contains("motion_scale")) o.motion_scale = j.at("motion_scale").as_number();
   if (j.contains("matching_loss")) o.matching_loss = j.at("matching_loss").as_number();
@@ -264,8 +274,7 @@ void Trainer::load_from_directory(const TrainOptions& options) {
     resumed_ = true;
   } else {
     options_.config.validate("training config");
-    if (options_.frames < options_.config.sliding_window_size)
-      throw Error("training clips need at least " + std::to_string(options_.config.sliding_window_size) + " frames");
+    check_clip_length(options_.config, options_.frames, options_.alternate_frames);
     if (options_.points < 1 || options_.accumulate < 1 || options_.steps < 0)
       throw Error("points and accumulate must be >= 1, steps >= 0");
     set_matching_loss(options_.matching_loss);
@@ -366,12 +375,17 @@ void Trainer::set_long_validation(int64_t clips, int64_t frames) {
   validation_long_ = make_validation_set(clips, frames, kLongValidationSeed, textures_.get());
 }
 
-void Trainer::set_clip_size(int64_t frames, int64_t points) {
-  if (frames < options_.config.sliding_window_size)
-    throw Error("training clips need at least " + std::to_string(options_.config.sliding_window_size) + " frames");
+void Trainer::set_clip_size(int64_t frames, int64_t points, int64_t alternate_frames) {
+  check_clip_length(options_.config, frames, alternate_frames);
   if (points < 1) throw Error("training clips need at least 1 point");
   options_.frames = frames;
+  options_.alternate_frames = alternate_frames;
   options_.points = points;
+}
+
+int64_t Trainer::clip_frames(int64_t step) const {
+  // Alternating lengths: long clips for long videos, short ones for more steps per hour.
+  return options_.alternate_frames > 0 && step % 2 == 1 ? options_.alternate_frames : options_.frames;
 }
 
 void Trainer::set_input_size(int height, int width) {
@@ -459,7 +473,7 @@ StepStats Trainer::train_step() {
   const int64_t first_clip = static_cast<int64_t>(rank()) * options_.accumulate;
   for (int64_t c = first_clip; c < first_clip + options_.accumulate; ++c) {
     SyntheticVideoOptions vo;
-    vo.frames = options_.frames;
+    vo.frames = clip_frames(step_);
     vo.height = H;
     vo.width = W;
     vo.points = options_.points;

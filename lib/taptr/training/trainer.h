@@ -46,6 +46,7 @@ struct TrainOptions {
   int64_t warmup_steps = 0;           // the rates rise linearly over the first steps of a new run
                                       // (a run started from a model file with a fresh optimizer)
   int64_t frames = 24;                // training clip length
+  int64_t alternate_frames = 0;       // the odd steps' clip length instead; 0 = every step `frames`
   int64_t points = 128;               // points per training clip
   double motion_scale = 1.0;          // of the synthetic camera and object motion
   double matching_loss = 0.0;         // weight of the matching loss (tracking_loss.h); 0 = the official criterion
@@ -119,7 +120,9 @@ class Trainer {
   void set_lr_drop_steps(const std::vector<int64_t>& steps) { options_.lr_drop_steps = steps; }
   // Longer clips or more points from here on (a later training stage);
   // the validation set does not change.
-  void set_clip_size(int64_t frames, int64_t points);
+  void set_clip_size(int64_t frames, int64_t points, int64_t alternate_frames);
+  // The clip length of a step: `frames`, or `alternate_frames` on odd steps when set.
+  int64_t clip_frames(int64_t step) const;
   // Another model input size from here on (a later stage at a higher
   // resolution): training clips are generated at it, validation and the
   // exported model use it.
