@@ -102,6 +102,7 @@ GST_DEBUG_CATEGORY_STATIC(gst_taptr_debug);
 #define DEFAULT_REFINE TRUE
 #define DEFAULT_SUPPORT_POINTS 256
 #define DEFAULT_LATE_QUERY_MOTION TRUE
+#define DEFAULT_VISIBILITY_CHECK TRUE
 
 enum {
   PROP_0,
@@ -117,6 +118,7 @@ enum {
   PROP_REFINE,
   PROP_SUPPORT_POINTS,
   PROP_LATE_QUERY_MOTION,
+  PROP_VISIBILITY_CHECK,
   PROP_VISIBILITY_THRESHOLD,
   PROP_TRACKS_LOCATION,
   PROP_POST_MESSAGES,
@@ -160,6 +162,7 @@ struct Config {
   bool refine = DEFAULT_REFINE;
   guint support_points = DEFAULT_SUPPORT_POINTS;
   bool late_query_motion = DEFAULT_LATE_QUERY_MOTION;
+  bool visibility_check = DEFAULT_VISIBILITY_CHECK;
 };
 
 }  // namespace
@@ -206,6 +209,7 @@ struct _GstTaptr {
   gboolean refine;
   guint support_points;
   gboolean late_query_motion;
+  gboolean visibility_check;
   gdouble visibility_threshold;
   gchar* tracks_location;
   gboolean post_messages;
@@ -777,6 +781,7 @@ static Config gst_taptr_read_config(GstTaptr* self) {
   c.refine = self->refine;
   c.support_points = self->support_points;
   c.late_query_motion = self->late_query_motion;
+  c.visibility_check = self->visibility_check;
   c.tracks_location = self->tracks_location ? self->tracks_location : "";
   GST_OBJECT_UNLOCK(self);
   return c;
@@ -792,6 +797,7 @@ static bool gst_taptr_start_unguarded(GstTaptr* self) {
   options.subpixel_refinement = c.refine;
   options.support_points = c.refine ? c.support_points : 0;  // refine=false: the model alone
   options.late_query_motion = c.late_query_motion;           // applies with the refinement only
+  options.visibility_check = c.visibility_check;             // the same
   try {
     options.device = taptr::parse_device(c.device);
   } catch (const std::exception& e) {
@@ -1054,6 +1060,10 @@ static void gst_taptr_set_property(GObject* object, guint prop_id, const GValue*
         self->late_query_motion = g_value_get_boolean(value);
         gst_taptr_note_if_running(self, "late-query-motion");
         break;
+      case PROP_VISIBILITY_CHECK:
+        self->visibility_check = g_value_get_boolean(value);
+        gst_taptr_note_if_running(self, "visibility-check");
+        break;
       case PROP_VISIBILITY_THRESHOLD:
         self->visibility_threshold = g_value_get_double(value);
         break;
@@ -1089,6 +1099,7 @@ static void gst_taptr_get_property(GObject* object, guint prop_id, GValue* value
     case PROP_REFINE: g_value_set_boolean(value, self->refine); break;
     case PROP_SUPPORT_POINTS: g_value_set_uint(value, self->support_points); break;
     case PROP_LATE_QUERY_MOTION: g_value_set_boolean(value, self->late_query_motion); break;
+    case PROP_VISIBILITY_CHECK: g_value_set_boolean(value, self->visibility_check); break;
     case PROP_VISIBILITY_THRESHOLD: g_value_set_double(value, self->visibility_threshold); break;
     case PROP_TRACKS_LOCATION: g_value_set_string(value, self->tracks_location); break;
     case PROP_POST_MESSAGES: g_value_set_boolean(value, self->post_messages); break;
@@ -1144,6 +1155,7 @@ static void gst_taptr_init(GstTaptr* self) {
   self->refine = DEFAULT_REFINE;
   self->support_points = DEFAULT_SUPPORT_POINTS;
   self->late_query_motion = DEFAULT_LATE_QUERY_MOTION;
+  self->visibility_check = DEFAULT_VISIBILITY_CHECK;
   self->visibility_threshold = DEFAULT_VISIBILITY_THRESHOLD;
   self->tracks_location = nullptr;
   self->post_messages = DEFAULT_POST_MESSAGES;
@@ -1354,6 +1366,29 @@ static void gst_taptr_class_init(GstTaptrClass* klass) {
                            "nearest earlier points wherever that looks more consistent from frame to frame than the "
                            "model's track. On by default",
                            DEFAULT_LATE_QUERY_MOTION, conf));
+  /**
+   * GstTaptr:visibility-check:
+   *
+   * With #GstTaptr:refine: where the model's visibility probability is
+   * uncertain (0.3 to 0.6), each point's own patch at its query decides. If it
+   * is seen where the point is reported (zero-mean correlation at least 0.7),
+   * the point is visible; if nothing there looks like it (below 0.2), it is
+   * occluded. A changed decision mirrors the probability about 0.5. A
+   * background point just uncovered by a passer-by is visible again sooner,
+   * and a point the model has lost under camera motion is marked occluded
+   * instead of being reported where it is not. With the shipped model it
+   * raises the AJ on vtest's still points from 90.1 to 91.8 and under a
+   * virtual camera from 63.3 to 64.8, and on the development split of the
+   * independent set from 47.9 to 48.3; occlusion accuracy falls by up to
+   * 2.5 points on some sets, where lost points that are in view are marked
+   * occluded (docs/online-tracker.md).
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_VISIBILITY_CHECK,
+      g_param_spec_boolean("visibility-check", "Visibility check",
+                           "With refine: where the model's visibility is uncertain, a point whose query patch is seen "
+                           "where it is reported is visible, one with nothing like it there occluded. On by default",
+                           DEFAULT_VISIBILITY_CHECK, conf));
   /**
    * GstTaptr:visibility-threshold:
    *

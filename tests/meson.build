@@ -55,6 +55,10 @@ test_late_query_motion = executable('test_late_query_motion', 'test_late_query_m
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
 test('late-query-motion', test_late_query_motion, env : test_env, timeout : 120)
 
+test_visibility_check = executable('test_visibility_check', 'test_visibility_check.cpp',
+  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+test('visibility-check', test_visibility_check, env : test_env, timeout : 60)
+
 test_taptr_eval = executable('test_taptr_eval', 'test_taptr_eval.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
 eval_env = test_env

@@ -149,7 +149,7 @@ END_TEST
 // The refinement is the default, with 256 support points: no flag and
 // --refine give the same tracks, --no-refine the plain TAPTR output; without
 // the support points the same occlusion flags and, the alignment alone
-// (--no-recovery --no-hold --no-late-motion), positions moved by at most the refinement's
+// (--no-recovery --no-hold --no-late-motion --no-visibility-check), positions moved by at most the refinement's
 // limit (5 px of the model input, which is clip-a's 128x128); with them the
 // model's output changes, visibilities included; recorded in the metadata;
 // not with the reference path, which is the model alone without any flag.
@@ -162,7 +162,8 @@ TAPTR_TEST(test_refine) {
   ck_assert_msg(d.status == 0, "no flag failed: %s", d.err.c_str());
   Run r = run(m + "--out '" + dir + "/refined.safetensors' --refine", dir);
   ck_assert_msg(r.status == 0, "--refine failed: %s", r.err.c_str());
-  Run a = run(m + "--out '" + dir + "/aligned.safetensors' --no-recovery --no-hold --no-late-motion --support-points 0", dir);
+  Run a = run(m + "--out '" + dir + "/aligned.safetensors' --no-recovery --no-hold --no-late-motion --no-visibility-check "
+                  "--support-points 0", dir);
   ck_assert_msg(a.status == 0, "--no-recovery --no-hold failed: %s", a.err.c_str());
   auto plain = read_safetensors(dir + "/plain.safetensors");
   auto by_default = read_safetensors(dir + "/default.safetensors");
@@ -174,12 +175,14 @@ TAPTR_TEST(test_refine) {
   ck_assert(aligned.metadata.at("taptr.subpixel_refinement_still_hold") == "0");
   ck_assert(refined.metadata.at("taptr.late_query_motion") == "1");
   ck_assert(aligned.metadata.at("taptr.late_query_motion") == "0");
+  ck_assert(refined.metadata.at("taptr.visibility_check") == "1");
+  ck_assert(aligned.metadata.at("taptr.visibility_check") == "0");
   ck_assert(torch::equal(plain.tensors.at("occluded"), aligned.tensors.at("occluded")));
   ck_assert_msg(torch::equal(by_default.tensors.at("tracks"), refined.tensors.at("tracks")),
                 "the default differs from --refine");
   ck_assert_msg(!torch::equal(by_default.tensors.at("tracks"), plain.tensors.at("tracks")),
                 "the default is the plain output: the refinement is not on by default");
-  Run s = run(m + "--out '" + dir + "/unsupported.safetensors' --support-points 0", dir);
+  Run s = run(m + "--out '" + dir + "/unsupported.safetensors' --support-points 0 --no-visibility-check", dir);
   ck_assert_msg(s.status == 0, "--support-points 0 failed: %s", s.err.c_str());
   auto unsupported = read_safetensors(dir + "/unsupported.safetensors");
   ck_assert(torch::equal(plain.tensors.at("occluded"), unsupported.tensors.at("occluded")));
@@ -193,7 +196,6 @@ TAPTR_TEST(test_refine) {
   Run l = run(m + "--out '" + dir + "/no-late.safetensors' --no-late-motion", dir);
   ck_assert_msg(l.status == 0, "--no-late-motion failed: %s", l.err.c_str());
   auto no_late = read_safetensors(dir + "/no-late.safetensors");
-  ck_assert(torch::equal(no_late.tensors.at("visibility"), refined.tensors.at("visibility")));
   {
     const auto q = read_safetensors(taptr_test::fixture("clip-a.safetensors")).tensors.at("queries");
     const int64_t T = refined.tensors.at("tracks").size(1);
@@ -202,7 +204,24 @@ TAPTR_TEST(test_refine) {
     const auto same = (no_late.tensors.at("tracks") == refined.tensors.at("tracks")).all(-1);
     ck_assert_msg(same.masked_select(upto | first).all().item<bool>(),
                   "the late-query motion changed a frame-0 point or a frame before a query");
+    const auto same_visibility = no_late.tensors.at("visibility") == refined.tensors.at("visibility");
+    ck_assert_msg(same_visibility.masked_select(upto | first).all().item<bool>(),
+                  "the late-query motion changed a visibility of a frame-0 point or a frame before a query");
     ck_assert_msg(!same.all().item<bool>(), "the late-query motion is not on by default");
+  }
+  // Without the visibility check: the same positions; visibilities only
+  // mirrored about 0.5 where they differ.
+  Run v = run(m + "--out '" + dir + "/no-check.safetensors' --no-visibility-check", dir);
+  ck_assert_msg(v.status == 0, "--no-visibility-check failed: %s", v.err.c_str());
+  auto no_check = read_safetensors(dir + "/no-check.safetensors");
+  ck_assert(no_check.metadata.at("taptr.visibility_check") == "0");
+  ck_assert(torch::equal(no_check.tensors.at("tracks"), refined.tensors.at("tracks")));
+  {
+    const auto a0 = no_check.tensors.at("visibility"), a1 = refined.tensors.at("visibility");
+    const auto changed = a0 != a1;
+    ck_assert_msg(changed.any().item<bool>(), "the visibility check is not on by default (or changes nothing on clip-a)");
+    ck_assert_msg(((a0 + a1 - 1).abs() < 1e-6).masked_select(changed).all().item<bool>(),
+                  "a changed visibility is not the mirror of the model's");
   }
   const auto moved = (plain.tensors.at("tracks") - aligned.tensors.at("tracks")).abs().max().item<double>();
   ck_assert_msg(std::isfinite(moved) && moved <= 5.0 + 1e-3, "refinement moved a point by %g px", moved);
@@ -225,6 +244,7 @@ TAPTR_TEST(test_refine) {
   expect_failure(m + "--offline --no-recovery", dir + "/x.safetensors", dir, "--no-refine and --offline leave out");
   expect_failure(m + "--no-refine --support-points 16", dir + "/x.safetensors", dir, "--no-refine and --offline leave out");
   expect_failure(m + "--offline --no-late-motion", dir + "/x.safetensors", dir, "--no-refine and --offline leave out");
+  expect_failure(m + "--no-refine --no-visibility-check", dir + "/x.safetensors", dir, "--no-refine and --offline leave out");
   expect_failure(m + "--support-points 5000", dir + "/x.safetensors", dir, "--support-points");
   expect_failure(m + "--refine --refine-at model", dir + "/x.safetensors", dir, "expected frame or input");
   expect_failure(m + "--refine-at model", dir + "/x.safetensors", dir, "expected frame or input");
@@ -234,9 +254,9 @@ TAPTR_TEST(test_refine) {
   // 10 frame pixels; --refine-at input leaves it out.
   const std::string half = m + "--input-size 64x64 --out '" + dir;
   ck_assert_int_eq(run(half + "/plain64.safetensors' --no-refine", dir).status, 0);
-  ck_assert_int_eq(run(half + "/frame64.safetensors' --no-recovery --no-hold --no-late-motion --support-points 0", dir).status, 0);
+  ck_assert_int_eq(run(half + "/frame64.safetensors' --no-recovery --no-hold --no-late-motion --no-visibility-check --support-points 0", dir).status, 0);
   ck_assert_int_eq(
-      run(half + "/input64.safetensors' --refine-at input --no-recovery --no-hold --no-late-motion --support-points 0", dir).status,
+      run(half + "/input64.safetensors' --refine-at input --no-recovery --no-hold --no-late-motion --no-visibility-check --support-points 0", dir).status,
       0);
   auto plain64 = read_safetensors(dir + "/plain64.safetensors");
   auto frame64 = read_safetensors(dir + "/frame64.safetensors");

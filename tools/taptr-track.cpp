@@ -71,6 +71,10 @@ const char* kUsage =
     "  --no-late-motion    the refinement without the late queries' neighbour motion (a point queried\n"
     "                      after others were tracked is not moved with its nearest earlier points where\n"
     "                      that looks more consistent than the model's track; docs/online-tracker.md)\n"
+    "  --no-visibility-check  the refinement without the visibility check by appearance (where the\n"
+    "                      model's visibility is uncertain, a point whose query patch is seen where\n"
+    "                      it is reported is not called visible, nor one with nothing like it there\n"
+    "                      occluded; docs/online-tracker.md)\n"
     "  --support-points N  with the refinement: when the clip's first frame has fewer points than\n"
     "                      N, a grid queried there fills the rest, tracked with them but not written\n"
     "                      (the model was trained on 256 points a clip and tracks few points worse;\n"
@@ -94,7 +98,7 @@ struct Args {
   bool refine = false;     // --refine given
   bool no_refine = false;  // --no-refine given
   std::string refine_at;
-  bool no_recovery = false, no_hold = false, no_late_motion = false;
+  bool no_recovery = false, no_hold = false, no_late_motion = false, no_visibility_check = false;
   int64_t support_points = -1;  // -1: not given
   int64_t content_gap = taptr::kLiveContentPaddingGap;
 };
@@ -119,6 +123,7 @@ Args parse_args(int argc, char** argv) {
     else if (f == "--no-recovery") a.no_recovery = true;
     else if (f == "--no-hold") a.no_hold = true;
     else if (f == "--no-late-motion") a.no_late_motion = true;
+    else if (f == "--no-visibility-check") a.no_visibility_check = true;
     else if (f == "--support-points") a.support_points = taptr_cli::parse_int(f, value(), 0, taptr::OnlineTracker::kMaxPoints);
     else if (f == "--content-gap") a.content_gap = taptr_cli::parse_int(f, value(), 1, 1000000);
     else return false;
@@ -137,9 +142,9 @@ Args parse_args(int argc, char** argv) {
   if (!a.refine_at.empty() && a.refine_at != "frame" && a.refine_at != "input")
     throw taptr::Error("--refine-at \"" + a.refine_at + "\": expected frame or input");
   // The refinement is the online tracker's default; --offline is the model alone.
-  if ((a.no_recovery || a.no_hold || a.no_late_motion) && (a.no_refine || a.offline))
-    throw taptr::Error("--no-recovery, --no-hold and --no-late-motion apply to the refinement, which --no-refine and "
-                       "--offline leave out");
+  if ((a.no_recovery || a.no_hold || a.no_late_motion || a.no_visibility_check) && (a.no_refine || a.offline))
+    throw taptr::Error("--no-recovery, --no-hold, --no-late-motion and --no-visibility-check apply to the refinement, "
+                       "which --no-refine and --offline leave out");
   if (a.support_points >= 0 && (a.no_refine || a.offline))
     throw taptr::Error("--support-points applies with the refinement, which --no-refine and --offline leave out");
   a.refine = !a.no_refine && !a.offline;
@@ -176,6 +181,7 @@ int main(int argc, char** argv) {
     opts.subpixel_refinement_recovery = !args.no_recovery;
     opts.subpixel_refinement_still_hold = !args.no_hold;
     opts.late_query_motion = !args.no_late_motion;
+    opts.visibility_check = !args.no_visibility_check;
     opts.support_points = args.support_points;
 
     if (args.model == "default") args.model = taptr::default_model_path();
@@ -198,6 +204,7 @@ int main(int argc, char** argv) {
       meta["taptr.subpixel_refinement_recovery"] = args.no_recovery ? "0" : "1";
       meta["taptr.subpixel_refinement_still_hold"] = args.no_hold ? "0" : "1";
       meta["taptr.late_query_motion"] = args.no_late_motion ? "0" : "1";
+      meta["taptr.visibility_check"] = args.no_visibility_check ? "0" : "1";
       meta["taptr.support_points"] = std::to_string(args.support_points);
     }
     taptr::write_safetensors(args.out,

@@ -157,14 +157,21 @@ GstVideoInfo info_of(const char* format, int width, int height) {
 }
 
 // The buffers through the element.
+// The refinement's parts that a test may turn off (the element's properties).
+struct Refinements {
+  bool late_query_motion = true;
+  bool visibility_check = true;
+};
+
 Tracks run_element(const std::vector<GstBuffer*>& frames, const GstVideoInfo& info, const PointSources& src,
-                   bool late_query_motion = true) {
+                   Refinements parts = {}) {
   GstElement* e = gst_element_factory_make("taptr", nullptr);
   fail_unless(e != nullptr, "no taptr element (GST_PLUGIN_PATH?)");
   g_object_set(e, "model", model_path().c_str(), "device", "cpu", "threads", 1, "points", src.points.c_str(),
                "grid-size", src.grid_size, "grid-region", src.grid_region.c_str(), "query-file",
                src.query_file.c_str(), nullptr);
-  if (!late_query_motion) g_object_set(e, "late-query-motion", FALSE, nullptr);
+  if (!parts.late_query_motion) g_object_set(e, "late-query-motion", FALSE, nullptr);
+  if (!parts.visibility_check) g_object_set(e, "visibility-check", FALSE, nullptr);
   GstHarness* h = gst_harness_new_with_element(e, "sink", "src");
   GstCaps* caps = gst_video_info_to_caps(&info);
   gst_harness_set_src_caps(h, caps);
@@ -210,11 +217,12 @@ taptr::TaptrModel& model() {
 // detail image; positions come back in pixels of frame_w x frame_h.
 template <typename FrameOf>
 Tracks run_library(int64_t T, int frame_w, int frame_h, const PointSources& src, FrameOf frame,
-                   bool late_query_motion = true) {
+                   Refinements parts = {}) {
   taptr::OnlineOptions o;
   o.subpixel_refinement = true;  // the element's defaults
   o.support_points = 256;
-  o.late_query_motion = late_query_motion;
+  o.late_query_motion = parts.late_query_motion;
+  o.visibility_check = parts.visibility_check;
   taptr::OnlineTracker tracker(model(), o);
   Tracks out;
   auto collect = [&](const std::vector<taptr::FrameResult>& results) {
@@ -428,17 +436,18 @@ namespace {
 
 // late-query-motion=false: the element equals the library without it, and
 // differs from the default on this clip (its late queries, from add-point
-// and the query file, are moved by the default).
+// and the query file, are moved by the default). Both without the visibility
+// check, which judges the moved positions.
 void check_without_late_query_motion() {
   const torch::Tensor video = clip(kModel, kModel);
   const PointSources src = sources(kModel, kModel);
   const std::vector<GstBuffer*> frames = buffers(video, "RGB");
   const GstVideoInfo info = info_of("RGB", kModel, kModel);
-  const Tracks element = run_element(frames, info, src, false);
-  const Tracks by_default = run_element(frames, info, src);
+  const Tracks element = run_element(frames, info, src, {false, false});
+  const Tracks by_default = run_element(frames, info, src, {true, false});
   for (GstBuffer* b : frames) gst_buffer_unref(b);
   auto own = [&](int64_t t) { return std::make_pair(video[t].contiguous(), torch::Tensor()); };
-  const Tracks library = run_library(video.size(0), kModel, kModel, src, own, false);
+  const Tracks library = run_library(video.size(0), kModel, kModel, src, own, {false, false});
   const Difference same = compare(element, library);
   print("RGB without late-query motion, library without it", same);
   fail_unless(same.max <= 0.01 && same.visibility <= 1e-4, "late-query-motion=false differs from the library without it");
@@ -446,6 +455,27 @@ void check_without_late_query_motion() {
   print("RGB without late-query motion, the element's default", d);
   fail_unless(d.max > 0.1, "late-query-motion=false changes nothing on this clip's late queries");
   fail_unless(d.visibility == 0, "the late-query motion changed a visibility");
+}
+
+// visibility-check=false: the element equals the library without it; against
+// the default, the same positions and other visibilities on this clip.
+void check_without_visibility_check() {
+  const torch::Tensor video = clip(kModel, kModel);
+  const PointSources src = sources(kModel, kModel);
+  const std::vector<GstBuffer*> frames = buffers(video, "RGB");
+  const GstVideoInfo info = info_of("RGB", kModel, kModel);
+  const Tracks element = run_element(frames, info, src, {true, false});
+  const Tracks by_default = run_element(frames, info, src);
+  for (GstBuffer* b : frames) gst_buffer_unref(b);
+  auto own = [&](int64_t t) { return std::make_pair(video[t].contiguous(), torch::Tensor()); };
+  const Tracks library = run_library(video.size(0), kModel, kModel, src, own, {true, false});
+  const Difference same = compare(element, library);
+  print("RGB without the visibility check, library without it", same);
+  fail_unless(same.max <= 0.01 && same.visibility <= 1e-4, "visibility-check=false differs from the library without it");
+  const Difference d = compare(element, by_default);
+  print("RGB without the visibility check, the element's default", d);
+  fail_unless(d.max == 0, "the visibility check moved a point");
+  fail_unless(d.visibility > 0.01, "visibility-check=false changes no visibility on this clip");
 }
 
 }  // namespace
@@ -504,6 +534,9 @@ GST_END_TEST;
 GST_START_TEST(test_without_late_query_motion) { check_without_late_query_motion(); }
 GST_END_TEST;
 
+GST_START_TEST(test_without_visibility_check) { check_without_visibility_check(); }
+GST_END_TEST;
+
 static Suite* element_equals_library_suite(void) {
   Suite* s = suite_create("element-equals-library");
   TCase* tc = tcase_create("tracks");
@@ -515,6 +548,7 @@ static Suite* element_equals_library_suite(void) {
   tcase_add_test(tc, test_nv12_at_the_model_size);
   tcase_add_test(tc, test_rgb_at_another_size);
   tcase_add_test(tc, test_without_late_query_motion);
+  tcase_add_test(tc, test_without_visibility_check);
   // A case of its own: it needs no model (CK_RUN_CASE=converter).
   TCase* conv = tcase_create("converter");
   tcase_set_timeout(conv, 300);

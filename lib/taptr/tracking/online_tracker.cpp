@@ -112,6 +112,7 @@ void OnlineTracker::reset() {
   refinement_.reset();
   frame_size_refinement_.reset();
   late_query_motion_.reset();
+  visibility_check_.reset();
   last_position_.clear();
 }
 
@@ -672,6 +673,7 @@ void OnlineTracker::emit(Frame& f, FrameResult r, std::vector<FrameResult>& out)
       refine(frame_size_refinement_, f, large, r, &model_points);
     }
     if (options_.late_query_motion) follow_neighbours(f, r, support);
+    if (options_.visibility_check) check_visibility(f, f.gray_frame_size.defined() ? f.gray_frame_size : f.gray, r);
     timings_.refinement_s += std::chrono::duration<double>(Clock::now() - t0).count();
   }
   f.gray = torch::Tensor();
@@ -721,6 +723,34 @@ void OnlineTracker::refine(SubpixelRefinement& refinement, const Frame& f, const
     }
     ++i;
   }
+}
+
+// The visibility check on r's final positions, in the pixels of `gray`.
+void OnlineTracker::check_visibility(const Frame& f, const torch::Tensor& gray, FrameResult& r) {
+  const int64_t h = gray.size(0), w = gray.size(1);
+  std::unordered_map<int64_t, const Point*> point_of;
+  for (const auto& p : points_) point_of[p->id] = p.get();
+  const float to_x = static_cast<float>(w - 1) / static_cast<float>(f.width - 1);
+  const float to_y = static_cast<float>(h - 1) / static_cast<float>(f.height - 1);
+  std::vector<VisibilityPoint> vp;
+  std::vector<PointResult*> of;
+  for (PointResult& p : r.points) {
+    auto found = point_of.find(p.id);
+    if (found == point_of.end() || p.status != PointStatus::Tracking) continue;
+    VisibilityPoint q;
+    q.id = p.id;
+    q.x = p.x * to_x;
+    q.y = p.y * to_y;
+    q.visibility = p.visibility;
+    q.frames_since_query = f.index - found->second->query_frame;
+    q.query_x = found->second->xn * static_cast<float>(w - 1);
+    q.query_y = found->second->yn * static_cast<float>(h - 1);
+    vp.push_back(q);
+    of.push_back(&p);
+  }
+  visibility_check_.check_frame(gray.to(torch::kFloat32).contiguous(), vp);
+  for (size_t i = 0; i < vp.size(); ++i)
+    if (vp[i].changed) of[i]->visibility = vp[i].visibility;
 }
 
 // Late queries' neighbour motion on r's (refined) positions, at the model
@@ -781,6 +811,7 @@ ClipTracks track_clip_online(TaptrModel& model, const torch::Tensor& video, cons
   o.subpixel_refinement_recovery = options.subpixel_refinement_recovery;
   o.subpixel_refinement_still_hold = options.subpixel_refinement_still_hold;
   o.late_query_motion = options.late_query_motion;
+  o.visibility_check = options.visibility_check;
   o.support_points = options.support_points;
   if (options.input_height < 0 || options.input_width < 0) {
     o.input_height = H;

@@ -42,6 +42,7 @@
 #include "taptr/model/taptr_model.h"
 #include "taptr/tracking/offline_tracker.h"
 #include "taptr/tracking/late_query_motion.h"
+#include "taptr/tracking/visibility_check.h"
 #include "taptr/tracking/subpixel_refinement.h"
 
 namespace taptr {
@@ -93,6 +94,11 @@ struct OnlineOptions {
   // tracked follows the median motion of its nearest ones wherever that
   // hypothesis looks more consistent from frame to frame than the model's.
   bool late_query_motion = true;
+  // With the refinement: the visibility check by appearance
+  // (taptr/tracking/visibility_check.h). Where the model's visibility is
+  // uncertain, the point's query patch decides: seen where reported, it is
+  // visible; nothing like it there, it is occluded.
+  bool visibility_check = true;
   // Support points: when the stream's first frame arrives with fewer points
   // than this (at least one, queried at any frame), a grid of about as many
   // points queried there fills the rest (after a cut, a new grid at the first
@@ -217,6 +223,7 @@ class OnlineTracker {
   void refine(SubpixelRefinement& refinement, const Frame& f, const torch::Tensor& gray, FrameResult& r,
               const std::vector<PointResult>* limit_from = nullptr);
   void follow_neighbours(const Frame& f, FrameResult& r, const std::vector<PointResult>& support);
+  void check_visibility(const Frame& f, const torch::Tensor& gray, FrameResult& r);
   void release_unneeded();
   Frame* held(int64_t index);
   void check_query(double x, double y, int64_t width, int64_t height) const;
@@ -256,6 +263,7 @@ class OnlineTracker {
   SubpixelRefinement refinement_;             // at the model input
   SubpixelRefinement frame_size_refinement_;  // at the frame's size, when larger
   LateQueryMotion late_query_motion_;         // at the model input
+  VisibilityCheck visibility_check_;          // where the refinement ended: at the frame's size, when larger
   OnlineTimings timings_;
 };
 
