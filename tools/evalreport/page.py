@@ -276,7 +276,7 @@ def write_doc(a, doc_path, png_dir, runs, models, sets, benches, ks, length, gap
              "visible: the score of a tracker that does not track. Modes of `taptr-track`: `final` (`--no-refine`: "
              "the model alone, the official result), `low-latency` "
              "(`--mode low-latency --no-refine`), `refined` (final mode with the sub-pixel refinement of "
-             "[online-tracker.md](online-tracker.md#sub-pixel-refinement), its support points and late-query motion, additions to "
+             "[online-tracker.md](online-tracker.md#sub-pixel-refinement), its support points, late-query motion and visibility check, additions to "
              "TAPTR that are the default of `taptr-track` and of the `taptr` element), "
              "`live, gap G` (`--live --content-gap G --no-refine`: the clip treated as a stream of unknown length).")
     ov = [(label(r), r["overhead_s"]) for r in runs if r["set"] == "first" and math.isfinite(r["overhead_s"])]
