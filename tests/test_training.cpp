@@ -160,10 +160,12 @@ std::pair<double, double> aj_of_two_refinements(taptr::TaptrModel& m, const std:
           100 * taptr::mean_tapvid_metrics(b_metrics).average_jaccard};
 }
 
-// The same, without and with the sub-pixel refinement.
+// The same, without and with the sub-pixel refinement (its positions: without
+// the visibility check, which changes flags).
 std::pair<double, double> aj_without_and_with_refinement(taptr::TaptrModel& m,
                                                          const std::vector<taptr::SyntheticVideo>& clips,
                                                          taptr::ClipOptions options) {
+  options.visibility_check = false;
   taptr::ClipOptions refined = options;
   options.subpixel_refinement = false;
   refined.subpixel_refinement = true;
@@ -286,6 +288,7 @@ TAPTR_TEST(test_refinement_sharpens_the_default_model) {
   const auto large = synthetic_clips_of_size(4444, 2, 512, 512);
   taptr::ClipOptions input_only, frame_size;
   input_only.subpixel_refinement = frame_size.subpixel_refinement = true;
+  input_only.visibility_check = frame_size.visibility_check = false;
   input_only.subpixel_refinement_at_frame_size = false;
   const auto [at_input, at_frame] = aj_of_two_refinements(m, large, input_only, frame_size);
   std::printf("default model on two 512x512 clips, refined at the input: AJ %.2f, then at the frame size %.2f\n",
