@@ -72,7 +72,7 @@ def main():
         tc.check_lineage(state, rundir)
         check(False, "a run without a lineage file (lineage A) was continued")
     except tc.Failure as e:
-        check("lineage A" in str(e) and "move it aside" in str(e), f"refusal: {e}")
+        check("lineage A" in str(e) and "move it aside" in str(e) and "models" in str(e), f"refusal: {e}")
     Path(state, "lineage").write_text(tc.LINEAGE + "\n")
     tc.check_lineage(state, rundir)
     r = run(["/usr/bin/python3", tool, "--state", state, "--plot"])
