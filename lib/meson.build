@@ -3,6 +3,7 @@ libtaptr_sources = files(
   'taptr/runtime/threads.cpp',
   'taptr/runtime/cpu_kernels.cpp',
   'taptr/runtime/allocator.cpp',
+  'taptr/runtime/training_kernels.cpp',
 
   'taptr/io/json.cpp',
   'taptr/io/safetensors.cpp',
@@ -59,6 +60,7 @@ libtaptr_train_sources = files(
 
   'taptr/training/unrolled_tracker.cpp',
   'taptr/training/tracking_loss.cpp',
+  'taptr/training/matching_cross_entropy.cpp',
   'taptr/training/model_init.cpp',
   'taptr/training/decoder_growth.cpp',
   'taptr/training/training_augmentation.cpp',

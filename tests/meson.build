@@ -71,6 +71,10 @@ training_env = test_env
 training_env.set('TAPTR_TRAIN', taptr_train.full_path())
 test('training', test_training, env : training_env, timeout : 600, is_parallel : false, depends : taptr_train)
 
+test_training_kernels = executable('test_training_kernels', 'test_training_kernels.cpp',
+  cpp_args : test_args, dependencies : [libtaptr_train_dep, check_dep])
+test('training-kernels', test_training_kernels, env : test_env, timeout : 300, is_parallel : false)
+
 test_training_augmentation = executable('test_training_augmentation', 'test_training_augmentation.cpp',
   cpp_args : test_args, dependencies : [libtaptr_train_dep, check_dep])
 test('training-augmentation', test_training_augmentation, env : test_env, timeout : 120)

@@ -23,6 +23,7 @@
 #include "rank_launcher.h"
 #include "taptr/io/model_file.h"
 #include "taptr/runtime/error.h"
+#include "taptr/runtime/training_kernels.h"
 #include "taptr/tracking/offline_tracker.h"
 #include "taptr/training/trainer.h"
 
@@ -98,6 +99,9 @@ const char* kUsage =
     "  MASTER_PORT (and LOCAL_RANK) set as torchrun sets them; rank 0 writes DIR.\n"
     "  --device D           cpu | cuda | cuda:N (default cpu)\n"
     "  --max-minutes M      stop (with a checkpoint) after M minutes of training\n"
+    "  --reference-kernels  compute the gradients with LibTorch's operators instead of\n"
+    "                       libtaptr's training kernels (the same up to float rounding,\n"
+    "                       slower; for comparisons and to rule the kernels out)\n"
     "  --step-profile FILE  write the seconds of each step's phases (clip generation,\n"
     "                       backbone, encoder, query, windows, loss, backward, all-reduce,\n"
     "                       update; rank 0's) to FILE as CSV, one line per step (appended\n"
@@ -156,6 +160,7 @@ int main(int argc, char** argv) {
                                          "--panning-probability",       "--official-augmentation", "--nproc",
                                          "--dist-timeout",              "--first-visible-queries",
                                          "--crossing-clips",            "--ground-crossings",  "--still-camera-clips",
+                                         "--reference-kernels",
                                          "--help", "-h"};
       if (f.rfind("--", 0) == 0 && std::find(std::begin(kResumable), std::end(kResumable), f) == std::end(kResumable))
         kept_on_resume.push_back(f);
@@ -226,6 +231,7 @@ int main(int argc, char** argv) {
       else if (f == "--export") export_path = value();
       else if (f == "--step-profile") step_profile_path = value();
       else if (f == "--validate-only") validate_only = true;
+      else if (f == "--reference-kernels") taptr::set_training_kernels(false);
       else if (f == "--dist-timeout") dist_timeout = taptr_cli::parse_number(f, value(), 1, 1e6);
       else throw taptr::Error("unknown option \"" + f + "\" (see --help)");
     }

@@ -11,6 +11,7 @@
 #include "taptr/model/kernels/fast_linear.h"
 #include "taptr/model/kernels/local_correlation_cpu.h"
 #include "taptr/runtime/error.h"
+#include "taptr/runtime/training_kernels.h"
 
 namespace taptr {
 
@@ -54,7 +55,7 @@ CostVolumeImpl::Prepared CostVolumeImpl::prepare(const std::vector<std::vector<t
                       (queries.requires_grad() || maps.at(0).at(0).requires_grad());
     int64_t total = 0;
     for (const auto& m : maps.at(0)) total += p.S * p.N * m.size(1) * m.size(2);
-    if (!grad && queries.device().is_cpu() && queries.scalar_type() == torch::kFloat32)
+    if ((!grad || training_kernels()) && queries.device().is_cpu() && queries.scalar_type() == torch::kFloat32)
       method = Method::local;
     else
       method = total > max_volume_values ? Method::features : Method::volumes;
@@ -65,11 +66,15 @@ CostVolumeImpl::Prepared CostVolumeImpl::prepare(const std::vector<std::vector<t
       throw Error("cost volume: the local method runs on float32 CPU tensors only");
     p.queries = queries.contiguous();
     for (const auto& frame : maps) {
-      std::vector<torch::Tensor> frame_rows;
+      std::vector<torch::Tensor> frame_rows, frame_maps;
       // map_memory's maps are views of [H*W, C] rows: no copy here.
-      for (const auto& m : frame) frame_rows.push_back(m.permute({1, 2, 0}).contiguous().view({-1, channels_}));
+      for (const auto& m : frame) {
+        frame_rows.push_back(m.permute({1, 2, 0}).contiguous().view({-1, channels_}));
+        frame_maps.push_back(m.detach());
+      }
       p.rows.push_back(std::move(frame_rows));
-      p.planes.push_back(local_correlation_planes(frame, radius_));
+      torch::NoGradGuard no_grad;  // the planes are read, never differentiated
+      p.planes.push_back(local_correlation_planes(frame_maps, radius_));
     }
     return p;
   }
@@ -149,6 +154,9 @@ torch::Tensor CostVolumeImpl::sample(const Prepared& p, const torch::Tensor& ref
     auto cx = reference.select(-1, 0) * static_cast<double>((swap_hw ? p.H0 : p.W0) - 1);
     auto cy = reference.select(-1, 1) * static_cast<double>((swap_hw ? p.W0 : p.H0) - 1);
     const float scale = static_cast<float>(1.0 / std::sqrt(static_cast<double>(channels_)));
+    const bool grad = torch::GradMode::is_enabled() &&
+                      (cx.requires_grad() || cy.requires_grad() || p.queries.requires_grad() || p.rows[0][0].requires_grad());
+    if (grad) return local_correlation_differentiable(p.rows, p.planes, p.heights, p.widths, p.queries, cx, cy, radius_, scale);
     return local_correlation_cpu(p.rows, p.planes, p.heights, p.widths, p.queries, cx, cy, radius_, scale);
   }
   const bool grad = torch::GradMode::is_enabled() && (reference.requires_grad() || p.volumes[0].requires_grad());

@@ -24,10 +24,10 @@ class CostVolumeImpl : public torch::nn::Module {
   // How a window's correlation samples are computed; all give the same
   // numbers up to float rounding.
   enum class Method {
-    automatic,  // local on CPU without gradients, else volumes (features if too large)
+    automatic,  // local on CPU (with gradients: where training_kernels()), else volumes (features if too large)
     volumes,    // one matrix product per frame and level, sampled per layer
     features,   // features sampled per layer, then correlated (bilinear sampling is linear)
-    local,      // correlations only where the samples need them (CPU inference)
+    local,      // correlations only where the samples need them (CPU; its own backward in training)
   };
   // The cost volume of a window, ready to be sampled by every decoder layer.
   struct Prepared {

@@ -18,7 +18,7 @@ torch::Tensor DeformableEncoderLayerImpl::forward(const torch::Tensor& src, cons
                                                   const torch::Tensor& reference, const FeatureLevels& levels) {
   auto x = residual_layer_norm(src, self_attn->forward_batched(src + pos, reference, self_attn->project_value(src), levels),
                                norm1);
-  if (torch::GradMode::is_enabled()) return norm2(x + linear2(torch::relu(linear1(x))));
+  if (torch::GradMode::is_enabled()) return norm2(x + linear_rows(linear_relu_rows(x, linear1), linear2));
   // Inference: the FFN row block by row block. Its hidden activations
   // (tokens x dim_feedforward) then stay small enough to be reused from the
   // heap instead of being freshly mapped for every frame, which at 512x512

@@ -46,7 +46,7 @@ torch::Tensor MSDeformAttnImpl::forward(const torch::Tensor& query, const torch:
   auto weights = torch::softmax(logits.view({B, Lq, M, L * P}), -1);
   if (cpu_kernels) {
     auto w5 = weights.view({B, Lq, M, L, P});
-    return output_proj(ms_deform_attn_sample_cpu_differentiable(values, M, reference, offsets, w5, levels));
+    return linear_rows(ms_deform_attn_sample_cpu_differentiable(values, M, reference, offsets, w5, levels), output_proj);
   }
 
   auto opts = query.options();

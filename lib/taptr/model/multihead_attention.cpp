@@ -63,7 +63,7 @@ torch::Tensor MultiheadAttentionImpl::forward(const torch::Tensor& query, const 
   auto attn = torch::softmax(scores, -1);
   auto mixed = short_sequence ? (attn.unsqueeze(-1) * v.unsqueeze(-3)).sum(-2) : torch::matmul(attn, v);
   auto out = mixed.permute({2, 0, 1, 3}).reshape({L, B, E});
-  return out_proj(out);
+  return linear_rows(out, out_proj);
 }
 
 }  // namespace taptr

@@ -3,6 +3,8 @@
 #include <cmath>
 
 #include "taptr/runtime/error.h"
+#include "taptr/runtime/training_kernels.h"
+#include "taptr/training/matching_cross_entropy.h"
 
 namespace taptr {
 
@@ -33,6 +35,8 @@ torch::Tensor matching_loss(const std::vector<torch::Tensor>& correlation, const
   auto count = torch::clamp_min(mask.sum(), 1.0);
   auto total = torch::zeros({}, gt.options());
   const int64_t h0 = correlation.front().size(2), w0 = correlation.front().size(3);
+  const bool fused = training_kernels() && correlation.front().device().is_cpu() &&
+                     correlation.front().scalar_type() == torch::kFloat32;
   for (size_t l = 0; l < correlation.size(); ++l) {
     const auto& corr = correlation[l];
     const int64_t h = corr.size(2), w = corr.size(3);
@@ -40,16 +44,25 @@ torch::Tensor matching_loss(const std::vector<torch::Tensor>& correlation, const
     auto u = cells.select(-1, 0), v = cells.select(-1, 1);
     auto u0 = u.floor(), v0 = v.floor();
     auto fu = u - u0, fv = v - v0;
-    auto target = torch::zeros({T, N, h * w}, gt.options());
+    // The bilinear corners of the true position, weight zero off the map.
+    std::vector<torch::Tensor> indices, weights;
     for (int dy = 0; dy < 2; ++dy)
       for (int dx = 0; dx < 2; ++dx) {
         auto cu = u0 + dx, cv = v0 + dy;
         auto weight = (dx ? fu : 1 - fu) * (dy ? fv : 1 - fv);
         auto valid = (cu >= 0) & (cu <= w - 1) & (cv >= 0) & (cv <= h - 1);
-        auto index = (cv.clamp(0, h - 1) * w + cu.clamp(0, w - 1)).to(torch::kLong);
-        target.scatter_add_(2, index.unsqueeze(-1), (weight * valid.to(gt.dtype())).unsqueeze(-1));
+        indices.push_back((cv.clamp(0, h - 1) * w + cu.clamp(0, w - 1)).to(torch::kLong));
+        weights.push_back(weight * valid.to(gt.dtype()));
       }
-    target = target / torch::clamp_min(target.sum(-1, true), 1e-6);
+    auto index = torch::stack(indices, -1), corner = torch::stack(weights, -1);  // [T, N, 4]
+    corner = corner / torch::clamp_min(corner.sum(-1, true), 1e-6);
+    if (fused) {
+      total = total + matching_cross_entropy(corr.reshape({T * N, h * w}), index.view({T * N, 4}),
+                                             corner.view({T * N, 4}), (mask / count).view({T * N}));
+      continue;
+    }
+    auto target = torch::zeros({T, N, h * w}, gt.options());
+    target.scatter_add_(2, index, corner);
     auto log_p = torch::log_softmax(corr.reshape({T, N, h * w}), -1);
     total = total + (-(target * log_p).sum(-1) * mask).sum() / count;
   }

@@ -3,6 +3,7 @@
 #include <cmath>
 #include <set>
 
+#include "taptr/model/kernels/fast_linear.h"
 #include "taptr/model/logit.h"
 #include "taptr/model/window_schedule.h"
 #include "taptr/model/window_update.h"
@@ -84,8 +85,11 @@ UnrolledOutput run_unrolled_windows(TaptrModel& model, const torch::Tensor& fram
     for (int64_t l = 0; l < levels.count(); ++l) {
       std::vector<torch::Tensor> per_frame;
       for (int64_t t = 0; t < T; ++t) {
-        const auto& m = frame_features[t].corr_maps[l];  // [C, H_l, W_l]
-        per_frame.push_back(torch::matmul(cq, m.reshape({m.size(0), -1})).view({N, m.size(1), m.size(2)}) * scale);
+        const auto& m = frame_features[t].corr_maps[l];  // [C, H_l, W_l], a view of [H_l*W_l, C] rows
+        // The maps' rows against the queries as a linear layer's weight:
+        // the product then runs where the linear layers do.
+        auto rows = m.permute({1, 2, 0}).reshape({-1, m.size(0)});
+        per_frame.push_back(linear_rows(rows, cq, torch::Tensor()).t().view({N, m.size(1), m.size(2)}) * scale);
       }
       result.query_correlation.push_back(torch::stack(per_frame, 0));
     }

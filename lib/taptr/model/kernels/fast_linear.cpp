@@ -1,9 +1,13 @@
 #include "taptr/model/kernels/fast_linear.h"
 
 #include <dlfcn.h>
+#include <torch/csrc/autograd/custom_function.h>
 
 #include <cstdlib>
 #include <cstring>
+
+#include "taptr/runtime/error.h"
+#include "taptr/runtime/training_kernels.h"
 
 namespace taptr {
 
@@ -41,6 +45,63 @@ torch::Tensor bias_rows(const torch::Tensor& bias, int64_t rows, int64_t out, co
   return y;
 }
 
+// y = x W^T + b, relu'd if asked, with oneDNN's sgemm for the products of
+// the backward pass too: LibTorch's autograd sends them to OpenBLAS, whose
+// Haswell kernels on AVX-512 CPUs it does not know took about a third of a
+// training step (docs/training.md#where-a-steps-time-goes).
+struct OneDnnLinearFunction : public torch::autograd::Function<OneDnnLinearFunction> {
+  // bias: [out], or an empty tensor for none (LibTorch 1.13's custom
+  // functions take no undefined inputs).
+  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& x,
+                               const torch::Tensor& weight, const torch::Tensor& bias_or_empty, bool relu) {
+    const torch::Tensor bias = bias_or_empty.numel() > 0 ? bias_or_empty : torch::Tensor();
+    const int64_t in = weight.size(1), out = weight.size(0), rows = x.numel() / in;
+    auto a = x.reshape({rows, in}).contiguous();
+    auto w = weight.contiguous();
+    auto y = bias_rows(bias, rows, out, a.options());
+    if (onednn_sgemm()('N', 'T', rows, out, in, 1.0f, a.data_ptr<float>(), in, w.data_ptr<float>(), in,
+                       bias.defined() ? 1.0f : 0.0f, y.data_ptr<float>(), out) != 0)
+      throw Error("linear layer: oneDNN's sgemm failed");
+    if (relu) y.relu_();
+    std::vector<int64_t> shape(x.sizes().begin(), x.sizes().end());
+    shape.back() = out;
+    auto result = y.view(shape);
+    ctx->save_for_backward({a, w, relu ? result : torch::Tensor()});
+    ctx->saved_data["relu"] = relu;
+    ctx->saved_data["bias"] = bias.defined();
+    return result;
+  }
+
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
+                                                 torch::autograd::variable_list grad_outputs) {
+    auto saved = ctx->get_saved_variables();
+    const auto& a = saved[0];
+    const auto& w = saved[1];
+    const int64_t rows = a.size(0), in = a.size(1), out = w.size(0);
+    auto g = grad_outputs[0].reshape({rows, out});
+    if (ctx->saved_data["relu"].toBool()) g = torch::threshold_backward(g, saved[2].reshape({rows, out}), 0);
+    g = g.contiguous();
+    const auto sgemm = onednn_sgemm();
+    torch::Tensor gx, gw, gb;
+    if (ctx->needs_input_grad(0)) {  // [rows, out] x [out, in]
+      gx = torch::empty({rows, in}, a.options());
+      if (sgemm('N', 'N', rows, in, out, 1.0f, g.data_ptr<float>(), out, w.data_ptr<float>(), in, 0.0f,
+                gx.data_ptr<float>(), in) != 0)
+        throw Error("linear layer: oneDNN's sgemm failed");
+    }
+    if (ctx->needs_input_grad(1)) {  // [out, rows] x [rows, in]
+      gw = torch::empty({out, in}, a.options());
+      if (sgemm('T', 'N', out, in, rows, 1.0f, g.data_ptr<float>(), out, a.data_ptr<float>(), in, 0.0f,
+                gw.data_ptr<float>(), in) != 0)
+        throw Error("linear layer: oneDNN's sgemm failed");
+    }
+    if (ctx->saved_data["bias"].toBool() && ctx->needs_input_grad(2)) gb = g.sum(0);
+    std::vector<int64_t> shape = grad_outputs[0].sizes().vec();
+    shape.back() = in;
+    return {gx.defined() ? gx.view(shape) : gx, gw, gb, torch::Tensor()};
+  }
+};
+
 torch::Tensor linear_rows_impl(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias,
                                bool relu) {
   const int64_t in = weight.size(1), out = weight.size(0);
@@ -51,6 +112,8 @@ torch::Tensor linear_rows_impl(const torch::Tensor& x, const torch::Tensor& weig
                          (!bias.defined() || bias.scalar_type() == torch::kFloat32);
   std::vector<int64_t> shape(x.sizes().begin(), x.sizes().end());
   shape.back() = out;
+  if (grad && cpu_float && rows > 0 && training_kernels() && onednn_sgemm())
+    return OneDnnLinearFunction::apply(x, weight, bias.defined() ? bias : torch::empty({0}, x.options()), relu);
   if (!grad && cpu_float && rows > 0) {
     if (auto sgemm = onednn_sgemm()) {
       auto a = x.reshape({rows, in}).contiguous();

@@ -1,12 +1,13 @@
-// Linear layers on many rows (tokens, queries) at inference on CPU. Where
-// LibTorch's oneDNN is a shared library (Debian's LibTorch), its sgemm
-// computes them: oneDNN picks its kernels from the CPU's instruction sets, so
-// it runs AVX-512 code on CPUs that OpenBLAS 0.3.21 does not know (AMD Zen 4,
-// where OpenBLAS falls back to its Haswell kernels), 1.7-1.9x faster than
+// Linear layers on many rows (tokens, queries) on CPU. Where LibTorch's
+// oneDNN is a shared library (Debian's LibTorch), its sgemm computes them:
+// oneDNN picks its kernels from the CPU's instruction sets, so it runs
+// AVX-512 code on CPUs that OpenBLAS 0.3.21 does not know (AMD Zen 4, where
+// OpenBLAS falls back to its Haswell kernels), 1.7-1.9x faster than
 // torch::linear there for the default model's shapes (docs/performance.md).
-// Otherwise oneDNN's 1x1 convolution on a channels-last view of the token
-// matrix (no copy), and with gradients, on other devices or for few rows,
-// torch::linear.
+// With gradients (training) the same sgemm computes the backward products,
+// where training_kernels() (runtime/training_kernels.h). Otherwise oneDNN's
+// 1x1 convolution on a channels-last view of the token matrix (no copy), and
+// with gradients, on other devices or for few rows, torch::linear.
 #pragma once
 
 #include <string>

@@ -1,6 +1,7 @@
 #include "taptr/model/kernels/local_correlation_cpu.h"
 
 #include <ATen/Parallel.h>
+#include <torch/csrc/autograd/custom_function.h>
 
 #include <algorithm>
 #include <cmath>
@@ -112,6 +113,164 @@ void local_correlation_range(const LocalCorrelationArgs& a, int64_t begin, int64
   }
 }
 
+struct LocalCorrelationGradArgs {
+  const float* queries;                   // [S*N, C]
+  const float* cx;                        // [S*N]
+  const float* cy;                        // [S*N]
+  const float* grad;                      // [S*N, L*K*K]
+  const std::vector<const float*>* rows;  // [S*L] [H*W, C]
+  const std::vector<float*>* grad_rows;   // [S*L] [H*W, C], zeroed
+  const std::vector<int64_t>* heights;
+  const std::vector<int64_t>* widths;
+  int64_t N, C, L, radius;
+  float scale;
+  float* grad_queries;  // [S*N, C]
+  float* grad_cx;       // [S*N]
+  float* grad_cy;       // [S*N]
+};
+
+// The gradients of the queries of frame s (every query of a frame adds to
+// the same rows' gradients, so frames are the unit of parallel work). Per
+// query and level: the correlations of the positions the samples read
+// (recomputed), the gradient of each of them (the upstream gradients
+// spread by the bilinear weights), then the query's and the rows' gradients
+// from those, and the centre's from the weights' derivatives.
+TAPTR_CPU_CLONES
+void local_correlation_backward_frame(const LocalCorrelationGradArgs& a, int64_t s) {
+  const int64_t N = a.N, C = a.C, L = a.L, radius = a.radius;
+  const int64_t K = 2 * radius + 1, G = K + 1;
+  const float scale = a.scale;
+  const auto& rows = *a.rows;
+  const auto& grad_rows = *a.grad_rows;
+  const auto& heights = *a.heights;
+  const auto& widths = *a.widths;
+  std::vector<float> corr(static_cast<size_t>(G * G)), gcorr(static_cast<size_t>(G * G));
+  for (int64_t sn = s * N; sn < (s + 1) * N; ++sn) {
+    const float* q = a.queries + sn * C;
+    float* gq = a.grad_queries + sn * C;
+    float gcx = 0.f, gcy = 0.f;
+    for (int64_t l = 0; l < L; ++l) {
+      const int64_t H = heights[l], W = widths[l];
+      const float div = static_cast<float>(int64_t(1) << l);
+      const float* go = a.grad + sn * L * K * K + l * K * K;
+      const float cxl = a.cx[sn] / div, cyl = a.cy[sn] / div;
+      const int64_t ix = static_cast<int64_t>(std::floor(cxl)), iy = static_cast<int64_t>(std::floor(cyl));
+      auto clamp = [](int64_t v, int64_t hi) { return std::min(std::max(v, int64_t(0)), hi); };
+      const int64_t x_lo = clamp(ix - radius, W - 1), y_lo = clamp(iy - radius, H - 1);
+      const int64_t x_hi = std::max(clamp(ix + radius + 1, W - 1), std::min(x_lo + 1, W - 1));
+      const int64_t y_hi = std::max(clamp(iy + radius + 1, H - 1), std::min(y_lo + 1, H - 1));
+      const float* f = rows[s * L + l];
+      float* gf = grad_rows[s * L + l];
+      for (int64_t y = y_lo; y <= y_hi; ++y)
+        for (int64_t x = x_lo; x <= x_hi; ++x) {
+          corr[(y - y_lo) * G + (x - x_lo)] = dot(q, f + (y * W + x) * C, C) * scale;
+          gcorr[(y - y_lo) * G + (x - x_lo)] = 0.f;
+        }
+      auto at = [&](int64_t x, int64_t y) { return (std::min(y, y_hi) - y_lo) * G + (std::min(x, x_hi) - x_lo); };
+      float gfx = 0.f, gfy = 0.f;
+      for (int64_t i = 0; i < K; ++i) {
+        // Column i: x offset i - r, clamped into the map as grid_sample's
+        // border padding does; no centre gradient where the clamp acts.
+        const float ux = cxl + static_cast<float>(i - radius);
+        const float px = std::min(std::max(ux, 0.f), static_cast<float>(W - 1));
+        const int64_t x0 = static_cast<int64_t>(std::floor(px)), x1 = std::min(x0 + 1, W - 1);
+        const float fx = px - static_cast<float>(x0);
+        const float mx = (ux > 0.f && ux < static_cast<float>(W - 1)) ? 1.f : 0.f;
+        for (int64_t j = 0; j < K; ++j) {
+          const float g = go[i * K + j];
+          const float uy = cyl + static_cast<float>(j - radius);
+          const float py = std::min(std::max(uy, 0.f), static_cast<float>(H - 1));
+          const int64_t y0 = static_cast<int64_t>(std::floor(py)), y1 = std::min(y0 + 1, H - 1);
+          const float fy = py - static_cast<float>(y0);
+          const float my = (uy > 0.f && uy < static_cast<float>(H - 1)) ? 1.f : 0.f;
+          const int64_t k00 = at(x0, y0), k10 = at(x1, y0), k01 = at(x0, y1), k11 = at(x1, y1);
+          gcorr[k00] += g * (1 - fx) * (1 - fy);
+          gcorr[k10] += g * fx * (1 - fy);
+          gcorr[k01] += g * (1 - fx) * fy;
+          gcorr[k11] += g * fx * fy;
+          gfx += mx * g * ((1 - fy) * (corr[k10] - corr[k00]) + fy * (corr[k11] - corr[k01]));
+          gfy += my * g * ((1 - fx) * (corr[k01] - corr[k00]) + fx * (corr[k11] - corr[k10]));
+        }
+      }
+      gcx += gfx / div;
+      gcy += gfy / div;
+      for (int64_t y = y_lo; y <= y_hi; ++y)
+        for (int64_t x = x_lo; x <= x_hi; ++x) {
+          const float w = gcorr[(y - y_lo) * G + (x - x_lo)] * scale;
+          if (w == 0.f) continue;
+          const float* fr = f + (y * W + x) * C;
+          float* gfr = gf + (y * W + x) * C;
+          for (int64_t c = 0; c < C; ++c) {
+            gq[c] += w * fr[c];
+            gfr[c] += w * q[c];
+          }
+        }
+    }
+    a.grad_cx[sn] = gcx;
+    a.grad_cy[sn] = gcy;
+  }
+}
+
+struct LocalCorrelationFunction : public torch::autograd::Function<LocalCorrelationFunction> {
+  // rows: the S*L row tensors, frame-major; planes ride along for the forward only.
+  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, at::TensorList rows, const torch::Tensor& queries,
+                               const torch::Tensor& cx, const torch::Tensor& cy,
+                               const std::vector<std::vector<torch::Tensor>>& planes, std::vector<int64_t> heights,
+                               std::vector<int64_t> widths, int64_t radius, double scale) {
+    const int64_t S = queries.size(0), L = static_cast<int64_t>(heights.size());
+    std::vector<std::vector<torch::Tensor>> nested(static_cast<size_t>(S));
+    for (int64_t s = 0; s < S; ++s)
+      for (int64_t l = 0; l < L; ++l) nested[s].push_back(rows[s * L + l]);
+    torch::autograd::variable_list saved(rows.begin(), rows.end());
+    saved.push_back(queries);
+    saved.push_back(cx);
+    saved.push_back(cy);
+    ctx->save_for_backward(saved);
+    ctx->saved_data["heights"] = heights;
+    ctx->saved_data["widths"] = widths;
+    ctx->saved_data["radius"] = radius;
+    ctx->saved_data["scale"] = scale;
+    return local_correlation_cpu(nested, planes, heights, widths, queries, cx, cy, radius, static_cast<float>(scale));
+  }
+
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
+                                                 torch::autograd::variable_list grad_outputs) {
+    auto saved = ctx->get_saved_variables();
+    const int64_t SL = static_cast<int64_t>(saved.size()) - 3;
+    auto queries = saved[SL].contiguous(), cx = saved[SL + 1].contiguous(), cy = saved[SL + 2].contiguous();
+    const auto heights = ctx->saved_data["heights"].toIntVector();
+    const auto widths = ctx->saved_data["widths"].toIntVector();
+    const int64_t radius = ctx->saved_data["radius"].toInt();
+    const float scale = static_cast<float>(ctx->saved_data["scale"].toDouble());
+    const int64_t S = queries.size(0), N = queries.size(1), C = queries.size(2);
+    const int64_t L = static_cast<int64_t>(heights.size());
+    auto grad = grad_outputs[0].contiguous();
+    std::vector<torch::Tensor> grad_rows;
+    std::vector<const float*> row_ptrs;
+    std::vector<float*> grad_row_ptrs;
+    for (int64_t i = 0; i < SL; ++i) {
+      row_ptrs.push_back(saved[i].data_ptr<float>());  // contiguous: made so by the caller
+      grad_rows.push_back(torch::zeros_like(saved[i]));
+      grad_row_ptrs.push_back(grad_rows.back().data_ptr<float>());
+    }
+    auto grad_queries = torch::zeros_like(queries);
+    auto grad_cx = torch::empty_like(cx), grad_cy = torch::empty_like(cy);
+    const LocalCorrelationGradArgs args{queries.data_ptr<float>(), cx.data_ptr<float>(), cy.data_ptr<float>(),
+                                        grad.data_ptr<float>(), &row_ptrs, &grad_row_ptrs, &heights, &widths,
+                                        N, C, L, radius, scale, grad_queries.data_ptr<float>(),
+                                        grad_cx.data_ptr<float>(), grad_cy.data_ptr<float>()};
+    at::parallel_for(0, S, 1, [&](int64_t begin, int64_t end) {
+      for (int64_t s = begin; s < end; ++s) local_correlation_backward_frame(args, s);
+    });
+    torch::autograd::variable_list out(grad_rows.begin(), grad_rows.end());
+    out.push_back(grad_queries);
+    out.push_back(grad_cx);
+    out.push_back(grad_cy);
+    for (int k = 0; k < 5; ++k) out.push_back(torch::Tensor());  // planes, heights, widths, radius, scale
+    return out;
+  }
+};
+
 }  // namespace
 
 std::vector<torch::Tensor> local_correlation_planes(const std::vector<torch::Tensor>& maps, int64_t radius) {
@@ -143,6 +302,19 @@ torch::Tensor local_correlation_cpu(const std::vector<std::vector<torch::Tensor>
                                   out.data_ptr<float>()};
   at::parallel_for(0, S * N, 16, [&](int64_t begin, int64_t end) { local_correlation_range(args, begin, end); });
   return out;
+}
+
+torch::Tensor local_correlation_differentiable(const std::vector<std::vector<torch::Tensor>>& rows,
+                                               const std::vector<std::vector<torch::Tensor>>& planes,
+                                               const std::vector<int64_t>& heights,
+                                               const std::vector<int64_t>& widths, const torch::Tensor& queries,
+                                               const torch::Tensor& cx, const torch::Tensor& cy, int64_t radius,
+                                               float scale) {
+  std::vector<torch::Tensor> flat;
+  for (const auto& frame : rows)
+    for (const auto& r : frame) flat.push_back(r.contiguous());
+  return LocalCorrelationFunction::apply(at::TensorList(flat), queries.contiguous(), cx.contiguous(), cy.contiguous(),
+                                         planes, heights, widths, radius, static_cast<double>(scale));
 }
 
 }  // namespace taptr

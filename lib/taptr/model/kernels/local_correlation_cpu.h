@@ -1,4 +1,4 @@
-// CPU kernel of the cost-volume samples (inference) without the volume:
+// CPU kernel of the cost-volume samples without the volume:
 // each query is correlated with its frame's mapped features only at the
 // (2r+2)^2 integer positions that its (2r+1)^2 bilinear samples touch, per
 // level. A decoder layer needs 64 positions of a 40x40 map at radius 3, so
@@ -28,5 +28,17 @@ torch::Tensor local_correlation_cpu(const std::vector<std::vector<torch::Tensor>
                                     const std::vector<int64_t>& heights, const std::vector<int64_t>& widths,
                                     const torch::Tensor& queries, const torch::Tensor& cx, const torch::Tensor& cy,
                                     int64_t radius, float scale);
+
+// local_correlation_cpu with its own backward pass (training): gradients
+// flow to the rows, the queries and the centres (cx, cy), as autograd
+// through the full volume and grid_sample gives them up to float rounding
+// (a centre's gradient is zero where border clamping moves a sample, as
+// there). planes are only read, never differentiated.
+torch::Tensor local_correlation_differentiable(const std::vector<std::vector<torch::Tensor>>& rows,
+                                               const std::vector<std::vector<torch::Tensor>>& planes,
+                                               const std::vector<int64_t>& heights,
+                                               const std::vector<int64_t>& widths, const torch::Tensor& queries,
+                                               const torch::Tensor& cx, const torch::Tensor& cy, int64_t radius,
+                                               float scale);
 
 }  // namespace taptr

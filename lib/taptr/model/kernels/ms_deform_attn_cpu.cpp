@@ -73,19 +73,32 @@ TAPTR_ALWAYS_INLINE inline void accumulate_head(float* __restrict out, const flo
     for (int64_t d = 0; d < D; ++d) out[d] = a[d];
 }
 
+constexpr int64_t kMaxLevels = 16;
+constexpr int64_t kMaxWeightsPerHead = 256;
+
 // Gradients of accumulate_head for one head of one query: g is the output
 // gradient [D]. Writes the offset and weight gradients of every (level,
 // point), adds the reference gradient (summed over levels and points) to
 // g_ref, and scatters into the value gradients, which share the values'
 // layout (gbases). The corner masks are those of the forward, so a corner
 // outside the map gets neither value gradient nor a share of the location
-// gradient, as in grid_sample's backward.
+// gradient, as in grid_sample's backward. For head widths that are a
+// multiple of eight the sums over the channels run in eight lanes: summed
+// one channel after the other (no reassociation without -ffast-math) they
+// made this the slowest part of a training step.
 template <int64_t kD>
-inline void backward_head(const float* __restrict g, const float* __restrict ref, const float* __restrict off,
-                          const float* __restrict w, const float* const* bases, float* const* gbases,
-                          const int64_t* heights, const int64_t* widths, int64_t L, int64_t P, int64_t col_stride,
-                          int64_t dyn_d, float* __restrict g_off, float* __restrict g_w, float* __restrict g_ref) {
+TAPTR_ALWAYS_INLINE inline void backward_head(const float* __restrict g, const float* __restrict ref,
+                                              const float* __restrict off, const float* __restrict w,
+                                              const float* const* bases, float* const* gbases, const int64_t* heights,
+                                              const int64_t* widths, int64_t L, int64_t P, int64_t col_stride,
+                                              int64_t dyn_d, float* __restrict g_off, float* __restrict g_w,
+                                              float* __restrict g_ref) {
   const int64_t D = kD > 0 ? kD : dyn_d;
+  constexpr bool kLanes = kD > 0 && kD % 8 == 0;
+  constexpr int64_t kVecs = kLanes ? kD / 8 : 1;
+  Float8 gv[kVecs];
+  if (kLanes)
+    for (int64_t j = 0; j < kVecs; ++j) gv[j] = load8(g + 8 * j);
   for (int64_t l = 0; l < L; ++l) {
     const int H = static_cast<int>(heights[l]), W = static_cast<int>(widths[l]);
     const float fH = static_cast<float>(H), fW = static_cast<float>(W);
@@ -117,13 +130,6 @@ inline void backward_head(const float* __restrict g, const float* __restrict ref
       const float* __restrict v01 = base + o01;
       const float* __restrict v10 = base + o10;
       const float* __restrict v11 = base + o11;
-      float gs = 0.f, gx = 0.f, gy = 0.f;
-      for (int64_t d = 0; d < D; ++d) {
-        const float top = wx0 * v00[d] + wx1 * v01[d], bottom = wx0 * v10[d] + wx1 * v11[d];
-        gs += g[d] * (wy0 * top + wy1 * bottom);
-        gx += g[d] * (wy0 * (dx0 * v00[d] + dx1 * v01[d]) + wy1 * (dx0 * v10[d] + dx1 * v11[d]));
-        gy += g[d] * (dy0 * top + dy1 * bottom);
-      }
       // Corners clamped onto the same address get weight zero: their
       // additions below are exact no-ops.
       const float k00 = aw * wy0 * wx0, k01 = aw * wy0 * wx1, k10 = aw * wy1 * wx0, k11 = aw * wy1 * wx1;
@@ -131,10 +137,36 @@ inline void backward_head(const float* __restrict g, const float* __restrict ref
       float* __restrict g01 = gbase + o01;
       float* __restrict g10 = gbase + o10;
       float* __restrict g11 = gbase + o11;
-      for (int64_t d = 0; d < D; ++d) g00[d] += k00 * g[d];
-      for (int64_t d = 0; d < D; ++d) g01[d] += k01 * g[d];
-      for (int64_t d = 0; d < D; ++d) g10[d] += k10 * g[d];
-      for (int64_t d = 0; d < D; ++d) g11[d] += k11 * g[d];
+      float gs = 0.f, gx = 0.f, gy = 0.f;
+      if constexpr (kLanes) {
+        Float8 s8{}, x8{}, y8{};
+        for (int64_t j = 0; j < kVecs; ++j) {
+          const Float8 a00 = load8(v00 + 8 * j), a01 = load8(v01 + 8 * j);
+          const Float8 a10 = load8(v10 + 8 * j), a11 = load8(v11 + 8 * j);
+          const Float8 top = wx0 * a00 + wx1 * a01, bottom = wx0 * a10 + wx1 * a11;
+          s8 += gv[j] * (wy0 * top + wy1 * bottom);
+          x8 += gv[j] * (wy0 * (dx0 * a00 + dx1 * a01) + wy1 * (dx0 * a10 + dx1 * a11));
+          y8 += gv[j] * (dy0 * top + dy1 * bottom);
+          store8(g00 + 8 * j, load8(g00 + 8 * j) + k00 * gv[j]);
+          store8(g01 + 8 * j, load8(g01 + 8 * j) + k01 * gv[j]);
+          store8(g10 + 8 * j, load8(g10 + 8 * j) + k10 * gv[j]);
+          store8(g11 + 8 * j, load8(g11 + 8 * j) + k11 * gv[j]);
+        }
+        gs = sum8(s8);
+        gx = sum8(x8);
+        gy = sum8(y8);
+      } else {
+        for (int64_t d = 0; d < D; ++d) {
+          const float top = wx0 * v00[d] + wx1 * v01[d], bottom = wx0 * v10[d] + wx1 * v11[d];
+          gs += g[d] * (wy0 * top + wy1 * bottom);
+          gx += g[d] * (wy0 * (dx0 * v00[d] + dx1 * v01[d]) + wy1 * (dx0 * v10[d] + dx1 * v11[d]));
+          gy += g[d] * (dy0 * top + dy1 * bottom);
+        }
+        for (int64_t d = 0; d < D; ++d) g00[d] += k00 * g[d];
+        for (int64_t d = 0; d < D; ++d) g01[d] += k01 * g[d];
+        for (int64_t d = 0; d < D; ++d) g10[d] += k10 * g[d];
+        for (int64_t d = 0; d < D; ++d) g11[d] += k11 * g[d];
+      }
       g_w[k] = gs;
       g_off[k * 2] = aw * gx;
       g_off[k * 2 + 1] = aw * gy;
@@ -144,8 +176,38 @@ inline void backward_head(const float* __restrict g, const float* __restrict ref
   }
 }
 
-constexpr int64_t kMaxLevels = 16;
-constexpr int64_t kMaxWeightsPerHead = 256;
+// The backward of one head (m) of one batch element (b) over all its
+// queries. Cloned for AVX2 as sample_queries is.
+TAPTR_CPU_CLONES
+void backward_queries(int64_t b, int64_t m, int64_t Lq, int64_t M, int64_t L, int64_t P, int64_t D,
+                      const float* values, float* grad_values, const int64_t* starts, const int64_t* heights,
+                      const int64_t* widths, const float* gptr, const float* rptr, const float* optr,
+                      const float* wptr, float* goptr, float* gwptr, float* grptr) {
+  const float* bases[kMaxLevels];
+  float* gbases[kMaxLevels];
+  const int64_t col_stride = M * D;
+  for (int64_t l = 0; l < L; ++l) {
+    bases[l] = values + (starts[l] * M + m) * D;
+    gbases[l] = grad_values + (starts[l] * M + m) * D;
+  }
+  for (int64_t q = 0; q < Lq; ++q) {
+    const int64_t bqm = (b * Lq + q) * M + m;
+    const float* g = gptr + bqm * D;
+    const float* ref = rptr + (b * Lq + q) * 2;
+    const float* off = optr + bqm * L * P * 2;
+    const float* w = wptr + bqm * L * P;
+    float* g_off = goptr + bqm * L * P * 2;
+    float* g_w = gwptr + bqm * L * P;
+    float* g_ref = grptr + bqm * 2;
+    switch (D) {
+      case 16: backward_head<16>(g, ref, off, w, bases, gbases, heights, widths, L, P, col_stride, D, g_off, g_w, g_ref); break;
+      case 32: backward_head<32>(g, ref, off, w, bases, gbases, heights, widths, L, P, col_stride, D, g_off, g_w, g_ref); break;
+      case 64: backward_head<64>(g, ref, off, w, bases, gbases, heights, widths, L, P, col_stride, D, g_off, g_w, g_ref); break;
+      default: backward_head<0>(g, ref, off, w, bases, gbases, heights, widths, L, P, col_stride, D, g_off, g_w, g_ref); break;
+    }
+  }
+}
+
 
 // Softmax of one head's n attention logits into w. Eight at a time where n
 // allows (n = 16 in every shipped configuration), so the encoder does not
@@ -228,7 +290,7 @@ struct SampleFunction : public torch::autograd::Function<SampleFunction> {
     const auto widths = ctx->saved_data["widths"].toIntVector();
     const auto starts = ctx->saved_data["starts"].toIntVector();
     const int64_t Lq = offsets.size(1), L = offsets.size(3), P = offsets.size(4);
-    const int64_t D = saved[0].size(-1) / M, col_stride = M * D;
+    const int64_t D = saved[0].size(-1) / M;
     auto grad = grad_outputs[0].contiguous();  // [B, Lq, M*D]
 
     std::vector<torch::Tensor> values, grad_values;
@@ -253,32 +315,11 @@ struct SampleFunction : public torch::autograd::Function<SampleFunction> {
 
     // One task per (batch element, head): the heads write disjoint channels
     // of the value gradients, so the scatter needs no atomics.
+    if (L > kMaxLevels) throw Error("deformable attention: more than " + std::to_string(kMaxLevels) + " feature levels");
     at::parallel_for(0, B * M, 1, [&](int64_t begin, int64_t end) {
-      std::vector<const float*> bases(L);
-      std::vector<float*> gbases(L);
-      for (int64_t bm = begin; bm < end; ++bm) {
-        const int64_t b = bm / M, m = bm % M;
-        for (int64_t l = 0; l < L; ++l) {
-          bases[l] = vptrs[b] + (starts[l] * M + m) * D;
-          gbases[l] = gvptrs[b] + (starts[l] * M + m) * D;
-        }
-        for (int64_t q = 0; q < Lq; ++q) {
-          const int64_t bqm = (b * Lq + q) * M + m;
-          const float* g = gptr + bqm * D;
-          const float* ref = rptr + (b * Lq + q) * 2;
-          const float* off = optr + bqm * L * P * 2;
-          const float* w = wptr + bqm * L * P;
-          float* g_off = goptr + bqm * L * P * 2;
-          float* g_w = gwptr + bqm * L * P;
-          float* g_ref = grptr + bqm * 2;
-          switch (D) {
-            case 16: backward_head<16>(g, ref, off, w, bases.data(), gbases.data(), heights.data(), widths.data(), L, P, col_stride, D, g_off, g_w, g_ref); break;
-            case 32: backward_head<32>(g, ref, off, w, bases.data(), gbases.data(), heights.data(), widths.data(), L, P, col_stride, D, g_off, g_w, g_ref); break;
-            case 64: backward_head<64>(g, ref, off, w, bases.data(), gbases.data(), heights.data(), widths.data(), L, P, col_stride, D, g_off, g_w, g_ref); break;
-            default: backward_head<0>(g, ref, off, w, bases.data(), gbases.data(), heights.data(), widths.data(), L, P, col_stride, D, g_off, g_w, g_ref); break;
-          }
-        }
-      }
+      for (int64_t bm = begin; bm < end; ++bm)
+        backward_queries(bm / M, bm % M, Lq, M, L, P, D, vptrs[bm / M], gvptrs[bm / M], starts.data(), heights.data(),
+                         widths.data(), gptr, rptr, optr, wptr, goptr, gwptr, grptr);
     });
 
     torch::autograd::variable_list out(grad_values.begin(), grad_values.end());
