@@ -843,6 +843,19 @@ TAPTR_TEST(test_long_validation_set) {
     auto still = taptr_test::run_tool(tool, run + "--still-camera-clips 0", root);
     ck_assert_msg(still.status == 0, "status %d, stderr: %s", still.status, still.err.c_str());
     ck_assert(shares() == (std::vector<double>{0.6, 0.15, 0, 0}));
+    // And the learning rates, each given alone.
+    auto rates = [&] {
+      auto j = taptr::Json::parse(taptr_test::slurp(official + "/trainer.json")).at("options");
+      return std::vector<double>{j.at("lr").as_number(), j.at("backbone_lr").as_number()};
+    };
+    const auto rates_before = rates();
+    auto slower = taptr_test::run_tool(tool, run + "--lr 3e-5", root);
+    ck_assert_msg(slower.status == 0 && slower.err.find("--lr") == std::string::npos, "status %d, stderr: %s",
+                  slower.status, slower.err.c_str());
+    ck_assert(rates() == (std::vector<double>{3e-5, rates_before[1]}));
+    auto backbone = taptr_test::run_tool(tool, run + "--backbone-lr 2e-5", root);
+    ck_assert_msg(backbone.status == 0, "status %d, stderr: %s", backbone.status, backbone.err.c_str());
+    ck_assert(rates() == (std::vector<double>{3e-5, 2e-5}));
   }
 
   const std::string log = root + "/old-log.csv";

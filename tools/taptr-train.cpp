@@ -64,7 +64,8 @@ const char* kUsage =
     "                       from frame to frame (default 0; official 1); the three given\n"
     "                       when resuming apply from then on\n"
     "  --official-augmentation  paste 0.5, blur 0.25, panning 1 (the official values)\n"
-    "  --lr X               learning rate (default 2e-4); --backbone-lr X (default 1e-4)\n"
+    "  --lr X               learning rate (default 2e-4); --backbone-lr X (default 1e-4);\n"
+    "                       either given when resuming applies from the next step on\n"
     "  --warmup-steps N     the rates rise linearly over the first N steps of a new run\n"
     "                       (default 0; for a run from --init with its fresh optimizer)\n"
     "  --lr-drops A,B,...   steps where the rates drop x0.1 (default 80% and 95% of --steps;\n"
@@ -137,6 +138,7 @@ int main(int argc, char** argv) {
     double max_minutes = 0;
     bool validate_only = false;
     int input_h = 0, input_w = 0;
+    bool lr_given = false, backbone_lr_given = false;
     bool drops_given = false, frames_given = false, points_given = false, alternate_given = false, paste_given = false, blur_given = false,
          panning_given = false,
          matching_given = false, long_clips_given = false, long_frames_given = false,
@@ -160,7 +162,7 @@ int main(int argc, char** argv) {
                                          "--panning-probability",       "--official-augmentation", "--nproc",
                                          "--dist-timeout",              "--first-visible-queries",
                                          "--crossing-clips",            "--ground-crossings",  "--still-camera-clips",
-                                         "--reference-kernels",
+                                         "--reference-kernels",         "--lr",                "--backbone-lr",
                                          "--help", "-h"};
       if (f.rfind("--", 0) == 0 && std::find(std::begin(kResumable), std::end(kResumable), f) == std::end(kResumable))
         kept_on_resume.push_back(f);
@@ -202,8 +204,8 @@ int main(int argc, char** argv) {
         o.augmentation.blur_probability = 0.25, blur_given = true;
         o.augmentation.panning_probability = 1, panning_given = true;
       }
-      else if (f == "--lr") o.lr = taptr_cli::parse_number(f, value(), 0, 10);
-      else if (f == "--backbone-lr") o.backbone_lr = taptr_cli::parse_number(f, value(), 0, 10);
+      else if (f == "--lr") o.lr = taptr_cli::parse_number(f, value(), 0, 10), lr_given = true;
+      else if (f == "--backbone-lr") o.backbone_lr = taptr_cli::parse_number(f, value(), 0, 10), backbone_lr_given = true;
       else if (f == "--ema-decay") o.ema_decay = taptr_cli::parse_number(f, value(), 0, 1);
       else if (f == "--clip-norm") o.clip_norm = taptr_cli::parse_number(f, value(), 0, 1e6);
       else if (f == "--lr-drops") drops = value(), drops_given = true;
@@ -291,6 +293,9 @@ int main(int argc, char** argv) {
     if (trainer.resumed() && input_h > 0) trainer.set_input_size(input_h, input_w);
     if (trainer.resumed() && matching_given) trainer.set_matching_loss(o.matching_loss);
     if (trainer.resumed() && drops_given) trainer.set_lr_drop_steps(o.lr_drop_steps);
+    if (trainer.resumed() && (lr_given || backbone_lr_given))
+      trainer.set_learning_rates(lr_given ? o.lr : trainer.options().lr,
+                                 backbone_lr_given ? o.backbone_lr : trainer.options().backbone_lr);
     if (trainer.resumed() && (frames_given || points_given || alternate_given))
       trainer.set_clip_size(frames_given ? o.frames : trainer.options().frames,
                             points_given ? o.points : trainer.options().points,

@@ -408,6 +408,13 @@ void Trainer::set_augmentation_probabilities(double paste, double blur, double p
   options_.augmentation.panning_probability = panning;
 }
 
+void Trainer::set_learning_rates(double lr, double backbone_lr) {
+  if (!(lr > 0 && std::isfinite(lr)) || !(backbone_lr > 0 && std::isfinite(backbone_lr)))
+    throw Error("learning rates must be positive");
+  options_.lr = lr;
+  options_.backbone_lr = backbone_lr;
+}
+
 void Trainer::set_clip_shares(double first_visible_queries, double crossing_clips, double ground_crossings,
                               double still_camera_clips) {
   for (double share : {first_visible_queries, crossing_clips, ground_crossings, still_camera_clips})

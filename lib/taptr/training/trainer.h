@@ -118,6 +118,9 @@ class Trainer {
 
   // A new learning-rate schedule, e.g. when a resumed run is extended.
   void set_lr_drop_steps(const std::vector<int64_t>& steps) { options_.lr_drop_steps = steps; }
+  // New base learning rates (the warm-up and the drops still scale them)
+  // from the next step on, e.g. when resuming; both must be positive.
+  void set_learning_rates(double lr, double backbone_lr);
   // Longer clips or more points from here on (a later training stage);
   // the validation set does not change.
   void set_clip_size(int64_t frames, int64_t points, int64_t alternate_frames);
