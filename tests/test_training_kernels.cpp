@@ -112,6 +112,7 @@ TAPTR_TEST(test_cost_volume_gradients_match_volumes) {
   reference0[0][1] = torch::tensor({10.987f / 11, 14.991f / 15});
   reference0[0][2] = torch::tensor({2.51f / 11, 14.37f / 15});
   reference0[1][0] = torch::tensor({4.0f, -3.0f});
+  reference0[1][1] = torch::tensor({1e20f, -1e20f});
   auto upstream = torch::randn({S, N, 4 * 49});
   using Method = taptr::CostVolumeImpl::Method;
   for (bool swap : {false, true}) {
@@ -140,9 +141,23 @@ TAPTR_TEST(test_cost_volume_gradients_match_volumes) {
     expect_close(got[1], want[1], 1e-5, "query gradient" + sw);
     expect_close(got[2], want[2], 1e-4, "centre gradient" + sw);
     for (size_t i = 3; i < got.size(); ++i) expect_close(got[i], want[i], 1e-5, "map gradient " + std::to_string(i - 3) + sw);
-    // The clamped centre beyond the map has no gradient in either.
+    // The clamped centres beyond the map have no gradient in either.
     ck_assert(torch::equal(got[2][1][0], torch::zeros({2})));
+    ck_assert(torch::equal(got[2][1][1], torch::zeros({2})));
   }
+  // A non-finite centre is refused before any sampling, as grid_sample's is
+  // (the trainer skips such a step).
+  KernelsOn k(true);
+  auto queries = queries0.clone().requires_grad_(true);
+  auto reference = reference0.clone();
+  reference[2][5][0] = std::nanf("");
+  bool refused = false;
+  try {
+    cv->sample(cv->prepare(maps0, queries), reference, false);
+  } catch (const taptr::NonFiniteError&) {
+    refused = true;
+  }
+  ck_assert_msg(refused, "a NaN centre was not refused");
 }
 END_TEST
 

@@ -44,6 +44,12 @@ TAPTR_ALWAYS_INLINE inline void correlate_block8(const float* __restrict q, cons
   for (int64_t r = 0; r < 8; ++r) store8(grid + r * G, acc[r] * scale);
 }
 
+// floor(v) as an index, for centres far outside a map too (where casting
+// the float would overflow); the clamped samples then read the border.
+TAPTR_ALWAYS_INLINE inline int64_t cell_of(float v) {
+  return static_cast<int64_t>(std::floor(std::min(std::max(v, -1e6f), 1e6f)));
+}
+
 struct LocalCorrelationArgs {
   const float* queries;                     // [S*N, C]
   const float* cx;                          // [S*N]
@@ -76,7 +82,7 @@ void local_correlation_range(const LocalCorrelationArgs& a, int64_t begin, int64
       const float div = static_cast<float>(int64_t(1) << l);
       float* dst = a.out + sn * L * K * K + l * K * K;
       const float cxl = a.cx[sn] / div, cyl = a.cy[sn] / div;
-      const int64_t ix = static_cast<int64_t>(std::floor(cxl)), iy = static_cast<int64_t>(std::floor(cyl));
+      const int64_t ix = cell_of(cxl), iy = cell_of(cyl);
       // The integer positions every (clamped) sample reads lie in
       // [x_lo, x_hi] x [y_lo, y_hi]: correlate those once.
       auto clamp = [](int64_t v, int64_t hi) { return std::min(std::max(v, int64_t(0)), hi); };
@@ -154,7 +160,7 @@ void local_correlation_backward_frame(const LocalCorrelationGradArgs& a, int64_t
       const float div = static_cast<float>(int64_t(1) << l);
       const float* go = a.grad + sn * L * K * K + l * K * K;
       const float cxl = a.cx[sn] / div, cyl = a.cy[sn] / div;
-      const int64_t ix = static_cast<int64_t>(std::floor(cxl)), iy = static_cast<int64_t>(std::floor(cyl));
+      const int64_t ix = cell_of(cxl), iy = cell_of(cyl);
       auto clamp = [](int64_t v, int64_t hi) { return std::min(std::max(v, int64_t(0)), hi); };
       const int64_t x_lo = clamp(ix - radius, W - 1), y_lo = clamp(iy - radius, H - 1);
       const int64_t x_hi = std::max(clamp(ix + radius + 1, W - 1), std::min(x_lo + 1, W - 1));
