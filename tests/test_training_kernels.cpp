@@ -66,6 +66,11 @@ TAPTR_TEST(test_linear_rows_gradients_match_libtorch) {
       auto w = w0.clone().requires_grad_(true);
       auto b = sh.bias ? b0.clone().requires_grad_(true) : torch::Tensor();
       auto y = sh.relu ? taptr::linear_relu_rows(x, w, b) : taptr::linear_rows(x, w, b);
+      // With oneDNN reachable the kernel itself must have run, or the
+      // comparison would be of LibTorch with itself.
+      if (kernels && taptr::linear_rows_kernel() == "oneDNN sgemm")
+        ck_assert_msg(y.grad_fn()->name().find("OneDnnLinear") != std::string::npos, "ran %s",
+                      y.grad_fn()->name().c_str());
       (y * upstream).sum().backward();
       return std::vector<torch::Tensor>{y.detach(), sh.x_grad ? x.grad() : torch::Tensor(), w.grad(),
                                         sh.bias ? b.grad() : torch::Tensor()};

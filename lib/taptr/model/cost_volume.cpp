@@ -157,9 +157,7 @@ torch::Tensor CostVolumeImpl::sample(const Prepared& p, const torch::Tensor& ref
     const bool grad = torch::GradMode::is_enabled() &&
                       (cx.requires_grad() || cy.requires_grad() || p.queries.requires_grad() || p.rows[0][0].requires_grad());
     if (grad) {
-      // As in front of grid_sample: a NaN centre must not reach the kernel's backward.
-      if (!torch::isfinite(torch::stack({cx, cy}, -1)).all().item<bool>())
-        throw NonFiniteError("non-finite sampling location in the cost-volume sampling");
+      require_finite_grid(torch::stack({cx, cy}, -1), true, "the cost-volume sampling");
       return local_correlation_differentiable(p.rows, p.planes, p.heights, p.widths, p.queries, cx, cy, radius_, scale);
     }
     return local_correlation_cpu(p.rows, p.planes, p.heights, p.widths, p.queries, cx, cy, radius_, scale);

@@ -50,6 +50,24 @@ TAPTR_ALWAYS_INLINE inline int64_t cell_of(float v) {
   return static_cast<int64_t>(std::floor(std::min(std::max(v, -1e6f), 1e6f)));
 }
 
+// The integer positions every (clamped) sample around a centre reads:
+// [x_lo, x_hi] x [y_lo, y_hi], at most (2r+2)^2; (ix, iy) is the centre's cell.
+struct SampleWindow {
+  int64_t ix, iy, x_lo, x_hi, y_lo, y_hi;
+};
+
+TAPTR_ALWAYS_INLINE inline SampleWindow sample_window(float cx, float cy, int64_t W, int64_t H, int64_t radius) {
+  auto clamp = [](int64_t v, int64_t hi) { return std::min(std::max(v, int64_t(0)), hi); };
+  SampleWindow w;
+  w.ix = cell_of(cx);
+  w.iy = cell_of(cy);
+  w.x_lo = clamp(w.ix - radius, W - 1);
+  w.y_lo = clamp(w.iy - radius, H - 1);
+  w.x_hi = std::max(clamp(w.ix + radius + 1, W - 1), std::min(w.x_lo + 1, W - 1));
+  w.y_hi = std::max(clamp(w.iy + radius + 1, H - 1), std::min(w.y_lo + 1, H - 1));
+  return w;
+}
+
 struct LocalCorrelationArgs {
   const float* queries;                     // [S*N, C]
   const float* cx;                          // [S*N]
@@ -82,13 +100,9 @@ void local_correlation_range(const LocalCorrelationArgs& a, int64_t begin, int64
       const float div = static_cast<float>(int64_t(1) << l);
       float* dst = a.out + sn * L * K * K + l * K * K;
       const float cxl = a.cx[sn] / div, cyl = a.cy[sn] / div;
-      const int64_t ix = cell_of(cxl), iy = cell_of(cyl);
-      // The integer positions every (clamped) sample reads lie in
-      // [x_lo, x_hi] x [y_lo, y_hi]: correlate those once.
-      auto clamp = [](int64_t v, int64_t hi) { return std::min(std::max(v, int64_t(0)), hi); };
-      const int64_t x_lo = clamp(ix - radius, W - 1), y_lo = clamp(iy - radius, H - 1);
-      const int64_t x_hi = std::max(clamp(ix + radius + 1, W - 1), std::min(x_lo + 1, W - 1));
-      const int64_t y_hi = std::max(clamp(iy + radius + 1, H - 1), std::min(y_lo + 1, H - 1));
+      // Correlate the positions the samples read once.
+      const SampleWindow win = sample_window(cxl, cyl, W, H, radius);
+      const int64_t ix = win.ix, iy = win.iy, x_lo = win.x_lo, x_hi = win.x_hi, y_lo = win.y_lo, y_hi = win.y_hi;
       // The grid holds the correlations from (gx, gy) on: [x_lo, x_hi] x
       // [y_lo, y_hi] itself, or the 8x8 block that covers it inside the map.
       int64_t gx = x_lo, gy = y_lo;
@@ -160,11 +174,8 @@ void local_correlation_backward_frame(const LocalCorrelationGradArgs& a, int64_t
       const float div = static_cast<float>(int64_t(1) << l);
       const float* go = a.grad + sn * L * K * K + l * K * K;
       const float cxl = a.cx[sn] / div, cyl = a.cy[sn] / div;
-      const int64_t ix = cell_of(cxl), iy = cell_of(cyl);
-      auto clamp = [](int64_t v, int64_t hi) { return std::min(std::max(v, int64_t(0)), hi); };
-      const int64_t x_lo = clamp(ix - radius, W - 1), y_lo = clamp(iy - radius, H - 1);
-      const int64_t x_hi = std::max(clamp(ix + radius + 1, W - 1), std::min(x_lo + 1, W - 1));
-      const int64_t y_hi = std::max(clamp(iy + radius + 1, H - 1), std::min(y_lo + 1, H - 1));
+      const SampleWindow win = sample_window(cxl, cyl, W, H, radius);
+      const int64_t x_lo = win.x_lo, x_hi = win.x_hi, y_lo = win.y_lo, y_hi = win.y_hi;
       const float* f = rows[s * L + l];
       float* gf = grad_rows[s * L + l];
       for (int64_t y = y_lo; y <= y_hi; ++y)
