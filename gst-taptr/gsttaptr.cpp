@@ -102,6 +102,7 @@ GST_DEBUG_CATEGORY_STATIC(gst_taptr_debug);
 #define DEFAULT_REFINE TRUE
 #define DEFAULT_SUPPORT_POINTS 256
 #define DEFAULT_LATE_QUERY_MOTION TRUE
+#define DEFAULT_REACQUISITION TRUE
 #define DEFAULT_VISIBILITY_CHECK TRUE
 
 enum {
@@ -118,6 +119,7 @@ enum {
   PROP_REFINE,
   PROP_SUPPORT_POINTS,
   PROP_LATE_QUERY_MOTION,
+  PROP_REACQUISITION,
   PROP_VISIBILITY_CHECK,
   PROP_VISIBILITY_THRESHOLD,
   PROP_TRACKS_LOCATION,
@@ -162,6 +164,7 @@ struct Config {
   bool refine = DEFAULT_REFINE;
   guint support_points = DEFAULT_SUPPORT_POINTS;
   bool late_query_motion = DEFAULT_LATE_QUERY_MOTION;
+  bool reacquisition = DEFAULT_REACQUISITION;
   bool visibility_check = DEFAULT_VISIBILITY_CHECK;
 };
 
@@ -209,6 +212,7 @@ struct _GstTaptr {
   gboolean refine;
   guint support_points;
   gboolean late_query_motion;
+  gboolean reacquisition;
   gboolean visibility_check;
   gdouble visibility_threshold;
   gchar* tracks_location;
@@ -781,6 +785,7 @@ static Config gst_taptr_read_config(GstTaptr* self) {
   c.refine = self->refine;
   c.support_points = self->support_points;
   c.late_query_motion = self->late_query_motion;
+  c.reacquisition = self->reacquisition;
   c.visibility_check = self->visibility_check;
   c.tracks_location = self->tracks_location ? self->tracks_location : "";
   GST_OBJECT_UNLOCK(self);
@@ -797,6 +802,7 @@ static bool gst_taptr_start_unguarded(GstTaptr* self) {
   options.subpixel_refinement = c.refine;
   options.support_points = c.refine ? c.support_points : 0;  // refine=false: the model alone
   options.late_query_motion = c.late_query_motion;           // applies with the refinement only
+  options.reacquisition = c.reacquisition;                   // the same
   options.visibility_check = c.visibility_check;             // the same
   try {
     options.device = taptr::parse_device(c.device);
@@ -1060,6 +1066,10 @@ static void gst_taptr_set_property(GObject* object, guint prop_id, const GValue*
         self->late_query_motion = g_value_get_boolean(value);
         gst_taptr_note_if_running(self, "late-query-motion");
         break;
+      case PROP_REACQUISITION:
+        self->reacquisition = g_value_get_boolean(value);
+        gst_taptr_note_if_running(self, "reacquisition");
+        break;
       case PROP_VISIBILITY_CHECK:
         self->visibility_check = g_value_get_boolean(value);
         gst_taptr_note_if_running(self, "visibility-check");
@@ -1099,6 +1109,7 @@ static void gst_taptr_get_property(GObject* object, guint prop_id, GValue* value
     case PROP_REFINE: g_value_set_boolean(value, self->refine); break;
     case PROP_SUPPORT_POINTS: g_value_set_uint(value, self->support_points); break;
     case PROP_LATE_QUERY_MOTION: g_value_set_boolean(value, self->late_query_motion); break;
+    case PROP_REACQUISITION: g_value_set_boolean(value, self->reacquisition); break;
     case PROP_VISIBILITY_CHECK: g_value_set_boolean(value, self->visibility_check); break;
     case PROP_VISIBILITY_THRESHOLD: g_value_set_double(value, self->visibility_threshold); break;
     case PROP_TRACKS_LOCATION: g_value_set_string(value, self->tracks_location); break;
@@ -1155,6 +1166,7 @@ static void gst_taptr_init(GstTaptr* self) {
   self->refine = DEFAULT_REFINE;
   self->support_points = DEFAULT_SUPPORT_POINTS;
   self->late_query_motion = DEFAULT_LATE_QUERY_MOTION;
+  self->reacquisition = DEFAULT_REACQUISITION;
   self->visibility_check = DEFAULT_VISIBILITY_CHECK;
   self->visibility_threshold = DEFAULT_VISIBILITY_THRESHOLD;
   self->tracks_location = nullptr;
@@ -1366,6 +1378,33 @@ static void gst_taptr_class_init(GstTaptrClass* klass) {
                            "nearest earlier points wherever that looks more consistent from frame to frame than the "
                            "model's track. On by default",
                            DEFAULT_LATE_QUERY_MOTION, conf));
+  /**
+   * GstTaptr:reacquisition:
+   *
+   * With #GstTaptr:refine: each point also keeps its patch at its query and
+   * its 16 nearest points there (support points included). At every later
+   * frame its query position moved by their median motion is where the scene
+   * says it is; within 2 pixels of that, the place that looks most like the
+   * query patch is found. When it is more than 4 pixels from the model's
+   * position, correlates with the query patch at least 0.4 and at least as
+   * well as the model's position does, the point is reported there. A
+   * background point a passer-by dragged along comes back as soon as it is
+   * seen again, under a still or a moving camera. With the shipped model, on
+   * vtest's still points the visible frames within 2 px go from 96.3 % to
+   * 97.7 % (the worst decile of points from 65.6 % to 77.3 %), the AJ under
+   * its virtual camera from 64.8 to 74.4 and of its points queried as they
+   * appear from 38.3 to 42.7, and on the development split of the
+   * independent set from 48.3 to 49.4; there the points on objects that move
+   * by themselves lose (61.8 to 59.7), as some are put back where their
+   * object was (docs/online-tracker.md).
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_REACQUISITION,
+      g_param_spec_boolean("reacquisition", "Re-acquisition",
+                           "With refine: a point whose query patch is seen where its neighbours' motion puts it, more "
+                           "than 4 pixels from the model's position and more like it than there, is reported there. "
+                           "On by default",
+                           DEFAULT_REACQUISITION, conf));
   /**
    * GstTaptr:visibility-check:
    *

@@ -43,6 +43,9 @@ libtaptr_sources = files(
   'taptr/tracking/online_tracker.cpp',
   'taptr/tracking/thread_count_tuner.cpp',
   'taptr/tracking/late_query_motion.cpp',
+  'taptr/tracking/neighbour_motion.cpp',
+  'taptr/tracking/patch_similarity.cpp',
+  'taptr/tracking/reacquisition.cpp',
   'taptr/tracking/visibility_check.cpp',
   'taptr/tracking/subpixel_refinement.cpp',
 )

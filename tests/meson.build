@@ -55,6 +55,10 @@ test_late_query_motion = executable('test_late_query_motion', 'test_late_query_m
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
 test('late-query-motion', test_late_query_motion, env : test_env, timeout : 120)
 
+test_reacquisition = executable('test_reacquisition', 'test_reacquisition.cpp',
+  cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
+test('reacquisition', test_reacquisition, env : test_env, timeout : 60)
+
 test_visibility_check = executable('test_visibility_check', 'test_visibility_check.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
 test('visibility-check', test_visibility_check, env : test_env, timeout : 60)

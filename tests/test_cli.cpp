@@ -149,8 +149,9 @@ END_TEST
 // The refinement is the default, with 256 support points: no flag and
 // --refine give the same tracks, --no-refine the plain TAPTR output; without
 // the support points the same occlusion flags and, the alignment alone
-// (--no-recovery --no-hold --no-late-motion --no-visibility-check), positions moved by at most the refinement's
-// limit (5 px of the model input, which is clip-a's 128x128); with them the
+// (--no-recovery --no-hold --no-late-motion --no-reacquisition
+// --no-visibility-check), positions moved by at most the refinement's limit
+// (5 px of the model input, which is clip-a's 128x128); with them the
 // model's output changes, visibilities included; recorded in the metadata;
 // not with the reference path, which is the model alone without any flag.
 TAPTR_TEST(test_refine) {
@@ -162,7 +163,7 @@ TAPTR_TEST(test_refine) {
   ck_assert_msg(d.status == 0, "no flag failed: %s", d.err.c_str());
   Run r = run(m + "--out '" + dir + "/refined.safetensors' --refine", dir);
   ck_assert_msg(r.status == 0, "--refine failed: %s", r.err.c_str());
-  Run a = run(m + "--out '" + dir + "/aligned.safetensors' --no-recovery --no-hold --no-late-motion --no-visibility-check "
+  Run a = run(m + "--out '" + dir + "/aligned.safetensors' --no-recovery --no-hold --no-late-motion --no-reacquisition --no-visibility-check "
                   "--support-points 0", dir);
   ck_assert_msg(a.status == 0, "--no-recovery --no-hold failed: %s", a.err.c_str());
   auto plain = read_safetensors(dir + "/plain.safetensors");
@@ -177,6 +178,8 @@ TAPTR_TEST(test_refine) {
   ck_assert(aligned.metadata.at("taptr.late_query_motion") == "0");
   ck_assert(refined.metadata.at("taptr.visibility_check") == "1");
   ck_assert(aligned.metadata.at("taptr.visibility_check") == "0");
+  ck_assert(refined.metadata.at("taptr.reacquisition") == "1");
+  ck_assert(aligned.metadata.at("taptr.reacquisition") == "0");
   ck_assert(torch::equal(plain.tensors.at("occluded"), aligned.tensors.at("occluded")));
   ck_assert_msg(torch::equal(by_default.tensors.at("tracks"), refined.tensors.at("tracks")),
                 "the default differs from --refine");
@@ -245,6 +248,7 @@ TAPTR_TEST(test_refine) {
   expect_failure(m + "--no-refine --support-points 16", dir + "/x.safetensors", dir, "--no-refine and --offline leave out");
   expect_failure(m + "--offline --no-late-motion", dir + "/x.safetensors", dir, "--no-refine and --offline leave out");
   expect_failure(m + "--no-refine --no-visibility-check", dir + "/x.safetensors", dir, "--no-refine and --offline leave out");
+  expect_failure(m + "--offline --no-reacquisition", dir + "/x.safetensors", dir, "--no-refine and --offline leave out");
   expect_failure(m + "--support-points 5000", dir + "/x.safetensors", dir, "--support-points");
   expect_failure(m + "--refine --refine-at model", dir + "/x.safetensors", dir, "expected frame or input");
   expect_failure(m + "--refine-at model", dir + "/x.safetensors", dir, "expected frame or input");
@@ -254,9 +258,9 @@ TAPTR_TEST(test_refine) {
   // 10 frame pixels; --refine-at input leaves it out.
   const std::string half = m + "--input-size 64x64 --out '" + dir;
   ck_assert_int_eq(run(half + "/plain64.safetensors' --no-refine", dir).status, 0);
-  ck_assert_int_eq(run(half + "/frame64.safetensors' --no-recovery --no-hold --no-late-motion --no-visibility-check --support-points 0", dir).status, 0);
+  ck_assert_int_eq(run(half + "/frame64.safetensors' --no-recovery --no-hold --no-late-motion --no-reacquisition --no-visibility-check --support-points 0", dir).status, 0);
   ck_assert_int_eq(
-      run(half + "/input64.safetensors' --refine-at input --no-recovery --no-hold --no-late-motion --no-visibility-check --support-points 0", dir).status,
+      run(half + "/input64.safetensors' --refine-at input --no-recovery --no-hold --no-late-motion --no-reacquisition --no-visibility-check --support-points 0", dir).status,
       0);
   auto plain64 = read_safetensors(dir + "/plain64.safetensors");
   auto frame64 = read_safetensors(dir + "/frame64.safetensors");

@@ -71,6 +71,10 @@ const char* kUsage =
     "  --no-late-motion    the refinement without the late queries' neighbour motion (a point queried\n"
     "                      after others were tracked is not moved with its nearest earlier points where\n"
     "                      that looks more consistent than the model's track; docs/online-tracker.md)\n"
+    "  --no-reacquisition  the refinement without re-acquisition (a point whose query patch is seen\n"
+    "                      where its neighbours' motion puts it, more than 4 px from where the model\n"
+    "                      has it and more like it than there, is not reported there;\n"
+    "                      docs/online-tracker.md)\n"
     "  --no-visibility-check  the refinement without the visibility check by appearance (where the\n"
     "                      model's visibility is uncertain, a point whose query patch is seen where\n"
     "                      it is reported is not called visible, nor one with nothing like it there\n"
@@ -98,7 +102,7 @@ struct Args {
   bool refine = false;     // --refine given
   bool no_refine = false;  // --no-refine given
   std::string refine_at;
-  bool no_recovery = false, no_hold = false, no_late_motion = false, no_visibility_check = false;
+  bool no_recovery = false, no_hold = false, no_late_motion = false, no_reacquisition = false, no_visibility_check = false;
   int64_t support_points = -1;  // -1: not given
   int64_t content_gap = taptr::kLiveContentPaddingGap;
 };
@@ -123,6 +127,7 @@ Args parse_args(int argc, char** argv) {
     else if (f == "--no-recovery") a.no_recovery = true;
     else if (f == "--no-hold") a.no_hold = true;
     else if (f == "--no-late-motion") a.no_late_motion = true;
+    else if (f == "--no-reacquisition") a.no_reacquisition = true;
     else if (f == "--no-visibility-check") a.no_visibility_check = true;
     else if (f == "--support-points") a.support_points = taptr_cli::parse_int(f, value(), 0, taptr::OnlineTracker::kMaxPoints);
     else if (f == "--content-gap") a.content_gap = taptr_cli::parse_int(f, value(), 1, 1000000);
@@ -142,8 +147,9 @@ Args parse_args(int argc, char** argv) {
   if (!a.refine_at.empty() && a.refine_at != "frame" && a.refine_at != "input")
     throw taptr::Error("--refine-at \"" + a.refine_at + "\": expected frame or input");
   // The refinement is the online tracker's default; --offline is the model alone.
-  if ((a.no_recovery || a.no_hold || a.no_late_motion || a.no_visibility_check) && (a.no_refine || a.offline))
-    throw taptr::Error("--no-recovery, --no-hold, --no-late-motion and --no-visibility-check apply to the refinement, "
+  if ((a.no_recovery || a.no_hold || a.no_late_motion || a.no_reacquisition || a.no_visibility_check) &&
+      (a.no_refine || a.offline))
+    throw taptr::Error("--no-recovery, --no-hold, --no-late-motion, --no-reacquisition and --no-visibility-check apply to the refinement, "
                        "which --no-refine and --offline leave out");
   if (a.support_points >= 0 && (a.no_refine || a.offline))
     throw taptr::Error("--support-points applies with the refinement, which --no-refine and --offline leave out");
@@ -181,6 +187,7 @@ int main(int argc, char** argv) {
     opts.subpixel_refinement_recovery = !args.no_recovery;
     opts.subpixel_refinement_still_hold = !args.no_hold;
     opts.late_query_motion = !args.no_late_motion;
+    opts.reacquisition = !args.no_reacquisition;
     opts.visibility_check = !args.no_visibility_check;
     opts.support_points = args.support_points;
 
@@ -204,6 +211,7 @@ int main(int argc, char** argv) {
       meta["taptr.subpixel_refinement_recovery"] = args.no_recovery ? "0" : "1";
       meta["taptr.subpixel_refinement_still_hold"] = args.no_hold ? "0" : "1";
       meta["taptr.late_query_motion"] = args.no_late_motion ? "0" : "1";
+      meta["taptr.reacquisition"] = args.no_reacquisition ? "0" : "1";
       meta["taptr.visibility_check"] = args.no_visibility_check ? "0" : "1";
       meta["taptr.support_points"] = std::to_string(args.support_points);
     }

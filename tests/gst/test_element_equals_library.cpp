@@ -161,6 +161,7 @@ GstVideoInfo info_of(const char* format, int width, int height) {
 struct Refinements {
   bool late_query_motion = true;
   bool visibility_check = true;
+  bool reacquisition = true;
 };
 
 Tracks run_element(const std::vector<GstBuffer*>& frames, const GstVideoInfo& info, const PointSources& src,
@@ -172,6 +173,7 @@ Tracks run_element(const std::vector<GstBuffer*>& frames, const GstVideoInfo& in
                src.query_file.c_str(), nullptr);
   if (!parts.late_query_motion) g_object_set(e, "late-query-motion", FALSE, nullptr);
   if (!parts.visibility_check) g_object_set(e, "visibility-check", FALSE, nullptr);
+  if (!parts.reacquisition) g_object_set(e, "reacquisition", FALSE, nullptr);
   GstHarness* h = gst_harness_new_with_element(e, "sink", "src");
   GstCaps* caps = gst_video_info_to_caps(&info);
   gst_harness_set_src_caps(h, caps);
@@ -223,6 +225,7 @@ Tracks run_library(int64_t T, int frame_w, int frame_h, const PointSources& src,
   o.support_points = 256;
   o.late_query_motion = parts.late_query_motion;
   o.visibility_check = parts.visibility_check;
+  o.reacquisition = parts.reacquisition;
   taptr::OnlineTracker tracker(model(), o);
   Tracks out;
   auto collect = [&](const std::vector<taptr::FrameResult>& results) {
@@ -304,19 +307,24 @@ Difference check_format(const char* format, int width, int height) {
     pixel_error += (levels - rgb.to(torch::kFloat32)).abs().mean().item<double>() / static_cast<double>(video.size(0));
     return std::make_pair(rgb, converter.gray(frames[t]));
   });
+  // Against the clip's own frames, without re-acquisition: its choices are
+  // all or nothing (4 px or more), and would turn a level's difference of the
+  // frames into jumps that the resampler's bound is not about.
+  const Refinements continuous{true, true, false};
+  const Tracks element_continuous = run_element(frames, info, src, continuous);
   const Tracks own = run_library(video.size(0), width, height, src, [&](int64_t t) {
     return std::make_pair(video[t].contiguous(), torch::Tensor());
-  });
+  }, continuous);
   for (GstBuffer* b : frames) gst_buffer_unref(b);
 
   const std::string name = std::string(format) + " " + std::to_string(width) + "x" + std::to_string(height);
   const Difference same = compare(element, converted);
   print((name + ", library on the element's conversion").c_str(), same);
   fail_unless(same.max <= 0.01 && same.visibility <= 1e-4, "%s: the element differs from the library", name.c_str());
-  const Difference d = compare(element, own);
+  const Difference d = compare(element_continuous, own);
   std::printf("%s: the conversion differs from the library's input by %.3f levels (mean absolute, 0..255)\n",
               name.c_str(), pixel_error);
-  print((name + ", library on the RGB frames").c_str(), d);
+  print((name + ", library on the RGB frames (both without re-acquisition)").c_str(), d);
   Difference out = d;
   out.pixel_error = pixel_error;
   return out;
@@ -478,6 +486,26 @@ void check_without_visibility_check() {
   fail_unless(d.visibility > 0.01, "visibility-check=false changes no visibility on this clip");
 }
 
+// reacquisition=false: the element equals the library without it; against the
+// default, some positions of this clip differ.
+void check_without_reacquisition() {
+  const torch::Tensor video = clip(kModel, kModel);
+  const PointSources src = sources(kModel, kModel);
+  const std::vector<GstBuffer*> frames = buffers(video, "RGB");
+  const GstVideoInfo info = info_of("RGB", kModel, kModel);
+  const Tracks element = run_element(frames, info, src, {true, true, false});
+  const Tracks by_default = run_element(frames, info, src);
+  for (GstBuffer* b : frames) gst_buffer_unref(b);
+  auto own = [&](int64_t t) { return std::make_pair(video[t].contiguous(), torch::Tensor()); };
+  const Tracks library = run_library(video.size(0), kModel, kModel, src, own, {true, true, false});
+  const Difference same = compare(element, library);
+  print("RGB without re-acquisition, library without it", same);
+  fail_unless(same.max <= 0.01 && same.visibility <= 1e-4, "reacquisition=false differs from the library without it");
+  const Difference d = compare(element, by_default);
+  print("RGB without re-acquisition, the element's default", d);
+  fail_unless(d.max > 0.1, "reacquisition=false changes nothing on this clip");
+}
+
 }  // namespace
 
 // The frames the model sees against the clip's (pixel_error): the same at
@@ -537,6 +565,9 @@ GST_END_TEST;
 GST_START_TEST(test_without_visibility_check) { check_without_visibility_check(); }
 GST_END_TEST;
 
+GST_START_TEST(test_without_reacquisition) { check_without_reacquisition(); }
+GST_END_TEST;
+
 static Suite* element_equals_library_suite(void) {
   Suite* s = suite_create("element-equals-library");
   TCase* tc = tcase_create("tracks");
@@ -549,6 +580,7 @@ static Suite* element_equals_library_suite(void) {
   tcase_add_test(tc, test_rgb_at_another_size);
   tcase_add_test(tc, test_without_late_query_motion);
   tcase_add_test(tc, test_without_visibility_check);
+  tcase_add_test(tc, test_without_reacquisition);
   // A case of its own: it needs no model (CK_RUN_CASE=converter).
   TCase* conv = tcase_create("converter");
   tcase_set_timeout(conv, 300);

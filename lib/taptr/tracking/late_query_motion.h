@@ -25,6 +25,9 @@
 
 #include <torch/torch.h>
 
+#include "taptr/tracking/neighbour_motion.h"
+#include "taptr/tracking/patch_similarity.h"
+
 #include <cstdint>
 #include <unordered_map>
 #include <vector>
@@ -61,13 +64,9 @@ class LateQueryMotion {
   const LateQueryMotionOptions& options() const { return options_; }
 
  private:
-  struct Neighbour {
-    int64_t id;
-    float x0, y0;  // its position at the late point's query frame
-  };
   struct PointState {
     int64_t query_frame = -1;
-    std::vector<Neighbour> neighbours;  // empty: none were there, the model's position stands
+    std::vector<Neighbour> neighbours;  // at the query frame; empty: none were there, the model's position stands
     float model_x = 0, model_y = 0;     // the hypotheses at the last frame
     float moved_x = 0, moved_y = 0;
     double model_score = 0, moved_score = 0;
@@ -75,7 +74,7 @@ class LateQueryMotion {
   };
 
   // Zero-mean NCC of the patch of `a` at (xa, ya) and the patch of `b` at (xb, yb).
-  float similarity(const float* a, float xa, float ya, const float* b, float xb, float yb) const;
+  double similarity(const GrayImage& a, float xa, float ya, const GrayImage& b, float xb, float yb) const;
 
   LateQueryMotionOptions options_;
   std::unordered_map<int64_t, PointState> states_;

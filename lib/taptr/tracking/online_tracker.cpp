@@ -112,6 +112,7 @@ void OnlineTracker::reset() {
   refinement_.reset();
   frame_size_refinement_.reset();
   late_query_motion_.reset();
+  reacquisition_.reset();
   visibility_check_.reset();
   last_position_.clear();
 }
@@ -650,7 +651,8 @@ void OnlineTracker::emit_ready(std::vector<FrameResult>& out, bool everything) {
 // Every result leaves through here, in frame order, which the refinement needs.
 void OnlineTracker::emit(Frame& f, FrameResult r, std::vector<FrameResult>& out) {
   f.emitted = true;
-  // Support points are not the caller's; the late-query motion reads them as neighbours.
+  // Support points are not the caller's; the late-query motion and the
+  // re-acquisition read them as neighbours.
   const auto first_support = std::stable_partition(r.points.begin(), r.points.end(),
                                                    [](const PointResult& p) { return p.id < kFirstSupportId; });
   const std::vector<PointResult> support(first_support, r.points.end());
@@ -673,7 +675,9 @@ void OnlineTracker::emit(Frame& f, FrameResult r, std::vector<FrameResult>& out)
       refine(frame_size_refinement_, f, large, r, &model_points);
     }
     if (options_.late_query_motion) follow_neighbours(f, r, support);
-    if (options_.visibility_check) check_visibility(f, f.gray_frame_size.defined() ? f.gray_frame_size : f.gray, r);
+    const torch::Tensor& finest = f.gray_frame_size.defined() ? f.gray_frame_size : f.gray;
+    if (options_.reacquisition) reacquire(f, finest, r, support);
+    if (options_.visibility_check) check_visibility(f, finest, r);
     timings_.refinement_s += std::chrono::duration<double>(Clock::now() - t0).count();
   }
   f.gray = torch::Tensor();
@@ -755,6 +759,40 @@ void OnlineTracker::check_visibility(const Frame& f, const torch::Tensor& gray, 
 
 // Late queries' neighbour motion on r's (refined) positions, at the model
 // input; support points are neighbours only.
+void OnlineTracker::reacquire(const Frame& f, const torch::Tensor& gray, FrameResult& r,
+                              const std::vector<PointResult>& support) {
+  const int64_t h = gray.size(0), w = gray.size(1);
+  std::unordered_map<int64_t, const Point*> point_of;
+  for (const auto& p : points_) point_of[p->id] = p.get();
+  const float to_x = static_cast<float>(w - 1) / static_cast<float>(f.width - 1);
+  const float to_y = static_cast<float>(h - 1) / static_cast<float>(f.height - 1);
+  std::vector<ReacquisitionPoint> rp;
+  std::vector<PointResult*> of;  // r's point of each entry of rp (null: a support point)
+  auto add = [&](const PointResult& p, PointResult* mine) {
+    auto found = point_of.find(p.id);
+    if (found == point_of.end() || p.status != PointStatus::Tracking) return;
+    ReacquisitionPoint q;
+    q.id = p.id;
+    q.x = p.x * to_x;
+    q.y = p.y * to_y;
+    q.visible = p.visibility > 0.5f;
+    q.query_frame = found->second->query_frame;
+    q.query_x = found->second->xn * static_cast<float>(w - 1);
+    q.query_y = found->second->yn * static_cast<float>(h - 1);
+    q.changeable = mine != nullptr;
+    rp.push_back(q);
+    of.push_back(mine);
+  };
+  for (PointResult& p : r.points) add(p, &p);
+  for (const PointResult& p : support) add(p, nullptr);
+  reacquisition_.track_frame(f.index, gray.to(torch::kFloat32).contiguous(), rp);
+  for (size_t i = 0; i < rp.size(); ++i)
+    if (rp[i].reacquired) {
+      of[i]->x = rp[i].x / to_x;
+      of[i]->y = rp[i].y / to_y;
+    }
+}
+
 void OnlineTracker::follow_neighbours(const Frame& f, FrameResult& r, const std::vector<PointResult>& support) {
   const int64_t h = f.gray.size(0), w = f.gray.size(1);
   std::unordered_map<int64_t, const Point*> point_of;
@@ -811,6 +849,7 @@ ClipTracks track_clip_online(TaptrModel& model, const torch::Tensor& video, cons
   o.subpixel_refinement_recovery = options.subpixel_refinement_recovery;
   o.subpixel_refinement_still_hold = options.subpixel_refinement_still_hold;
   o.late_query_motion = options.late_query_motion;
+  o.reacquisition = options.reacquisition;
   o.visibility_check = options.visibility_check;
   o.support_points = options.support_points;
   if (options.input_height < 0 || options.input_width < 0) {

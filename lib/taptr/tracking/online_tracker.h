@@ -42,6 +42,7 @@
 #include "taptr/model/taptr_model.h"
 #include "taptr/tracking/offline_tracker.h"
 #include "taptr/tracking/late_query_motion.h"
+#include "taptr/tracking/reacquisition.h"
 #include "taptr/tracking/visibility_check.h"
 #include "taptr/tracking/subpixel_refinement.h"
 
@@ -94,6 +95,11 @@ struct OnlineOptions {
   // tracked follows the median motion of its nearest ones wherever that
   // hypothesis looks more consistent from frame to frame than the model's.
   bool late_query_motion = true;
+  // With the refinement: re-acquisition (taptr/tracking/reacquisition.h). A
+  // point whose query patch is seen where its neighbours' motion puts it,
+  // more than a few pixels from where the model has it, and more like it
+  // than there, is reported there.
+  bool reacquisition = true;
   // With the refinement: the visibility check by appearance
   // (taptr/tracking/visibility_check.h). Where the model's visibility is
   // uncertain, the point's query patch decides: seen where reported, it is
@@ -223,6 +229,7 @@ class OnlineTracker {
   void refine(SubpixelRefinement& refinement, const Frame& f, const torch::Tensor& gray, FrameResult& r,
               const std::vector<PointResult>* limit_from = nullptr);
   void follow_neighbours(const Frame& f, FrameResult& r, const std::vector<PointResult>& support);
+  void reacquire(const Frame& f, const torch::Tensor& gray, FrameResult& r, const std::vector<PointResult>& support);
   void check_visibility(const Frame& f, const torch::Tensor& gray, FrameResult& r);
   void release_unneeded();
   Frame* held(int64_t index);
@@ -263,6 +270,7 @@ class OnlineTracker {
   SubpixelRefinement refinement_;             // at the model input
   SubpixelRefinement frame_size_refinement_;  // at the frame's size, when larger
   LateQueryMotion late_query_motion_;         // at the model input
+  Reacquisition reacquisition_;               // where the refinement ended: at the frame's size, when larger
   VisibilityCheck visibility_check_;          // where the refinement ended: at the frame's size, when larger
   OnlineTimings timings_;
 };

@@ -20,6 +20,8 @@
 
 #include <torch/torch.h>
 
+#include "taptr/tracking/patch_similarity.h"
+
 #include <cstdint>
 #include <unordered_map>
 #include <vector>
@@ -57,15 +59,8 @@ class VisibilityCheck {
   const VisibilityCheckOptions& options() const { return options_; }
 
  private:
-  // The zero-mean patch at (x, y) and its norm (0: flat).
-  std::vector<float> cut(const float* image, float x, float y, double* norm) const;
-
   VisibilityCheckOptions options_;
-  struct QueryPatch {
-    std::vector<float> value;  // zero-mean
-    double norm = 0;
-  };
-  std::unordered_map<int64_t, QueryPatch> patches_;
+  std::unordered_map<int64_t, ZeroMeanPatch> patches_;
   int64_t height_ = 0, width_ = 0;
 };
 

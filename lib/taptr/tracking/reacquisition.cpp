@@ -1,0 +1,96 @@
+#include "taptr/tracking/reacquisition.h"
+
+#include "taptr/runtime/error.h"
+
+#include <cmath>
+
+namespace taptr {
+
+Reacquisition::Reacquisition(ReacquisitionOptions options) : options_(options) {
+  const auto& o = options_;
+  if (o.neighbours < 1) throw Error("re-acquisition: neighbours must be at least 1");
+  if (o.half_window < 1) throw Error("re-acquisition: half window must be at least 1");
+  if (o.search_radius < 0 || o.search_radius > 16) throw Error("re-acquisition: search radius must be 0..16 pixels");
+  if (!(o.min_similarity >= -1 && o.min_similarity <= 1)) throw Error("re-acquisition: min similarity must be within -1..1");
+  if (!(o.min_distance >= 0) || !std::isfinite(o.min_distance))
+    throw Error("re-acquisition: min distance must be a non-negative number of pixels");
+}
+
+void Reacquisition::reset() {
+  states_.clear();
+  last_frame_ = -1;
+  height_ = width_ = 0;
+}
+
+void Reacquisition::track_frame(int64_t frame_index, const torch::Tensor& gray, std::vector<ReacquisitionPoint>& points) {
+  const torch::Tensor g = gray.contiguous();
+  const GrayImage image = gray_image(g, "re-acquisition");
+  if (frame_index <= last_frame_ || image.height != height_ || image.width != width_) {
+    reset();
+    height_ = image.height;
+    width_ = image.width;
+  }
+  last_frame_ = frame_index;
+
+  // The positions as given: the scene's hypotheses are read before any point is changed.
+  std::unordered_map<int64_t, GivenPosition> given;
+  for (const ReacquisitionPoint& p : points) given[p.id] = {p.x, p.y, p.visible};
+  for (auto it = states_.begin(); it != states_.end();)
+    it = given.count(it->first) ? std::next(it) : states_.erase(it);
+
+  const int64_t r = options_.search_radius, hw = options_.half_window;
+  for (ReacquisitionPoint& p : points) {
+    p.reacquired = false;
+    if (!p.changeable || p.query_frame > frame_index) continue;
+    auto found = states_.find(p.id);
+    if (found != states_.end() && found->second.query_frame != p.query_frame) {  // queried again
+      states_.erase(found);
+      found = states_.end();
+    }
+    if (found == states_.end()) {
+      if (p.query_frame != frame_index || !std::isfinite(p.query_x) || !std::isfinite(p.query_y))
+        continue;  // joined after its query frame: left alone
+      PointState s;
+      s.query_frame = p.query_frame;
+      s.query_patch = cut_zero_mean_patch(image, p.query_x, p.query_y, hw);
+      // Points queried at this frame are where they were asked for; earlier
+      // ones count where the tracker sees them.
+      std::vector<Neighbour> candidates;
+      for (const ReacquisitionPoint& q : points) {
+        const GivenPosition& at = given[q.id];
+        if (q.id != p.id && q.query_frame <= frame_index && (at.visible || q.query_frame == frame_index) &&
+            std::isfinite(at.x) && std::isfinite(at.y))
+          candidates.push_back({q.id, at.x, at.y});
+      }
+      s.neighbours = nearest_neighbours(std::move(candidates), p.query_x, p.query_y, options_.neighbours);
+      states_.emplace(p.id, std::move(s));
+      continue;
+    }
+    const PointState& s = found->second;
+    float dx = 0, dy = 0;
+    if (s.neighbours.empty() || s.query_patch.flat() || !std::isfinite(p.x) || !std::isfinite(p.y) ||
+        !median_displacement(s.neighbours, given, &dx, &dy))
+      continue;
+    const float cx = p.query_x + dx, cy = p.query_y + dy;
+    double best = -2;
+    float bx = cx, by = cy;
+    for (int64_t oy = -r; oy <= r; ++oy)
+      for (int64_t ox = -r; ox <= r; ++ox) {
+        const float x = cx + static_cast<float>(ox), y = cy + static_cast<float>(oy);
+        const double v = patch_similarity(s.query_patch, cut_zero_mean_patch(image, x, y, hw));
+        if (v > best) {
+          best = v;
+          bx = x;
+          by = y;
+        }
+      }
+    if (std::hypot(bx - p.x, by - p.y) <= options_.min_distance || best < options_.min_similarity) continue;
+    const double reported = patch_similarity(s.query_patch, cut_zero_mean_patch(image, p.x, p.y, hw));
+    if (best < reported) continue;
+    p.x = bx;
+    p.y = by;
+    p.reacquired = true;
+  }
+}
+
+}  // namespace taptr
