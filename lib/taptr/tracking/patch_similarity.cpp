@@ -15,21 +15,25 @@ GrayImage gray_image(const torch::Tensor& gray, const char* who) {
   return {gray.data_ptr<float>(), gray.size(0), gray.size(1)};
 }
 
+float sample_bilinear(const GrayImage& image, float x, float y) {
+  const int64_t w = image.width;
+  x = std::clamp(x, 0.0f, static_cast<float>(w) - 1.001f);
+  y = std::clamp(y, 0.0f, static_cast<float>(image.height) - 1.001f);
+  const int64_t x0 = static_cast<int64_t>(std::floor(x)), y0 = static_cast<int64_t>(std::floor(y));
+  const float fx = x - static_cast<float>(x0), fy = y - static_cast<float>(y0);
+  const float* p = image.data + y0 * w + x0;
+  return (p[0] * (1 - fx) + p[1] * fx) * (1 - fy) + (p[w] * (1 - fx) + p[w + 1] * fx) * fy;
+}
+
 ZeroMeanPatch cut_zero_mean_patch(const GrayImage& image, float x, float y, int64_t half_window) {
-  const int64_t r = half_window, w = image.width;
-  const float max_x = static_cast<float>(w) - 1.001f, max_y = static_cast<float>(image.height) - 1.001f;
+  const int64_t r = half_window;
   ZeroMeanPatch patch;
   std::vector<float>& v = patch.value;
   v.reserve(static_cast<size_t>((2 * r + 1) * (2 * r + 1)));
   double mean = 0;
   for (int64_t dy = -r; dy <= r; ++dy)
     for (int64_t dx = -r; dx <= r; ++dx) {
-      const float sx = std::clamp(x + static_cast<float>(dx), 0.0f, max_x);
-      const float sy = std::clamp(y + static_cast<float>(dy), 0.0f, max_y);
-      const int64_t x0 = static_cast<int64_t>(std::floor(sx)), y0 = static_cast<int64_t>(std::floor(sy));
-      const float fx = sx - static_cast<float>(x0), fy = sy - static_cast<float>(y0);
-      const float* p = image.data + y0 * w + x0;
-      v.push_back((p[0] * (1 - fx) + p[1] * fx) * (1 - fy) + (p[w] * (1 - fx) + p[w + 1] * fx) * fy);
+      v.push_back(sample_bilinear(image, x + static_cast<float>(dx), y + static_cast<float>(dy)));
       mean += v.back();
     }
   mean /= static_cast<double>(v.size());

@@ -26,7 +26,10 @@ struct ZeroMeanPatch {
   bool flat() const { return norm < 1e-3; }  // a flat patch says nothing
 };
 
-// The patch around (x, y), sampled bilinearly with positions clamped to the image.
+// The image at (x, y), bilinear, with the position clamped to the image.
+float sample_bilinear(const GrayImage& image, float x, float y);
+
+// The patch around (x, y), sampled with sample_bilinear().
 ZeroMeanPatch cut_zero_mean_patch(const GrayImage& image, float x, float y, int64_t half_window);
 
 // Zero-mean NCC of two patches of one size, in -1..1; 0 when either is flat.

@@ -6,6 +6,49 @@
 
 namespace taptr {
 
+namespace {
+
+// The place within `radius` whole pixels of (cx, cy) whose patch looks most
+// like `query` (zero-mean NCC; flat places score 0). The patches share their
+// samples: one window of (2 (radius + half_window) + 1)^2 is sampled once,
+// and as `query` has zero mean, its dot product with a patch needs no mean.
+double best_place(const GrayImage& image, const ZeroMeanPatch& query, float cx, float cy, int64_t radius,
+                  int64_t half_window, float* bx, float* by) {
+  const int64_t reach = radius + half_window, side = 2 * reach + 1, size = 2 * half_window + 1;
+  std::vector<float> window(static_cast<size_t>(side * side));
+  for (int64_t j = 0; j < side; ++j)
+    for (int64_t i = 0; i < side; ++i)
+      window[j * side + i] = sample_bilinear(image, cx + static_cast<float>(i - reach), cy + static_cast<float>(j - reach));
+  const double n = static_cast<double>(size * size);
+  double best = -2;
+  *bx = cx;
+  *by = cy;
+  for (int64_t oy = -radius; oy <= radius; ++oy)
+    for (int64_t ox = -radius; ox <= radius; ++ox) {
+      double sum = 0, squares = 0, dot = 0;
+      const float* q = query.value.data();
+      for (int64_t dy = 0; dy < size; ++dy) {
+        const float* row = window.data() + (oy + radius + dy) * side + (ox + radius);
+        for (int64_t dx = 0; dx < size; ++dx, ++q) {
+          const double v = row[dx];
+          sum += v;
+          squares += v * v;
+          dot += *q * v;
+        }
+      }
+      const double variance = squares - sum * sum / n;  // the patch's squared norm about its mean
+      const double similarity = variance >= 1e-6 ? dot / (std::sqrt(variance) * query.norm) : 0.0;
+      if (similarity > best) {
+        best = similarity;
+        *bx = cx + static_cast<float>(ox);
+        *by = cy + static_cast<float>(oy);
+      }
+    }
+  return best;
+}
+
+}  // namespace
+
 Reacquisition::Reacquisition(ReacquisitionOptions options) : options_(options) {
   const auto& o = options_;
   if (o.neighbours < 1) throw Error("re-acquisition: neighbours must be at least 1");
@@ -71,19 +114,8 @@ void Reacquisition::track_frame(int64_t frame_index, const torch::Tensor& gray, 
     if (s.neighbours.empty() || s.query_patch.flat() || !std::isfinite(p.x) || !std::isfinite(p.y) ||
         !median_displacement(s.neighbours, given, &dx, &dy))
       continue;
-    const float cx = p.query_x + dx, cy = p.query_y + dy;
-    double best = -2;
-    float bx = cx, by = cy;
-    for (int64_t oy = -r; oy <= r; ++oy)
-      for (int64_t ox = -r; ox <= r; ++ox) {
-        const float x = cx + static_cast<float>(ox), y = cy + static_cast<float>(oy);
-        const double v = patch_similarity(s.query_patch, cut_zero_mean_patch(image, x, y, hw));
-        if (v > best) {
-          best = v;
-          bx = x;
-          by = y;
-        }
-      }
+    float bx = 0, by = 0;
+    const double best = best_place(image, s.query_patch, p.query_x + dx, p.query_y + dy, r, hw, &bx, &by);
     if (std::hypot(bx - p.x, by - p.y) <= options_.min_distance || best < options_.min_similarity) continue;
     const double reported = patch_similarity(s.query_patch, cut_zero_mean_patch(image, p.x, p.y, hw));
     if (best < reported) continue;
