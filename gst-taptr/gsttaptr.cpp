@@ -1402,8 +1402,8 @@ static void gst_taptr_class_init(GstTaptrClass* klass) {
       gobject_class, PROP_REACQUISITION,
       g_param_spec_boolean("reacquisition", "Re-acquisition",
                            "With refine: a point whose query patch is seen where its neighbours' motion puts it, more "
-                           "than 4 pixels from the model's position and more like it than there, is reported there. "
-                           "On by default",
+                           "than 4 pixels from the model's position and at least as like it as there, is reported "
+                           "there. On by default",
                            DEFAULT_REACQUISITION, conf));
   /**
    * GstTaptr:visibility-check:

@@ -73,7 +73,7 @@ const char* kUsage =
     "                      that looks more consistent than the model's track; docs/online-tracker.md)\n"
     "  --no-reacquisition  the refinement without re-acquisition (a point whose query patch is seen\n"
     "                      where its neighbours' motion puts it, more than 4 px from where the model\n"
-    "                      has it and more like it than there, is not reported there;\n"
+    "                      has it and at least as like it as there, is not reported there;\n"
     "                      docs/online-tracker.md)\n"
     "  --no-visibility-check  the refinement without the visibility check by appearance (where the\n"
     "                      model's visibility is uncertain, a point whose query patch is seen where\n"

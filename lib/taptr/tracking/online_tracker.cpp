@@ -757,8 +757,8 @@ void OnlineTracker::check_visibility(const Frame& f, const torch::Tensor& gray, 
     if (vp[i].changed) of[i]->visibility = vp[i].visibility;
 }
 
-// Late queries' neighbour motion on r's (refined) positions, at the model
-// input; support points are neighbours only.
+// Re-acquisition of r's points in the pixels of `gray` (where the refinement
+// ended); support points are neighbours only.
 void OnlineTracker::reacquire(const Frame& f, const torch::Tensor& gray, FrameResult& r,
                               const std::vector<PointResult>& support) {
   const int64_t h = gray.size(0), w = gray.size(1);
@@ -793,6 +793,8 @@ void OnlineTracker::reacquire(const Frame& f, const torch::Tensor& gray, FrameRe
     }
 }
 
+// Late queries' neighbour motion on r's (refined) positions, at the model
+// input; support points are neighbours only.
 void OnlineTracker::follow_neighbours(const Frame& f, FrameResult& r, const std::vector<PointResult>& support) {
   const int64_t h = f.gray.size(0), w = f.gray.size(1);
   std::unordered_map<int64_t, const Point*> point_of;

@@ -97,8 +97,8 @@ struct OnlineOptions {
   bool late_query_motion = true;
   // With the refinement: re-acquisition (taptr/tracking/reacquisition.h). A
   // point whose query patch is seen where its neighbours' motion puts it,
-  // more than a few pixels from where the model has it, and more like it
-  // than there, is reported there.
+  // more than a few pixels from where the model has it, and at least as
+  // like it as there, is reported there.
   bool reacquisition = true;
   // With the refinement: the visibility check by appearance
   // (taptr/tracking/visibility_check.h). Where the model's visibility is
