@@ -1,11 +1,11 @@
 #!/usr/bin/python3
 """Test tools/training-campaign's pure parts: the stretches it trains in (their schedule, the recipe
-changes due, the recipe of a new run), --stretch-args as tools/device-session.sh reads it, and a
-curve file that gains a column.
+changes due, the recipe of a new run), --stretch-args as tools/device-session.sh reads it, a
+curve file that gains a column, and what --score-only scores.
 
     test-training-campaign.py SRCDIR TMPDIR
 
-No training or scoring is run. Exits non-zero and lists the failures.
+No training or scoring is run (--score-only runs with its scoring replaced by a record). Exits non-zero and lists the failures.
 """
 import csv
 import os
@@ -101,6 +101,38 @@ def main():
     # The curve's fields include the late set's, and so do the table's vtest fields.
     check({"late_aj", "late_within_2px", "late_dragged"} <= set(tc.CURVE_FIELDS) and "late_aj" in tc.VTEST_FIELDS,
           "late-set fields")
+    # --score-only: the curve points exported to models/ and not yet in the curve, then the current
+    # checkpoint, whatever its step; nothing trained, the rows appended in that order.
+    state = os.path.join(tmp, "score-only")
+    shutil.rmtree(state, ignore_errors=True)
+    os.makedirs(os.path.join(state, "run"))
+    os.makedirs(os.path.join(state, "models"))
+    Path(state, "lineage").write_text(tc.LINEAGE + "\n")
+    Path(state, "run", "trainer.json").write_text('{"step": 900}')
+    for step in (0, 500, 700, 1000):
+        Path(state, "models", f"step-{step}.safetensors").write_text("")
+    Path(state, "models", "step-x.safetensors").write_text("")
+    tc.append_curve(state, {"step": 0, "lineage": tc.LINEAGE, "dev_aj": "49.4"})
+    tc.append_curve(state, {"step": 1000, "lineage": "A", "dev_aj": "47.0"})  # another lineage's row
+    scored = []
+
+    def fake_score(state_, step, threads):
+        scored.append(step)
+        return {"step": step, "lineage": tc.LINEAGE, "dev_aj": f"{step}"}
+
+    def no_training(*args, **kwargs):
+        raise AssertionError(f"--score-only ran {args[0] if args else kwargs}")
+
+    saved = (tc.score, tc.ensure_inputs, tc.plot, tc.subprocess.run)
+    tc.score, tc.ensure_inputs, tc.plot, tc.subprocess.run = fake_score, lambda s: "bank", lambda s: None, no_training
+    try:
+        status = tc.main(["training-campaign", "--state", state, "--score-only"])
+    finally:
+        tc.score, tc.ensure_inputs, tc.plot, tc.subprocess.run = saved
+    check(status == 0 and scored == [500, 1000, 900], f"--score-only scored {scored} (status {status})")
+    steps = [(r["step"], r["lineage"]) for r in tc.curve_rows(state)]
+    check(steps == [("0", tc.LINEAGE), ("1000", "A"), ("500", tc.LINEAGE), ("1000", tc.LINEAGE), ("900", tc.LINEAGE)],
+          f"the curve after --score-only: {steps}")
     return CHECKS.exit_status(passed=None)
 
 
