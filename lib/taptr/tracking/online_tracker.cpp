@@ -688,21 +688,61 @@ void OnlineTracker::emit(Frame& f, FrameResult r, std::vector<FrameResult>& out)
   out.push_back(std::move(r));
 }
 
+// A refinement stage's view of the tracker's points: who they are, and the
+// scale from a frame's pixels to those of the stage's image.
+struct OnlineTracker::StagePixels {
+  std::unordered_map<int64_t, const Point*> point_of;
+  float to_x = 1, to_y = 1;  // frame pixels -> image pixels
+  float w1 = 0, h1 = 0;      // the image's width and height less one: normalised -> image pixels
+};
+
+OnlineTracker::StagePixels OnlineTracker::stage_pixels(const Frame& f, const torch::Tensor& gray) const {
+  StagePixels px;
+  for (const auto& p : points_) px.point_of[p->id] = p.get();
+  px.w1 = static_cast<float>(gray.size(1) - 1);
+  px.h1 = static_cast<float>(gray.size(0) - 1);
+  px.to_x = px.w1 / static_cast<float>(f.width - 1);
+  px.to_y = px.h1 / static_cast<float>(f.height - 1);
+  return px;
+}
+
+// The points of a stage that reads neighbours (MotionPoint, ReacquisitionPoint):
+// r's tracking points, which it may change, then the support points as
+// neighbours only; of[i] is r's point of points[i] (null: a support point).
+template <typename StagePoint>
+void OnlineTracker::neighbour_stage_points(const StagePixels& px, FrameResult& r, const std::vector<PointResult>& support,
+                                           std::vector<StagePoint>& points, std::vector<PointResult*>& of) const {
+  auto add = [&](const PointResult& p, PointResult* mine) {
+    auto found = px.point_of.find(p.id);
+    if (found == px.point_of.end() || p.status != PointStatus::Tracking) return;
+    StagePoint q;
+    q.id = p.id;
+    q.x = p.x * px.to_x;
+    q.y = p.y * px.to_y;
+    q.visible = p.visibility > 0.5f;
+    q.query_frame = found->second->query_frame;
+    q.query_x = found->second->xn * px.w1;
+    q.query_y = found->second->yn * px.h1;
+    q.changeable = mine != nullptr;
+    points.push_back(q);
+    of.push_back(mine);
+  };
+  for (PointResult& p : r.points) add(p, &p);
+  for (const PointResult& p : support) add(p, nullptr);
+}
+
 // Refines r's positions in the pixels of `gray` (the model input or the frame);
 // `limit_from`, when given, holds the positions (r's order, frame pixels)
 // that the distance limit is measured from.
 void OnlineTracker::refine(SubpixelRefinement& refinement, const Frame& f, const torch::Tensor& gray,
                            FrameResult& r, const std::vector<PointResult>* limit_from) {
-  const int64_t h = gray.size(0), w = gray.size(1);
-  std::unordered_map<int64_t, const Point*> point_of;
-  for (const auto& p : points_) point_of[p->id] = p.get();
-  const float to_x = static_cast<float>(w - 1) / static_cast<float>(f.width - 1);
-  const float to_y = static_cast<float>(h - 1) / static_cast<float>(f.height - 1);
+  const StagePixels px = stage_pixels(f, gray);
+  const float to_x = px.to_x, to_y = px.to_y;
   std::vector<RefinementPoint> rp;
   for (size_t k = 0; k < r.points.size(); ++k) {
     const PointResult& p = r.points[k];
-    auto found = point_of.find(p.id);
-    if (found == point_of.end()) continue;
+    auto found = px.point_of.find(p.id);
+    if (found == px.point_of.end()) continue;
     RefinementPoint q;
     q.id = p.id;
     q.x = p.x * to_x;
@@ -713,8 +753,8 @@ void OnlineTracker::refine(SubpixelRefinement& refinement, const Frame& f, const
     }
     q.visible = p.visibility > 0.5f;
     q.frames_since_query = f.index - found->second->query_frame;
-    q.query_x = found->second->xn * static_cast<float>(w - 1);
-    q.query_y = found->second->yn * static_cast<float>(h - 1);
+    q.query_x = found->second->xn * px.w1;
+    q.query_y = found->second->yn * px.h1;
     rp.push_back(q);
   }
   refinement.refine_frame(f.index, gray, rp);
@@ -731,24 +771,20 @@ void OnlineTracker::refine(SubpixelRefinement& refinement, const Frame& f, const
 
 // The visibility check on r's final positions, in the pixels of `gray`.
 void OnlineTracker::check_visibility(const Frame& f, const torch::Tensor& gray, FrameResult& r) {
-  const int64_t h = gray.size(0), w = gray.size(1);
-  std::unordered_map<int64_t, const Point*> point_of;
-  for (const auto& p : points_) point_of[p->id] = p.get();
-  const float to_x = static_cast<float>(w - 1) / static_cast<float>(f.width - 1);
-  const float to_y = static_cast<float>(h - 1) / static_cast<float>(f.height - 1);
+  const StagePixels px = stage_pixels(f, gray);
   std::vector<VisibilityPoint> vp;
   std::vector<PointResult*> of;
   for (PointResult& p : r.points) {
-    auto found = point_of.find(p.id);
-    if (found == point_of.end() || p.status != PointStatus::Tracking) continue;
+    auto found = px.point_of.find(p.id);
+    if (found == px.point_of.end() || p.status != PointStatus::Tracking) continue;
     VisibilityPoint q;
     q.id = p.id;
-    q.x = p.x * to_x;
-    q.y = p.y * to_y;
+    q.x = p.x * px.to_x;
+    q.y = p.y * px.to_y;
     q.visibility = p.visibility;
     q.frames_since_query = f.index - found->second->query_frame;
-    q.query_x = found->second->xn * static_cast<float>(w - 1);
-    q.query_y = found->second->yn * static_cast<float>(h - 1);
+    q.query_x = found->second->xn * px.w1;
+    q.query_y = found->second->yn * px.h1;
     vp.push_back(q);
     of.push_back(&p);
   }
@@ -761,70 +797,30 @@ void OnlineTracker::check_visibility(const Frame& f, const torch::Tensor& gray, 
 // ended); support points are neighbours only.
 void OnlineTracker::reacquire(const Frame& f, const torch::Tensor& gray, FrameResult& r,
                               const std::vector<PointResult>& support) {
-  const int64_t h = gray.size(0), w = gray.size(1);
-  std::unordered_map<int64_t, const Point*> point_of;
-  for (const auto& p : points_) point_of[p->id] = p.get();
-  const float to_x = static_cast<float>(w - 1) / static_cast<float>(f.width - 1);
-  const float to_y = static_cast<float>(h - 1) / static_cast<float>(f.height - 1);
+  const StagePixels px = stage_pixels(f, gray);
   std::vector<ReacquisitionPoint> rp;
-  std::vector<PointResult*> of;  // r's point of each entry of rp (null: a support point)
-  auto add = [&](const PointResult& p, PointResult* mine) {
-    auto found = point_of.find(p.id);
-    if (found == point_of.end() || p.status != PointStatus::Tracking) return;
-    ReacquisitionPoint q;
-    q.id = p.id;
-    q.x = p.x * to_x;
-    q.y = p.y * to_y;
-    q.visible = p.visibility > 0.5f;
-    q.query_frame = found->second->query_frame;
-    q.query_x = found->second->xn * static_cast<float>(w - 1);
-    q.query_y = found->second->yn * static_cast<float>(h - 1);
-    q.changeable = mine != nullptr;
-    rp.push_back(q);
-    of.push_back(mine);
-  };
-  for (PointResult& p : r.points) add(p, &p);
-  for (const PointResult& p : support) add(p, nullptr);
+  std::vector<PointResult*> of;
+  neighbour_stage_points(px, r, support, rp, of);
   reacquisition_.track_frame(f.index, gray.to(torch::kFloat32).contiguous(), rp);
   for (size_t i = 0; i < rp.size(); ++i)
     if (rp[i].reacquired) {
-      of[i]->x = rp[i].x / to_x;
-      of[i]->y = rp[i].y / to_y;
+      of[i]->x = rp[i].x / px.to_x;
+      of[i]->y = rp[i].y / px.to_y;
     }
 }
 
 // Late queries' neighbour motion on r's (refined) positions, at the model
 // input; support points are neighbours only.
 void OnlineTracker::follow_neighbours(const Frame& f, FrameResult& r, const std::vector<PointResult>& support) {
-  const int64_t h = f.gray.size(0), w = f.gray.size(1);
-  std::unordered_map<int64_t, const Point*> point_of;
-  for (const auto& p : points_) point_of[p->id] = p.get();
-  const float to_x = static_cast<float>(w - 1) / static_cast<float>(f.width - 1);
-  const float to_y = static_cast<float>(h - 1) / static_cast<float>(f.height - 1);
+  const StagePixels px = stage_pixels(f, f.gray);
   std::vector<MotionPoint> mp;
-  std::vector<PointResult*> of;  // r's point of each entry of mp (null: a support point)
-  auto add = [&](const PointResult& p, PointResult* mine) {
-    auto found = point_of.find(p.id);
-    if (found == point_of.end() || p.status != PointStatus::Tracking) return;
-    MotionPoint m;
-    m.id = p.id;
-    m.x = p.x * to_x;
-    m.y = p.y * to_y;
-    m.visible = p.visibility > 0.5f;
-    m.query_frame = found->second->query_frame;
-    m.query_x = found->second->xn * static_cast<float>(w - 1);
-    m.query_y = found->second->yn * static_cast<float>(h - 1);
-    m.changeable = mine != nullptr;
-    mp.push_back(m);
-    of.push_back(mine);
-  };
-  for (PointResult& p : r.points) add(p, &p);
-  for (const PointResult& p : support) add(p, nullptr);
+  std::vector<PointResult*> of;
+  neighbour_stage_points(px, r, support, mp, of);
   late_query_motion_.track_frame(f.index, f.gray.to(torch::kFloat32).contiguous(), mp);
   for (size_t i = 0; i < mp.size(); ++i)
     if (mp[i].replaced) {
-      of[i]->x = mp[i].x / to_x;
-      of[i]->y = mp[i].y / to_y;
+      of[i]->x = mp[i].x / px.to_x;
+      of[i]->y = mp[i].y / px.to_y;
     }
 }
 

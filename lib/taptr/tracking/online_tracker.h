@@ -226,6 +226,11 @@ class OnlineTracker {
   void emit_ready(std::vector<FrameResult>& out, bool everything);
   FrameResult result_of(Frame& f);
   void emit(Frame& f, FrameResult r, std::vector<FrameResult>& out);
+  struct StagePixels;
+  StagePixels stage_pixels(const Frame& f, const torch::Tensor& gray) const;
+  template <typename StagePoint>
+  void neighbour_stage_points(const StagePixels& px, FrameResult& r, const std::vector<PointResult>& support,
+                              std::vector<StagePoint>& points, std::vector<PointResult*>& of) const;
   void refine(SubpixelRefinement& refinement, const Frame& f, const torch::Tensor& gray, FrameResult& r,
               const std::vector<PointResult>* limit_from = nullptr);
   void follow_neighbours(const Frame& f, FrameResult& r, const std::vector<PointResult>& support);
