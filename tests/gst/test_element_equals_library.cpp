@@ -535,8 +535,9 @@ GST_END_TEST;
 // on this clip of sharp coloured textures, 1.1 through the other resampler),
 // which moves most points by a fraction of a pixel and makes a few follow
 // another surface for some frames; so the bound is on the median and the
-// 90th percentile (measured: I420 0.18 / 3.4 px, NV12 0.12 / 2.6 px,
-// 320x240 0.11 / 1.2 px; docs/taptr-element.md, "The element and the library").
+// 90th percentile (measured, both sides without re-acquisition: I420 0.16 /
+// 0.99 px, NV12 0.11 / 0.47 px, 320x240 0.11 / 1.27 px; docs/taptr-element.md,
+// "The element and the library").
 GST_START_TEST(test_i420_at_the_model_size) {
   const Difference d = check_format("I420", kModel, kModel);
   fail_unless(d.median <= 0.5 && d.p90 <= 5.0, "I420: beyond the conversion's bound");

@@ -38,10 +38,7 @@ void LateQueryMotion::track_frame(int64_t frame_index, const torch::Tensor& gray
   const GrayImage previous{previous_.data(), h, w};
 
   // The positions as given: a late point's neighbours are read before any is changed.
-  std::unordered_map<int64_t, GivenPosition> by_id;
-  for (const MotionPoint& p : points) by_id[p.id] = {p.x, p.y, p.visible};
-  for (auto it = states_.begin(); it != states_.end();)  // points no longer given are forgotten
-    it = by_id.count(it->first) ? std::next(it) : states_.erase(it);
+  std::unordered_map<int64_t, GivenPosition> by_id = given_positions(points, states_);
 
   for (MotionPoint& p : points) {
     p.replaced = false;

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <cstdint>
+#include <iterator>
 #include <unordered_map>
 #include <vector>
 
@@ -20,6 +21,17 @@ struct Neighbour {
   int64_t id;
   float x0, y0;  // its position at the frame the neighbours were chosen
 };
+
+// The positions of a frame's points by id, as given (read before a stage
+// changes any); `states` forgets the points not given.
+template <typename StagePoint, typename State>
+std::unordered_map<int64_t, GivenPosition> given_positions(const std::vector<StagePoint>& points,
+                                                          std::unordered_map<int64_t, State>& states) {
+  std::unordered_map<int64_t, GivenPosition> given;
+  for (const StagePoint& p : points) given[p.id] = {p.x, p.y, p.visible};
+  for (auto it = states.begin(); it != states.end();) it = given.count(it->first) ? std::next(it) : states.erase(it);
+  return given;
+}
 
 // The `count` candidates nearest to (x, y), nearest first (ties by id).
 std::vector<Neighbour> nearest_neighbours(std::vector<Neighbour> candidates, float x, float y, int64_t count);

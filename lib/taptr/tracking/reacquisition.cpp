@@ -76,10 +76,7 @@ void Reacquisition::track_frame(int64_t frame_index, const torch::Tensor& gray, 
   last_frame_ = frame_index;
 
   // The positions as given: the scene's hypotheses are read before any point is changed.
-  std::unordered_map<int64_t, GivenPosition> given;
-  for (const ReacquisitionPoint& p : points) given[p.id] = {p.x, p.y, p.visible};
-  for (auto it = states_.begin(); it != states_.end();)
-    it = given.count(it->first) ? std::next(it) : states_.erase(it);
+  std::unordered_map<int64_t, GivenPosition> given = given_positions(points, states_);
 
   const int64_t r = options_.search_radius, hw = options_.half_window;
   for (ReacquisitionPoint& p : points) {
