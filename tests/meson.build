@@ -151,3 +151,7 @@ test('data-parallel', test_data_parallel, env : training_env, timeout : 900, is_
 test_late_queries = executable('test_late_queries', 'test_late_queries.cpp',
   cpp_args : test_args, dependencies : [libtaptr_train_dep, check_dep])
 test('late-queries', test_late_queries, env : test_env, timeout : 600, is_parallel : false)
+
+test('average-models', python3,
+  args : [files('test-average-models.py'), meson.project_source_root(), meson.current_build_dir() / 'scratch' / 'average-models'],
+  timeout : 60)

@@ -37,6 +37,7 @@ endif
 install_data('tapvid-to-clips', install_dir : get_option('bindir'), install_mode : 'rwxr-xr-x')
 install_data('plot-training-curve', install_dir : get_option('bindir'), install_mode : 'rwxr-xr-x')
 install_data('still-point-spread', install_dir : get_option('bindir'), install_mode : 'rwxr-xr-x')
+install_data('average-models', install_dir : get_option('bindir'), install_mode : 'rwxr-xr-x')
 taptr_synth = executable('taptr-synth', 'taptr-synth.cpp',
   dependencies : libtaptr_train_dep, install : true, install_rpath : taptr_install_rpath)
 install_data('make-texture-bank', install_dir : get_option('bindir'), install_mode : 'rwxr-xr-x')
