@@ -1359,8 +1359,9 @@ static void gst_taptr_class_init(GstTaptrClass* klass) {
    *
    * With #GstTaptr:refine: a point queried after others were being tracked
    * (one that comes into view or out from behind something, added while
-   * playing) also has a second hypothesis, its query position moved with the
-   * median motion of its 16 nearest earlier points (support points included);
+   * playing) also has a second hypothesis, its query position moved as its 16
+   * nearest earlier points moved (support points included; the similarity
+   * transform, shift, scale and roll, fitted to their motion);
    * where that hypothesis looks more alike from frame to frame than the
    * model's track, summed since the query, it is reported. The model tends to
    * carry such a point away with whatever just uncovered it. With the shipped
@@ -1374,7 +1375,7 @@ static void gst_taptr_class_init(GstTaptrClass* klass) {
   g_object_class_install_property(
       gobject_class, PROP_LATE_QUERY_MOTION,
       g_param_spec_boolean("late-query-motion", "Late-query motion",
-                           "With refine: a point queried after others were tracked follows the median motion of its "
+                           "With refine: a point queried after others were tracked follows the motion of its "
                            "nearest earlier points wherever that looks more consistent from frame to frame than the "
                            "model's track. On by default",
                            DEFAULT_LATE_QUERY_MOTION, conf));
@@ -1383,20 +1384,21 @@ static void gst_taptr_class_init(GstTaptrClass* klass) {
    *
    * With #GstTaptr:refine: each point also keeps its patch at its query and
    * its 16 nearest points there (support points included). At every later
-   * frame its query position moved by their median motion is where the scene
-   * says it is; within 2 pixels of that, the place that looks most like the
-   * query patch is found. When it is more than 4 pixels from the model's
+   * frame its query position moved as they moved (the similarity transform
+   * fitted to their motion) is where the scene says it is; within 2 pixels
+   * of that, the place that looks most like the query patch is found. When
+   * it is more than 4 pixels from the model's
    * position, correlates with the query patch at least 0.4 and at least as
    * well as the model's position does, the point is reported there. A
    * background point a passer-by dragged along comes back as soon as it is
    * seen again, under a still or a moving camera. With the shipped model, on
    * vtest's still points the visible frames within 2 px go from 96.3 % to
-   * 97.7 % (the worst decile of points from 65.6 % to 77.3 %), the AJ under
-   * its virtual camera from 64.8 to 74.4 and of its points queried as they
-   * appear from 38.3 to 42.7, and on the development split of the
-   * independent set from 48.3 to 49.4; there the points on objects that move
-   * by themselves lose (61.8 to 59.7), as some are put back where their
-   * object was (docs/online-tracker.md).
+   * 97.7 % (the worst decile of points from 65.6 % to 77.5 %), the AJ under
+   * its virtual camera from 64.8 to 76.7 and of its points queried as they
+   * appear from 42.5 to 48.6, and on the development split of the
+   * independent set from 48.6 to 50.4; there the points on objects that move
+   * by themselves lose a little (61.4 to 61.1), as some are put back where
+   * their object was (docs/online-tracker.md).
    */
   g_object_class_install_property(
       gobject_class, PROP_REACQUISITION,

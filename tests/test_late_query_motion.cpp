@@ -1,5 +1,6 @@
-// LateQueryMotion on a scene whose motion is known exactly: a still textured
-// background and a textured box moving across it at 2 pixels per frame.
+// LateQueryMotion on scenes whose motion is known exactly: a still textured
+// background and a textured box moving across it at 2 pixels per frame; the
+// background under a pan and under a zoom.
 #include <cmath>
 #include <vector>
 
@@ -170,6 +171,70 @@ TAPTR_TEST(test_median_motion_under_a_pan) {
       ck_assert_msg(p.replaced, "frame %lld: the late point keeps the model's drift", (long long)t);
       ck_assert_float_eq_tol(p.x, qx + vx * t, 1e-3);
       ck_assert_float_eq_tol(p.y, qy + vy * t, 1e-3);
+    }
+  }
+}
+END_TEST
+
+TAPTR_TEST(test_scene_fit_under_a_zoom) {
+  // The camera zooms in about the frame's centre, 1 % a frame; the late
+  // point's sixteen neighbours are all on its right, 12 to 42 px away. The
+  // model drags the point 3 px a frame to the right. The neighbours' fit puts
+  // it where it is; their median shift falls short by the zoom times their
+  // distance.
+  const float qx = 30, qy = 32, cx = 56, cy = 32;
+  auto scale = [](int64_t t) { return 1.0f + 0.01f * static_cast<float>(t); };
+  auto zoomed = [&](int64_t t) {
+    auto g = torch::zeros({kH, kW}, torch::kFloat32);
+    auto a = g.accessor<float, 2>();
+    for (int64_t y = 0; y < kH; ++y)
+      for (int64_t x = 0; x < kW; ++x)
+        a[y][x] = static_cast<float>(background(cx + (x - cx) / scale(t), cy + (y - cy) / scale(t)));
+    return g;
+  };
+  auto at = [&](float x0, float y0, int64_t t, float* x, float* y) {
+    *x = cx + scale(t) * (x0 - cx);
+    *y = cy + scale(t) * (y0 - cy);
+  };
+  for (bool fit : {true, false}) {
+    taptr::LateQueryMotionOptions o;
+    o.scene_fit = fit;
+    taptr::LateQueryMotion motion(o);
+    for (int64_t t = 0; t <= kLastFrame; ++t) {
+      std::vector<taptr::MotionPoint> pts;
+      for (int64_t k = 0; k < 16; ++k) {
+        taptr::MotionPoint p;
+        p.id = 10 + k;
+        p.query_x = qx + 12 + 2 * k;
+        p.query_y = qy + (k % 2 ? 1.0f : -1.0f) * (4 + k);
+        at(p.query_x, p.query_y, t, &p.x, &p.y);
+        p.visible = true;
+        p.changeable = false;
+        pts.push_back(p);
+      }
+      float tx = 0, ty = 0;
+      at(qx, qy, t, &tx, &ty);
+      if (t >= kQueryFrame) {
+        taptr::MotionPoint p;
+        p.id = 1;
+        p.query_frame = kQueryFrame;
+        at(qx, qy, kQueryFrame, &p.query_x, &p.query_y);
+        p.x = tx + 3.0f * static_cast<float>(t - kQueryFrame);
+        p.y = ty;
+        p.visible = true;
+        pts.push_back(p);
+      }
+      motion.track_frame(t, zoomed(t), pts);
+      if (t < kQueryFrame + 8) continue;
+      const auto& p = by_id(pts, 1);
+      if (fit) {
+        ck_assert_msg(p.replaced, "frame %lld: the late point keeps the model's drag", (long long)t);
+        ck_assert_float_eq_tol(p.x, tx, 1e-2);
+        ck_assert_float_eq_tol(p.y, ty, 1e-2);
+      } else {
+        ck_assert_msg(std::hypot(p.x - tx, p.y - ty) > 1.0f,
+                      "frame %lld: the median shift is as good: the case tests nothing", (long long)t);
+      }
     }
   }
 }

@@ -1,7 +1,8 @@
 // Reacquisition on scenes whose motion is known exactly: a still textured
 // background with a textured box crossing it, and the same background under a
-// pan.
+// pan and under a zoom; the neighbours' similarity fit on exact motions.
 #include <cmath>
+#include <unordered_map>
 #include <vector>
 
 #include "taptr/runtime/error.h"
@@ -155,6 +156,122 @@ TAPTR_TEST(test_lost_point_found_under_a_pan) {
       ck_assert_float_eq_tol(p.y, qy + vy * ft, 1e-3);
     } else {
       ck_assert(!p.reacquired);
+    }
+  }
+}
+END_TEST
+
+namespace {
+
+// Where a zoom by `scale` and a roll by `roll` radians about (cx, cy), then a
+// shift, take (x, y).
+void similarity(float x, float y, float scale, float roll, float cx, float cy, float sx, float sy, float* ox, float* oy) {
+  const float c = scale * std::cos(roll), s = scale * std::sin(roll);
+  *ox = cx + c * (x - cx) - s * (y - cy) + sx;
+  *oy = cy + s * (x - cx) + c * (y - cy) + sy;
+}
+
+}  // namespace
+
+TAPTR_TEST(test_scene_fit_follows_zoom_and_roll) {
+  // Sixteen neighbours on one side of the point (the other hidden, say), 12 to
+  // 42 px away, under a zoom of 1.12, a roll of 0.05 rad and a shift; four of
+  // them carried off by 15 px. The median shift is off by the zoom times
+  // their distance; the fit is exact.
+  const float qx = 30, qy = 32, scale = 1.12f, roll = 0.05f, cx = 56, cy = 32, sx = 3, sy = -2;
+  std::vector<taptr::Neighbour> neighbours;
+  std::unordered_map<int64_t, taptr::GivenPosition> now;
+  for (int64_t k = 0; k < 16; ++k) {
+    const float x0 = qx + 12 + 2 * k, y0 = qy + (k % 2 ? 1.0f : -1.0f) * (4 + k);
+    neighbours.push_back({k, x0, y0});
+    taptr::GivenPosition g;
+    similarity(x0, y0, scale, roll, cx, cy, sx, sy, &g.x, &g.y);
+    if (k % 4 == 1) g.x += 15;
+    g.visible = true;
+    now[k] = g;
+  }
+  float tx = 0, ty = 0;
+  similarity(qx, qy, scale, roll, cx, cy, sx, sy, &tx, &ty);
+  float dx = 0, dy = 0;
+  ck_assert(taptr::scene_displacement(neighbours, now, qx, qy, &dx, &dy));
+  ck_assert_float_eq_tol(qx + dx, tx, 1e-3);
+  ck_assert_float_eq_tol(qy + dy, ty, 1e-3);
+  float mx = 0, my = 0;
+  ck_assert(taptr::median_displacement(neighbours, now, &mx, &my));
+  ck_assert_msg(std::hypot(qx + mx - tx, qy + my - ty) > 2.0f, "the median shift is as good here: the case tests nothing");
+
+  // The visible neighbours are the ones fitted: hiding the carried-off ones changes nothing.
+  for (auto& [id, g] : now)
+    if (id % 4 == 1) g.visible = false;
+  ck_assert(taptr::scene_displacement(neighbours, now, qx, qy, &dx, &dy));
+  ck_assert_float_eq_tol(qx + dx, tx, 1e-3);
+  // Hiding all but five leaves too few to fit: the median shift of those five.
+  for (auto& [id, g] : now) g.visible = id < 5;
+  ck_assert(taptr::scene_displacement(neighbours, now, qx, qy, &dx, &dy));
+  ck_assert(taptr::median_displacement(neighbours, now, &mx, &my));
+  ck_assert_float_eq(dx, mx);
+  ck_assert_float_eq(dy, my);
+  // All on one spot: no scale or roll to fit, the median shift.
+  std::vector<taptr::Neighbour> one_spot;
+  for (int64_t k = 0; k < 16; ++k) one_spot.push_back({k, qx + 10, qy});
+  for (auto& [id, g] : now) g.visible = true;
+  ck_assert(taptr::scene_displacement(one_spot, now, qx, qy, &dx, &dy));
+  ck_assert(taptr::median_displacement(one_spot, now, &mx, &my));
+  ck_assert_float_eq(dx, mx);
+  // None given with a finite position: no hypothesis.
+  for (auto& [id, g] : now) g.x = std::nanf("");
+  ck_assert(!taptr::scene_displacement(neighbours, now, qx, qy, &dx, &dy));
+  ck_assert(!taptr::scene_displacement(neighbours, {}, qx, qy, &dx, &dy));
+}
+END_TEST
+
+TAPTR_TEST(test_lost_point_found_under_a_zoom) {
+  // The camera zooms in about the frame's centre, 1 % a frame; the point's
+  // neighbours are all on its right. The model drags the point 3 px a frame
+  // to the right from frame 3. With the scene fit it is found where it is;
+  // with the median shift, the hypothesis falls short by more than the search.
+  const float qx = 30, qy = 32, cx = 56, cy = 32;
+  auto scale = [](int64_t t) { return 1.0f + 0.01f * static_cast<float>(t); };
+  auto zoomed = [&](int64_t t) {
+    auto g = torch::zeros({kH, kW}, torch::kFloat32);
+    auto a = g.accessor<float, 2>();
+    for (int64_t y = 0; y < kH; ++y)
+      for (int64_t x = 0; x < kW; ++x)
+        a[y][x] = static_cast<float>(background(cx + (x - cx) / scale(t), cy + (y - cy) / scale(t)));
+    return g;
+  };
+  for (bool fit : {true, false}) {
+    taptr::ReacquisitionOptions o;
+    o.scene_fit = fit;
+    taptr::Reacquisition reacquisition(o);
+    for (int64_t t = 0; t <= 15; ++t) {
+      std::vector<taptr::ReacquisitionPoint> pts;
+      for (int64_t k = 0; k < 16; ++k) {
+        const float x0 = qx + 12 + 2 * k, y0 = qy + (k % 2 ? 1.0f : -1.0f) * (4 + k);
+        float x = 0, y = 0;
+        similarity(x0, y0, scale(t), 0, cx, cy, 0, 0, &x, &y);
+        auto p = point(10 + k, x0, y0, x, y);
+        p.changeable = false;
+        pts.push_back(p);
+      }
+      float tx = 0, ty = 0;
+      similarity(qx, qy, scale(t), 0, cx, cy, 0, 0, &tx, &ty);
+      const float drag = t > 3 ? 3.0f * static_cast<float>(t - 3) : 0.0f;
+      pts.push_back(point(1, qx, qy, tx + drag, ty));
+      reacquisition.track_frame(t, zoomed(t), pts);
+      const auto& p = by_id(pts, 1);
+      // The median shift is off by 0.27 px a frame (the zoom times the 27 px
+      // between the point and its neighbours' median): beyond the search and
+      // 1 px more from frame 12.
+      if (t < 10) continue;
+      if (fit) {
+        ck_assert_msg(p.reacquired, "frame %lld: not found under the zoom", (long long)t);
+        ck_assert_float_eq_tol(p.x, tx, 1e-2);
+        ck_assert_float_eq_tol(p.y, ty, 1e-2);
+      } else if (t >= 12) {
+        ck_assert_msg(std::hypot(p.x - tx, p.y - ty) > 1.0f,
+                      "frame %lld: the median shift finds it too: the case tests nothing", (long long)t);
+      }
     }
   }
 }

@@ -69,7 +69,8 @@ void LateQueryMotion::track_frame(int64_t frame_index, const torch::Tensor& gray
     if (s.neighbours.empty()) continue;
     float moved_x = s.moved_x, moved_y = s.moved_y;  // no neighbour left: where it was
     float dx = 0, dy = 0;
-    if (median_displacement(s.neighbours, by_id, &dx, &dy)) {
+    if (options_.scene_fit ? scene_displacement(s.neighbours, by_id, p.query_x, p.query_y, &dx, &dy)
+                           : median_displacement(s.neighbours, by_id, &dx, &dy)) {
       moved_x = p.query_x + dx;
       moved_y = p.query_y + dy;
     }

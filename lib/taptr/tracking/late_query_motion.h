@@ -9,8 +9,10 @@
 // `neighbours` nearest points queried before that frame and visible there;
 // from then on it has two hypotheses:
 //   - the model's position;
-//   - the query position moved by the median displacement of the neighbours
-//     since the query frame (of those visible at the frame, else of all).
+//   - the query position moved as the neighbours moved since the query frame
+//     (of those visible at the frame, else of all): by the similarity
+//     transform their motion fits (scene_displacement), or with `scene_fit`
+//     off by their median displacement.
 // Each hypothesis scores, per frame, how much its patch looks like its own
 // patch a frame before (zero-mean NCC of the gray frames); the point takes the
 // neighbours' position at the frames where their score, summed since the
@@ -38,6 +40,7 @@ struct LateQueryMotionOptions {
   int64_t neighbours = 16;  // points whose motion a late point may follow
   int64_t half_window = 5;  // the compared patches are (2 half_window + 1)^2 pixels
   float margin = 0.0f;      // NCC per frame by which the neighbours' hypothesis must lead
+  bool scene_fit = true;    // the neighbours' similarity fit (false: their median shift)
 };
 
 // One point of one frame, in pixels of the image given to track_frame().

@@ -1,7 +1,8 @@
 // The motion of a point's neighbours: where the scene around a point says it
 // went. Late-query motion and re-acquisition both take, at a point's query
 // frame, its nearest points tracked since then or earlier, and later move its
-// query position by their median displacement.
+// query position by their median displacement, or (re-acquisition) by the
+// local similarity transform their motion fits.
 #pragma once
 
 #include <cstdint>
@@ -41,5 +42,20 @@ std::vector<Neighbour> nearest_neighbours(std::vector<Neighbour> candidates, flo
 // finite position.
 bool median_displacement(const std::vector<Neighbour>& neighbours,
                          const std::unordered_map<int64_t, GivenPosition>& now, float* dx, float* dy);
+
+// Where the scene moved the point that was at (x0, y0) when the neighbours
+// were chosen: the similarity transform (shift, scale, roll) that the
+// neighbours' motion fits, evaluated there. Under a camera that zooms or rolls
+// a median shift is off by the scale change times the neighbours' distance
+// (pixels, on one side more than the other where some are hidden); the fit is
+// not. Robust to neighbours carried off by something else: it starts from the
+// neighbours near the median displacement and refits twice on those within
+// 2.5 times the median residual (at least 1.5 px). Falls back to the median
+// displacement with fewer than 6 such neighbours or a degenerate fit. Uses the
+// neighbours given now and visible, else all given now; false when none is
+// given with a finite position.
+bool scene_displacement(const std::vector<Neighbour>& neighbours,
+                        const std::unordered_map<int64_t, GivenPosition>& now, float x0, float y0, float* dx,
+                        float* dy);
 
 }  // namespace taptr

@@ -92,7 +92,7 @@ struct OnlineOptions {
   bool subpixel_refinement_still_hold = true;
   // With the refinement: neighbour motion for late queries
   // (taptr/tracking/late_query_motion.h). A point queried after others were
-  // tracked follows the median motion of its nearest ones wherever that
+  // tracked follows the motion of its nearest ones wherever that
   // hypothesis looks more consistent from frame to frame than the model's.
   bool late_query_motion = true;
   // With the refinement: re-acquisition (taptr/tracking/reacquisition.h). A

@@ -109,7 +109,8 @@ void Reacquisition::track_frame(int64_t frame_index, const torch::Tensor& gray, 
     const PointState& s = found->second;
     float dx = 0, dy = 0;
     if (s.neighbours.empty() || s.query_patch.flat() || !std::isfinite(p.x) || !std::isfinite(p.y) ||
-        !median_displacement(s.neighbours, given, &dx, &dy))
+        !(options_.scene_fit ? scene_displacement(s.neighbours, given, p.query_x, p.query_y, &dx, &dy)
+                             : median_displacement(s.neighbours, given, &dx, &dy)))
       continue;
     float bx = 0, by = 0;
     const double best = best_place(image, s.query_patch, p.query_x + dx, p.query_y + dy, r, hw, &bx, &by);

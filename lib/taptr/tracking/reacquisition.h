@@ -7,8 +7,10 @@
 // say where it should be. At its query frame a point keeps its patch there and
 // takes its `neighbours` nearest points queried then or before and visible
 // there; at every later frame:
-//   - the scene's hypothesis is its query position moved by the neighbours'
-//     median displacement since then (of those visible now, else of all);
+//   - the scene's hypothesis is its query position moved as the neighbours
+//     moved since then (of those visible now, else of all): by the similarity
+//     transform their motion fits (scene_displacement), or with `scene_fit`
+//     off by their median displacement;
 //   - around it, within `search_radius` pixels (whole-pixel steps), the place
 //     that looks most like the query patch (zero-mean NCC) is found;
 //   - when that place is more than `min_distance` pixels from the reported
@@ -42,6 +44,7 @@ struct ReacquisitionOptions {
   int64_t search_radius = 2;    // pixels around the scene's hypothesis, in whole-pixel steps
   float min_similarity = 0.4f;  // NCC with the query patch the place found must reach
   float min_distance = 4.0f;    // pixels from the reported position beyond which it is taken
+  bool scene_fit = true;        // the neighbours' similarity fit (false: their median shift)
 };
 
 // One point of one frame, in pixels of the image given to track_frame().
