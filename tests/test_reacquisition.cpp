@@ -218,6 +218,19 @@ TAPTR_TEST(test_scene_fit_follows_zoom_and_roll) {
   ck_assert(taptr::scene_displacement(one_spot, now, qx, qy, &dx, &dy));
   ck_assert(taptr::median_displacement(one_spot, now, &mx, &my));
   ck_assert_float_eq(dx, mx);
+  // A zoom by 3 between two frames is no camera's: the median shift.
+  std::unordered_map<int64_t, taptr::GivenPosition> tripled;
+  for (const auto& n : neighbours) {
+    taptr::GivenPosition g;
+    similarity(n.x0, n.y0, 3.0f, 0, qx, qy, 0, 0, &g.x, &g.y);
+    g.visible = true;
+    tripled[n.id] = g;
+  }
+  ck_assert(taptr::scene_displacement(neighbours, tripled, qx, qy, &dx, &dy));
+  ck_assert(taptr::median_displacement(neighbours, tripled, &mx, &my));
+  ck_assert_float_eq(dx, mx);
+  ck_assert_float_eq(dy, my);
+  ck_assert_msg(std::fabs(mx) > 1.0f, "the zoom about the point moves its median: the case tests nothing");
   // None given with a finite position: no hypothesis.
   for (auto& [id, g] : now) g.x = std::nanf("");
   ck_assert(!taptr::scene_displacement(neighbours, now, qx, qy, &dx, &dy));

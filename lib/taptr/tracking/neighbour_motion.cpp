@@ -101,18 +101,21 @@ bool scene_displacement(const std::vector<Neighbour>& neighbours,
   std::vector<char> use(m.size());
   for (size_t i = 0; i < m.size(); ++i) use[i] = r[i] <= start;
   double tx = 0, ty = 0, a = 0, b = 0;
-  for (int round = 0; round < 2; ++round) {
-    if (static_cast<size_t>(std::count(use.begin(), use.end(), 1)) < kMinFit || !fit_similarity(m, use, &tx, &ty, &a, &b))
-      return true;  // the median shift
-    std::vector<float> inlier;
-    for (size_t i = 0; i < m.size(); ++i) {
-      r[i] = static_cast<float>(std::hypot(m[i].dx - (tx + a * m[i].ox - b * m[i].oy),
-                                           m[i].dy - (ty + b * m[i].ox + a * m[i].oy)));
-      if (use[i]) inlier.push_back(r[i]);
-    }
-    const float keep = std::max(1.5f, 2.5f * median(inlier));
-    for (size_t i = 0; i < m.size(); ++i) use[i] = r[i] <= keep;
+  auto fit = [&] {
+    return static_cast<size_t>(std::count(use.begin(), use.end(), 1)) >= kMinFit &&
+           fit_similarity(m, use, &tx, &ty, &a, &b);
+  };
+  if (!fit()) return true;  // the median shift
+  // Refit on the neighbours the first fit explains.
+  std::vector<float> inlier;
+  for (size_t i = 0; i < m.size(); ++i) {
+    r[i] = static_cast<float>(std::hypot(m[i].dx - (tx + a * m[i].ox - b * m[i].oy),
+                                         m[i].dy - (ty + b * m[i].ox + a * m[i].oy)));
+    if (use[i]) inlier.push_back(r[i]);
   }
+  const float keep = std::max(1.5f, 2.5f * median(inlier));
+  for (size_t i = 0; i < m.size(); ++i) use[i] = r[i] <= keep;
+  if (!fit()) return true;
   // A scale change beyond a factor of 2 is no camera's between two frames of one scene.
   if (!std::isfinite(tx) || !std::isfinite(ty) || std::hypot(1 + a, b) < 0.5 || std::hypot(1 + a, b) > 2)
     return true;

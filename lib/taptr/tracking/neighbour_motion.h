@@ -48,9 +48,10 @@ bool median_displacement(const std::vector<Neighbour>& neighbours,
 // neighbours' motion fits, evaluated there. Under a camera that zooms or rolls
 // a median shift is off by the scale change times the neighbours' distance
 // (pixels, on one side more than the other where some are hidden); the fit is
-// not. Robust to neighbours carried off by something else: it starts from the
-// neighbours near the median displacement and refits twice on those within
-// 2.5 times the median residual (at least 1.5 px). Falls back to the median
+// not. Robust to neighbours carried off by something else: it fits the
+// neighbours near the median displacement (within twice their median distance
+// from it, at least 2 px), then refits on those within 2.5 times the first
+// fit's median residual (at least 1.5 px). Falls back to the median
 // displacement with fewer than 6 such neighbours or a degenerate fit. Uses the
 // neighbours given now and visible, else all given now; false when none is
 // given with a finite position.
