@@ -112,8 +112,14 @@ void Reacquisition::track_frame(int64_t frame_index, const torch::Tensor& gray, 
         !(options_.scene_fit ? scene_displacement(s.neighbours, given, p.query_x, p.query_y, &dx, &dy)
                              : median_displacement(s.neighbours, given, &dx, &dy)))
       continue;
+    // Every place searched lies within r sqrt(2) of the scene's hypothesis:
+    // when that keeps them all within min_distance of the reported position,
+    // none could be taken and the search is skipped (most points, well tracked).
+    const float cx = p.query_x + dx, cy = p.query_y + dy;
+    if (std::hypot(cx - p.x, cy - p.y) + static_cast<float>(r) * std::sqrt(2.0f) < options_.min_distance - 1e-3f)
+      continue;
     float bx = 0, by = 0;
-    const double best = best_place(image, s.query_patch, p.query_x + dx, p.query_y + dy, r, hw, &bx, &by);
+    const double best = best_place(image, s.query_patch, cx, cy, r, hw, &bx, &by);
     if (std::hypot(bx - p.x, by - p.y) <= options_.min_distance || best < options_.min_similarity) continue;
     const double reported = patch_similarity(s.query_patch, cut_zero_mean_patch(image, p.x, p.y, hw));
     if (best < reported) continue;
