@@ -121,7 +121,7 @@ TAPTR_TEST(test_emerging_point_stays_and_object_point_moves) {
     else ck_assert_float_eq_tol(on_box.x, kOnBoxX + kBoxSpeed * static_cast<float>(t - kQueryFrame), 1e-4);
   }
   ck_assert_int_gt(first_replaced, kQueryFrame);
-  ck_assert_msg(object_replaced == 0, "the point on the box lost the box at %d frames", object_replaced);
+  ck_assert_msg(object_replaced == 0, "the point on the box lost the box at %lld frames", (long long)object_replaced);
 }
 END_TEST
 
