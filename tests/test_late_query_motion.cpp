@@ -7,6 +7,7 @@
 #include "taptr/runtime/error.h"
 #include "taptr/tracking/late_query_motion.h"
 #include "test_common.h"
+#include "test_scenes.h"
 
 namespace {
 
@@ -16,10 +17,7 @@ const float kBoxSpeed = 2.0f;  // pixels per frame, to the right
 float box_left(int64_t t) { return 10.0f + kBoxSpeed * static_cast<float>(t); }
 const float kBoxWidth = 20, kBoxTop = 16, kBoxBottom = 48;
 
-double background(double x, double y) {
-  return 128 + 40 * std::sin(0.31 * x + 0.11 * y) + 35 * std::cos(0.07 * x - 0.45 * y + 1.0) +
-         25 * std::sin(0.52 * x + 0.38 * y + 2.0);
-}
+constexpr auto background = taptr_test::textured_background;
 double box_texture(double u, double y) { return 90 + 60 * std::sin(0.9 * u + 0.2 * y) + 40 * std::cos(0.35 * u - 0.7 * y); }
 
 torch::Tensor frame(int64_t t) {
@@ -184,14 +182,7 @@ TAPTR_TEST(test_scene_fit_under_a_zoom) {
   // distance.
   const float qx = 30, qy = 32, cx = 56, cy = 32;
   auto scale = [](int64_t t) { return 1.0f + 0.01f * static_cast<float>(t); };
-  auto zoomed = [&](int64_t t) {
-    auto g = torch::zeros({kH, kW}, torch::kFloat32);
-    auto a = g.accessor<float, 2>();
-    for (int64_t y = 0; y < kH; ++y)
-      for (int64_t x = 0; x < kW; ++x)
-        a[y][x] = static_cast<float>(background(cx + (x - cx) / scale(t), cy + (y - cy) / scale(t)));
-    return g;
-  };
+  auto zoomed = [&](int64_t t) { return taptr_test::zoomed_background(kH, kW, cx, cy, scale(t)); };
   auto at = [&](float x0, float y0, int64_t t, float* x, float* y) {
     *x = cx + scale(t) * (x0 - cx);
     *y = cy + scale(t) * (y0 - cy);

@@ -63,6 +63,14 @@ bool fit_similarity(const std::vector<Motion>& m, const std::vector<char>& use, 
   return true;
 }
 
+// The componentwise median of the motions' displacements; m is not empty.
+void median_of(const std::vector<Motion>& m, float* dx, float* dy) {
+  std::vector<float> xs, ys;
+  for (const Motion& k : m) xs.push_back(k.dx), ys.push_back(k.dy);
+  *dx = median(xs);
+  *dy = median(ys);
+}
+
 }  // namespace
 
 std::vector<Neighbour> nearest_neighbours(std::vector<Neighbour> candidates, float x, float y, int64_t count) {
@@ -79,10 +87,7 @@ bool median_displacement(const std::vector<Neighbour>& neighbours,
                          const std::unordered_map<int64_t, GivenPosition>& now, float* dx, float* dy) {
   const std::vector<Motion> m = motions(neighbours, now, 0, 0);
   if (m.empty()) return false;
-  std::vector<float> xs, ys;
-  for (const Motion& k : m) xs.push_back(k.dx), ys.push_back(k.dy);
-  *dx = median(xs);
-  *dy = median(ys);
+  median_of(m, dx, dy);
   return true;
 }
 
@@ -90,9 +95,10 @@ bool scene_displacement(const std::vector<Neighbour>& neighbours,
                         const std::unordered_map<int64_t, GivenPosition>& now, float x0, float y0, float* dx,
                         float* dy) {
   constexpr size_t kMinFit = 6;
-  if (!median_displacement(neighbours, now, dx, dy)) return false;
-  const float mx = *dx, my = *dy;
   const std::vector<Motion> m = motions(neighbours, now, x0, y0);
+  if (m.empty()) return false;
+  median_of(m, dx, dy);
+  const float mx = *dx, my = *dy;
   if (m.size() < kMinFit) return true;
   std::vector<float> r(m.size());
   for (size_t i = 0; i < m.size(); ++i) r[i] = std::hypot(m[i].dx - mx, m[i].dy - my);
