@@ -254,6 +254,52 @@ TAPTR_TEST_IN("core", test_ground_crossings) {
 }
 END_TEST
 
+// Moving crossings: crossing clips whose camera moves after all; the
+// crossing objects still cross the view, and the option draws nothing
+// from the other clips.
+TAPTR_TEST_IN("core", test_moving_crossings) {
+  auto o = small_synthetic_options();
+  o.frames = 16;
+  o.crossing_clip_fraction = 1;
+  o.min_objects = 0, o.max_objects = 2;
+  auto m = o;
+  m.moving_crossing_fraction = 1;
+  for (uint64_t seed = 1; seed <= 4; ++seed) {
+    const auto v = taptr::generate_synthetic_video(m, seed);
+    ck_assert_str_eq(v.metadata.at("synthetic.crossing").c_str(), "1");
+    ck_assert_str_eq(v.metadata.at("synthetic.moving_crossing").c_str(), "1");
+    const int64_t objects = std::stoll(v.metadata.at("synthetic.objects"));
+    auto pl = v.point_layer.accessor<int64_t, 1>();
+    auto tr = v.tracks.accessor<float, 3>();
+    double background_moved = 0;
+    for (int64_t n = 0; n < m.points; ++n) {
+      const double d = std::hypot(tr[n][m.frames - 1][0] - tr[n][0][0], tr[n][m.frames - 1][1] - tr[n][0][1]);
+      if (pl[n] == 0) background_moved = std::max(background_moved, d);
+      if (pl[n] == objects && objects > 0)
+        ck_assert_msg(d > 0.25 * m.width, "seed %llu: a crossing object moved %g px", (unsigned long long)seed, d);
+    }
+    ck_assert_msg(background_moved > 1, "seed %llu: the background moved at most %g px", (unsigned long long)seed,
+                  background_moved);
+    const auto still = taptr::generate_synthetic_video(o, seed);
+    ck_assert(still.metadata.count("synthetic.moving_crossing") == 0);
+  }
+  // Clips that are not crossing clips are the same with and without the option.
+  auto n = small_synthetic_options();
+  n.frames = 8;
+  auto nm = n;
+  nm.moving_crossing_fraction = 1;
+  for (uint64_t seed = 1; seed <= 3; ++seed)
+    ck_assert(torch::equal(taptr::generate_synthetic_video(n, seed).video, taptr::generate_synthetic_video(nm, seed).video));
+  m.moving_crossing_fraction = 0.5;
+  int moving = 0;
+  for (uint64_t seed = 1; seed <= 20; ++seed)
+    moving += taptr::generate_synthetic_video(m, seed).metadata.at("synthetic.moving_crossing") == "1";
+  ck_assert_msg(moving > 3 && moving < 17, "%d of 20 crossing clips moving", moving);
+  m.moving_crossing_fraction = -0.5;
+  ck_assert(refused_naming(m, "moving_crossing_fraction"));
+}
+END_TEST
+
 TAPTR_TEST_IN("core", test_options) {
   auto o = small_synthetic_options();
   o.first_visible_query_fraction = 1.5;
@@ -276,19 +322,21 @@ TAPTR_TEST_IN("core", test_options) {
   t.ground_crossings = 0.6;
   t.crossing_clips = 0.15;
   t.still_camera_clips = 0.05;
+  t.moving_crossings = 0.45;
   const auto back = taptr::TrainOptions::from_json(taptr::Json::parse(t.to_json().dump()));
   ck_assert(back.texture_fraction == 0.85 && back.real_effects && back.first_visible_queries == 0.4 &&
-            back.ground_crossings == 0.6 && back.crossing_clips == 0.15 && back.still_camera_clips == 0.05);
+            back.ground_crossings == 0.6 && back.crossing_clips == 0.15 && back.still_camera_clips == 0.05 &&
+            back.moving_crossings == 0.45);
   // Older trainer.json files (without the keys) read as the defaults.
   taptr::Json j = taptr::Json::object();
   const taptr::Json full = t.to_json();
   for (const auto& [key, value] : full.as_object())
     if (key != "texture_fraction" && key != "real_effects" && key != "first_visible_queries" && key != "ground_crossings" &&
-        key != "crossing_clips" && key != "still_camera_clips")
+        key != "crossing_clips" && key != "still_camera_clips" && key != "moving_crossings")
       j[key] = value;
   const auto old = taptr::TrainOptions::from_json(j);
   ck_assert(old.texture_fraction == 0.5 && !old.real_effects && old.first_visible_queries == 0 && old.ground_crossings == 0 &&
-            old.crossing_clips == 0.3 && old.still_camera_clips == 0.15);
+            old.crossing_clips == 0.3 && old.still_camera_clips == 0.15 && old.moving_crossings == 0);
 }
 END_TEST
 

@@ -831,18 +831,23 @@ TAPTR_TEST(test_long_validation_set) {
     auto shares = [&] {
       auto j = taptr::Json::parse(taptr_test::slurp(official + "/trainer.json")).at("options");
       return std::vector<double>{j.at("first_visible_queries").as_number(), j.at("crossing_clips").as_number(),
-                                 j.at("ground_crossings").as_number(), j.at("still_camera_clips").as_number()};
+                                 j.at("ground_crossings").as_number(), j.at("still_camera_clips").as_number(),
+                                 j.at("moving_crossings").as_number()};
     };
-    ck_assert(shares() == (std::vector<double>{0, 0.3, 0, 0.15}));
+    ck_assert(shares() == (std::vector<double>{0, 0.3, 0, 0.15, 0}));
     auto reshared = taptr_test::run_tool(tool, run + "--crossing-clips 0.15 --first-visible-queries 0.6", root);
     ck_assert_msg(reshared.status == 0, "status %d, stderr: %s", reshared.status, reshared.err.c_str());
     ck_assert_msg(reshared.err.find("--crossing-clips") == std::string::npos &&
                       reshared.err.find("--first-visible-queries") == std::string::npos,
                   "stderr: %s", reshared.err.c_str());
-    ck_assert(shares() == (std::vector<double>{0.6, 0.15, 0, 0.15}));
+    ck_assert(shares() == (std::vector<double>{0.6, 0.15, 0, 0.15, 0}));
     auto still = taptr_test::run_tool(tool, run + "--still-camera-clips 0", root);
     ck_assert_msg(still.status == 0, "status %d, stderr: %s", still.status, still.err.c_str());
-    ck_assert(shares() == (std::vector<double>{0.6, 0.15, 0, 0}));
+    ck_assert(shares() == (std::vector<double>{0.6, 0.15, 0, 0, 0}));
+    auto moving = taptr_test::run_tool(tool, run + "--moving-crossings 0.5", root);
+    ck_assert_msg(moving.status == 0 && moving.err.find("--moving-crossings") == std::string::npos, "status %d, stderr: %s",
+                  moving.status, moving.err.c_str());
+    ck_assert(shares() == (std::vector<double>{0.6, 0.15, 0, 0, 0.5}));
     // And the learning rates, each given alone.
     auto rates = [&] {
       auto j = taptr::Json::parse(taptr_test::slurp(official + "/trainer.json")).at("options");

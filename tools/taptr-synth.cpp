@@ -24,7 +24,8 @@ const char* kUsage =
     "Usage: taptr-synth --out DIR [--clips N] [--seed S] [--frames T] [--size S|HxW] [--points N]\n"
     "                   [--textures BANK] [--late-start F] [--objects MIN-MAX] [--motion-scale F]\n"
     "                   [--no-photometric] [--texture-fraction F] [--real-effects]\n"
-    "                   [--first-visible-queries F] [--ground-crossings F] [--start I] [--threads N] [--bench]\n"
+    "                   [--first-visible-queries F] [--ground-crossings F] [--moving-crossings F]\n"
+    "                   [--start I] [--threads N] [--bench]\n"
     "\n"
     "Writes synthetic TAP clips DIR/clip-0000.safetensors, ... : a textured background under a\n"
     "smooth camera motion and textured objects moving in front of it, with exact ground truth\n"
@@ -49,8 +50,10 @@ const char* kUsage =
     "                     and 1-3 objects crossing the view\n"
     "  --first-visible-queries F  share of points queried at their first visible frame\n"
     "                     (hidden or outside before; default 0)\n"
-    "  --ground-crossings F  share of the still-camera crossing clips over a low-texture\n"
-    "                     ground: asphalt, gravel, grass (default 0)\n"
+    "  --ground-crossings F  share of the crossing clips over a low-texture ground:\n"
+    "                     asphalt, gravel, grass (default 0)\n"
+    "  --moving-crossings F  share of the crossing clips whose camera moves after all, at\n"
+    "                     0.2-1x the motion of the other clips (default 0)\n"
     "  --threads N        LibTorch threads (default 1)\n"
     "  --bench            without --out: generate only, write nothing\n"
     "  --help             this text\n"
@@ -88,6 +91,8 @@ Args parse_args(int argc, char** argv) {
       a.options.first_visible_query_fraction = taptr_cli::parse_number(f, value(), 0, 1);
     else if (f == "--ground-crossings")
       a.options.ground_crossing_fraction = taptr_cli::parse_number(f, value(), 0, 1);
+    else if (f == "--moving-crossings")
+      a.options.moving_crossing_fraction = taptr_cli::parse_number(f, value(), 0, 1);
     else if (f == "--threads") a.threads = taptr_cli::parse_int(f, value(), 1, 1024);
     else if (f == "--bench") a.bench = true;
     else if (f == "--objects") {

@@ -88,9 +88,11 @@ const char* kUsage =
     "  --still-camera-clips F  share of the other clips whose camera does not move (default 0.15)\n"
     "  --first-visible-queries F  share of points queried at their first visible frame\n"
     "                       (emerging from behind an occluder or entering the view; default 0)\n"
-    "  --ground-crossings F share of the still-camera crossing clips (--real-effects) whose\n"
-    "                       background is a low-texture ground: asphalt, gravel, grass (default 0);\n"
-    "                       the four shares given when resuming apply from then on\n"
+    "  --ground-crossings F share of the crossing clips (--real-effects) whose background is\n"
+    "                       a low-texture ground: asphalt, gravel, grass (default 0)\n"
+    "  --moving-crossings F share of the crossing clips whose camera moves after all, at\n"
+    "                       0.2-1x the motion of the other clips (default 0); the five\n"
+    "                       shares given when resuming apply from then on\n"
     "  --threads N          CPU threads (default all cores), per rank\n"
     "  --nproc N            run N data-parallel ranks on this machine (default 1); each\n"
     "                       trains on its own --accumulate clips of every step\n"
@@ -142,7 +144,8 @@ int main(int argc, char** argv) {
     bool drops_given = false, frames_given = false, points_given = false, alternate_given = false, paste_given = false, blur_given = false,
          panning_given = false,
          matching_given = false, long_clips_given = false, long_frames_given = false,
-         first_visible_given = false, crossing_given = false, ground_given = false, still_given = false;
+         first_visible_given = false, crossing_given = false, ground_given = false, still_given = false,
+         moving_given = false;
     int nproc = 1;
     double dist_timeout = 900;
     std::vector<std::string> launch_args{argv[0]};  // the command line of each local rank
@@ -162,6 +165,7 @@ int main(int argc, char** argv) {
                                          "--panning-probability",       "--official-augmentation", "--nproc",
                                          "--dist-timeout",              "--first-visible-queries",
                                          "--crossing-clips",            "--ground-crossings",  "--still-camera-clips",
+                                         "--moving-crossings",
                                          "--reference-kernels",         "--lr",                "--backbone-lr",
                                          "--help", "-h"};
       if (f.rfind("--", 0) == 0 && std::find(std::begin(kResumable), std::end(kResumable), f) == std::end(kResumable))
@@ -227,6 +231,8 @@ int main(int argc, char** argv) {
       else if (f == "--ground-crossings") o.ground_crossings = taptr_cli::parse_number(f, value(), 0, 1), ground_given = true;
       else if (f == "--still-camera-clips")
         o.still_camera_clips = taptr_cli::parse_number(f, value(), 0, 1), still_given = true;
+      else if (f == "--moving-crossings")
+        o.moving_crossings = taptr_cli::parse_number(f, value(), 0, 1), moving_given = true;
       else if (f == "--threads") threads = taptr_cli::parse_int(f, value(), 1, 1024);
       else if (f == "--device") device_name = value();
       else if (f == "--max-minutes") max_minutes = taptr_cli::parse_number(f, value(), 0, 1e6);
@@ -307,12 +313,13 @@ int main(int argc, char** argv) {
                                              panning_given ? o.augmentation.panning_probability
                                                            : kept.panning_probability);
     }
-    if (trainer.resumed() && (first_visible_given || crossing_given || ground_given || still_given)) {
+    if (trainer.resumed() && (first_visible_given || crossing_given || ground_given || still_given || moving_given)) {
       const auto& kept = trainer.options();
       trainer.set_clip_shares(first_visible_given ? o.first_visible_queries : kept.first_visible_queries,
                               crossing_given ? o.crossing_clips : kept.crossing_clips,
                               ground_given ? o.ground_crossings : kept.ground_crossings,
-                              still_given ? o.still_camera_clips : kept.still_camera_clips);
+                              still_given ? o.still_camera_clips : kept.still_camera_clips,
+                              moving_given ? o.moving_crossings : kept.moving_crossings);
     }
     if (trainer.resumed() && (long_clips_given || long_frames_given)) {
       const auto& kept = trainer.options();

@@ -103,12 +103,15 @@ void object_lighting(SceneLayer& obj, const SceneLayer& bg, int64_t T, SynthRng&
 
 // The background: a plane seen by a camera whose homography (plane ->
 // image) varies smoothly: drift plus wobble in translation, rotation, zoom
-// and a mild perspective tilt.
-SceneLayer make_background(const SyntheticVideoOptions& o, SynthRng& rng, bool force_still, bool& ground) {
+// and a mild perspective tilt. A crossing clip's camera is still, or, for
+// moving_crossing_fraction of them, moves at 0.2-1x the usual motion.
+SceneLayer make_background(const SyntheticVideoOptions& o, SynthRng& rng, bool crossing, bool& ground, bool& moving_crossing) {
   const int64_t T = o.frames, H = o.height, W = o.width;
   const double size = static_cast<double>(std::min(H, W)), ms = o.motion_scale;
-  const bool still = rng.chance(o.still_camera_fraction) || force_still;
-  const double m = still ? 0.0 : ms;
+  const bool still = rng.chance(o.still_camera_fraction) || crossing;
+  // Drawn only when asked for, so that the other clips stay as they were.
+  moving_crossing = crossing && o.moving_crossing_fraction > 0 && rng.chance(o.moving_crossing_fraction);
+  const double m = moving_crossing ? ms * rng.uniform(0.2, 1.0) : still ? 0.0 : ms;
   const double vx = 0.008 * size * m * rng.normal(), vy = 0.008 * size * m * rng.normal();
   const double omega = 0.004 * m * rng.normal(), zeta = 0.004 * m * rng.normal();
   const double spacing = rng.uniform(6, 14);
@@ -152,7 +155,7 @@ SceneLayer make_background(const SyntheticVideoOptions& o, SynthRng& rng, bool f
 
   SceneLayer layer;
   // Drawn only when asked for, so that the other clips stay as they were.
-  ground = force_still && o.ground_crossing_fraction > 0 && rng.chance(o.ground_crossing_fraction);
+  ground = crossing && o.ground_crossing_fraction > 0 && rng.chance(o.ground_crossing_fraction);
   if (ground) {
     SynthRng own = rng.split();
     layer.texture = ground_texture(own, th, tw);
@@ -324,11 +327,11 @@ Scene make_scene(const SyntheticVideoOptions& o, SynthRng& rng) {
   // Drawn only when asked for, so that the other clips stay as they were.
   scene.crossing = o.crossing_clip_fraction > 0 && o.frames > 1 && rng.chance(o.crossing_clip_fraction);
   SynthRng bg_rng = rng.split();
-  SceneLayer bg = make_background(o, bg_rng, scene.crossing, scene.ground);
+  SceneLayer bg = make_background(o, bg_rng, scene.crossing, scene.ground, scene.moving_crossing);
   if (o.photometric) scene_lighting(bg, o.frames, bg_rng);
   else flat_lighting(bg, o.frames);
   int64_t objects = rng.integer(o.min_objects, o.max_objects);
-  // Crossing clips: 1-3 objects that cross the view over the still background
+  // Crossing clips: 1-3 objects that cross the view over the background
   // (the others as usual, so at most max_objects in all).
   const int64_t crossers = scene.crossing ? std::min<int64_t>(rng.integer(1, 3), o.max_objects) : 0;
   if (scene.crossing) objects = std::max(objects, crossers);

@@ -67,6 +67,7 @@ struct Scene {
   double jpeg_quality = 0;         // JPEG-like artefacts at this quality, 1-100 (0: none)
   bool crossing = false;           // a still camera with objects crossing the view
   bool ground = false;             // its background a low-texture ground (ground_texture)
+  bool moving_crossing = false;    // a crossing clip whose camera moves after all (moving_crossing_fraction)
 };
 
 // Draws a scene; options must be valid (validate_synthetic_options).

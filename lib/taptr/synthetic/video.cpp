@@ -178,6 +178,7 @@ void validate_synthetic_options(const SyntheticVideoOptions& o) {
   check_range("still_camera_fraction", o.still_camera_fraction, 0, 1);
   check_range("crossing_clip_fraction", o.crossing_clip_fraction, 0, 1);
   check_range("ground_crossing_fraction", o.ground_crossing_fraction, 0, 1);
+  check_range("moving_crossing_fraction", o.moving_crossing_fraction, 0, 1);
   check_range("first_visible_query_fraction", o.first_visible_query_fraction, 0, 1);
   if (o.textures) validate_texture_bank(*o.textures, o.textures->source.empty() ? "texture bank" : o.textures->source);
 }
@@ -291,6 +292,7 @@ SyntheticVideo generate_synthetic_video(const SyntheticVideoOptions& options, ui
   if (scene.jpeg_quality > 0) m["synthetic.jpeg_quality"] = number(scene.jpeg_quality);
   if (options.crossing_clip_fraction > 0) m["synthetic.crossing"] = scene.crossing ? "1" : "0";
   if (options.ground_crossing_fraction > 0) m["synthetic.ground"] = scene.ground ? "1" : "0";
+  if (options.moving_crossing_fraction > 0) m["synthetic.moving_crossing"] = scene.moving_crossing ? "1" : "0";
   if (options.first_visible_query_fraction > 0) {
     m["synthetic.first_visible_query_fraction"] = number(options.first_visible_query_fraction);
     m["synthetic.first_visible_later"] = std::to_string(first_later);

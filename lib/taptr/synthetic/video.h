@@ -37,6 +37,10 @@ struct SyntheticVideoOptions {
   bool jpeg_artefacts = false;       // 8x8 block DCT quantisation, 4:2:0 chroma (quality 30-95 per clip)
   double crossing_clip_fraction = 0; // share of clips with a still camera and 1-3 objects crossing the view
   double ground_crossing_fraction = 0; // share of the crossing clips whose background is a low-texture ground (asphalt, gravel, grass)
+  // Share of the crossing clips whose camera moves after all, gently (0.2-1x
+  // the motion of the other clips): a hand-held or panning camera over a
+  // street that people walk across.
+  double moving_crossing_fraction = 0;
   // Share of points queried at their first visible frame t > 0 (hidden or
   // outside at every frame before t: emerging from behind a nearer layer or
   // entering the view); where a clip has none left, at frame 0.

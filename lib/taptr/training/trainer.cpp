@@ -137,6 +137,7 @@ Json TrainOptions::to_json() const {
   j["crossing_clips"] = crossing_clips;
   j["still_camera_clips"] = still_camera_clips;
   j["ground_crossings"] = ground_crossings;
+  j["moving_crossings"] = moving_crossings;
   j["augmentation"] = augmentation.to_json();
   return j;
 }
@@ -172,6 +173,7 @@ TrainOptions TrainOptions::from_json(const Json& j) {
   if (j.contains("crossing_clips")) o.crossing_clips = j.at("crossing_clips").as_number();
   if (j.contains("still_camera_clips")) o.still_camera_clips = j.at("still_camera_clips").as_number();
   if (j.contains("ground_crossings")) o.ground_crossings = j.at("ground_crossings").as_number();
+  if (j.contains("moving_crossings")) o.moving_crossings = j.at("moving_crossings").as_number();
   if (j.contains("augmentation")) o.augmentation = AugmentationOptions::from_json(j.at("augmentation"));
   else o.augmentation = AugmentationOptions::from_json(Json::object());
   return o;
@@ -281,7 +283,7 @@ void Trainer::load_from_directory(const TrainOptions& options) {
     set_augmentation_probabilities(options_.augmentation.paste_probability, options_.augmentation.blur_probability,
                                    options_.augmentation.panning_probability);
     set_clip_shares(options_.first_visible_queries, options_.crossing_clips, options_.ground_crossings,
-                    options_.still_camera_clips);
+                    options_.still_camera_clips, options_.moving_crossings);
     model_ = TaptrModel(options_.config);
     if (options_.init_weights.empty()) {
       initialize_for_training(model_, options_.seed);
@@ -416,14 +418,16 @@ void Trainer::set_learning_rates(double lr, double backbone_lr) {
 }
 
 void Trainer::set_clip_shares(double first_visible_queries, double crossing_clips, double ground_crossings,
-                              double still_camera_clips) {
-  for (double share : {first_visible_queries, crossing_clips, ground_crossings, still_camera_clips})
+                              double still_camera_clips, double moving_crossings) {
+  for (double share : {first_visible_queries, crossing_clips, ground_crossings, still_camera_clips, moving_crossings})
     if (!(share >= 0 && share <= 1))
-      throw Error("clip shares (first-visible queries, crossing clips, ground crossings, still-camera clips) must be in [0, 1]");
+      throw Error("clip shares (first-visible queries, crossing clips, ground crossings, still-camera clips, moving "
+                  "crossings) must be in [0, 1]");
   options_.first_visible_queries = first_visible_queries;
   options_.crossing_clips = crossing_clips;
   options_.ground_crossings = ground_crossings;
   options_.still_camera_clips = still_camera_clips;
+  options_.moving_crossings = moving_crossings;
 }
 
 void Trainer::build_optimizer() {
@@ -494,6 +498,7 @@ StepStats Trainer::train_step() {
       vo.crossing_clip_fraction = options_.crossing_clips;
     }
     vo.ground_crossing_fraction = options_.ground_crossings;
+    vo.moving_crossing_fraction = options_.moving_crossings;
     SyntheticVideo clip = generate_synthetic_video(vo, stream_seed(options_.seed, step_, c, 1));
     auto gen = at::make_generator<at::CPUGeneratorImpl>(stream_seed(options_.seed, step_, c, 2));
     augment_training_clip(clip, options_.augmentation, gen);

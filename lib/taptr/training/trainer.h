@@ -63,6 +63,7 @@ struct TrainOptions {
   double crossing_clips = 0.3;        // with real_effects: share of clips from a still camera with objects crossing
   double still_camera_clips = 0.15;   // share of the other clips whose camera does not move (the generator's default)
   double ground_crossings = 0;        // share of crossing clips over a low-texture ground (needs real_effects)
+  double moving_crossings = 0;        // share of crossing clips whose camera moves, gently (needs real_effects)
   AugmentationOptions augmentation;
 
   Json to_json() const;
@@ -139,7 +140,7 @@ class Trainer {
   // real_effects), of those, clips over a low-texture ground, and of the
   // other clips, those from a still camera.
   void set_clip_shares(double first_visible_queries, double crossing_clips, double ground_crossings,
-                       double still_camera_clips);
+                       double still_camera_clips, double moving_crossings);
   // Another long validation set from here on (0 clips = none).
   void set_long_validation(int64_t clips, int64_t frames);
 
