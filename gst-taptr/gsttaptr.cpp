@@ -103,6 +103,7 @@ GST_DEBUG_CATEGORY_STATIC(gst_taptr_debug);
 #define DEFAULT_SUPPORT_POINTS 256
 #define DEFAULT_LATE_QUERY_MOTION TRUE
 #define DEFAULT_REACQUISITION TRUE
+#define DEFAULT_CORRECTION_FEEDBACK TRUE
 #define DEFAULT_VISIBILITY_CHECK TRUE
 
 enum {
@@ -120,6 +121,7 @@ enum {
   PROP_SUPPORT_POINTS,
   PROP_LATE_QUERY_MOTION,
   PROP_REACQUISITION,
+  PROP_CORRECTION_FEEDBACK,
   PROP_VISIBILITY_CHECK,
   PROP_VISIBILITY_THRESHOLD,
   PROP_TRACKS_LOCATION,
@@ -165,6 +167,7 @@ struct Config {
   guint support_points = DEFAULT_SUPPORT_POINTS;
   bool late_query_motion = DEFAULT_LATE_QUERY_MOTION;
   bool reacquisition = DEFAULT_REACQUISITION;
+  bool correction_feedback = DEFAULT_CORRECTION_FEEDBACK;
   bool visibility_check = DEFAULT_VISIBILITY_CHECK;
 };
 
@@ -213,6 +216,7 @@ struct _GstTaptr {
   guint support_points;
   gboolean late_query_motion;
   gboolean reacquisition;
+  gboolean correction_feedback;
   gboolean visibility_check;
   gdouble visibility_threshold;
   gchar* tracks_location;
@@ -786,6 +790,7 @@ static Config gst_taptr_read_config(GstTaptr* self) {
   c.support_points = self->support_points;
   c.late_query_motion = self->late_query_motion;
   c.reacquisition = self->reacquisition;
+  c.correction_feedback = self->correction_feedback;
   c.visibility_check = self->visibility_check;
   c.tracks_location = self->tracks_location ? self->tracks_location : "";
   GST_OBJECT_UNLOCK(self);
@@ -803,6 +808,7 @@ static bool gst_taptr_start_unguarded(GstTaptr* self) {
   options.support_points = c.refine ? c.support_points : 0;  // refine=false: the model alone
   options.late_query_motion = c.late_query_motion;           // applies with the refinement only
   options.reacquisition = c.reacquisition;                   // the same
+  options.correction_feedback = c.correction_feedback;       // the same
   options.visibility_check = c.visibility_check;             // the same
   try {
     options.device = taptr::parse_device(c.device);
@@ -1070,6 +1076,10 @@ static void gst_taptr_set_property(GObject* object, guint prop_id, const GValue*
         self->reacquisition = g_value_get_boolean(value);
         gst_taptr_note_if_running(self, "reacquisition");
         break;
+      case PROP_CORRECTION_FEEDBACK:
+        self->correction_feedback = g_value_get_boolean(value);
+        gst_taptr_note_if_running(self, "correction-feedback");
+        break;
       case PROP_VISIBILITY_CHECK:
         self->visibility_check = g_value_get_boolean(value);
         gst_taptr_note_if_running(self, "visibility-check");
@@ -1110,6 +1120,7 @@ static void gst_taptr_get_property(GObject* object, guint prop_id, GValue* value
     case PROP_SUPPORT_POINTS: g_value_set_uint(value, self->support_points); break;
     case PROP_LATE_QUERY_MOTION: g_value_set_boolean(value, self->late_query_motion); break;
     case PROP_REACQUISITION: g_value_set_boolean(value, self->reacquisition); break;
+    case PROP_CORRECTION_FEEDBACK: g_value_set_boolean(value, self->correction_feedback); break;
     case PROP_VISIBILITY_CHECK: g_value_set_boolean(value, self->visibility_check); break;
     case PROP_VISIBILITY_THRESHOLD: g_value_set_double(value, self->visibility_threshold); break;
     case PROP_TRACKS_LOCATION: g_value_set_string(value, self->tracks_location); break;
@@ -1167,6 +1178,7 @@ static void gst_taptr_init(GstTaptr* self) {
   self->support_points = DEFAULT_SUPPORT_POINTS;
   self->late_query_motion = DEFAULT_LATE_QUERY_MOTION;
   self->reacquisition = DEFAULT_REACQUISITION;
+  self->correction_feedback = DEFAULT_CORRECTION_FEEDBACK;
   self->visibility_check = DEFAULT_VISIBILITY_CHECK;
   self->visibility_threshold = DEFAULT_VISIBILITY_THRESHOLD;
   self->tracks_location = nullptr;
@@ -1407,6 +1419,27 @@ static void gst_taptr_class_init(GstTaptrClass* klass) {
                            "than 4 pixels from the model's position and at least as like it as there, is reported "
                            "there. On by default",
                            DEFAULT_REACQUISITION, conf));
+  /**
+   * GstTaptr:correction-feedback:
+   *
+   * With #GstTaptr:refine: the positions the late-query motion and the
+   * re-acquisition report become the model's own for the windows it has
+   * still to decode: the point's location there, and its content set back to
+   * its query content. The model then tracks on from where the point is
+   * instead of from where it had carried it, so a point found again stays
+   * found. Off, the two correct the output only. With the shipped model:
+   * under vtest's virtual camera the AJ goes from 76.7 to 81.2, vtest's
+   * points queried as they appear from 48.6 to 56.2, the development split
+   * of the independent set from 50.4 to 51.5; vtest's still points within 2
+   * px go from 97.7 % to 97.5 % (the worst decile from 77.5 % to 75.3 %;
+   * docs/online-tracker.md).
+   */
+  g_object_class_install_property(
+      gobject_class, PROP_CORRECTION_FEEDBACK,
+      g_param_spec_boolean("correction-feedback", "Correction feedback",
+                           "With refine: the positions the late-query motion and the re-acquisition report become the "
+                           "model's own for the frames still to decode, so that it tracks on from there. On by default",
+                           DEFAULT_CORRECTION_FEEDBACK, conf));
   /**
    * GstTaptr:visibility-check:
    *

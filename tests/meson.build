@@ -59,6 +59,10 @@ test_reacquisition = executable('test_reacquisition', 'test_reacquisition.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
 test('reacquisition', test_reacquisition, env : test_env, timeout : 60)
 
+test_correction_feedback = executable('test_correction_feedback', 'test_correction_feedback.cpp',
+  cpp_args : test_args, dependencies : [libtaptr_train_dep, check_dep])
+test('correction-feedback', test_correction_feedback, env : test_env, timeout : 300, is_parallel : false)
+
 test_visibility_check = executable('test_visibility_check', 'test_visibility_check.cpp',
   cpp_args : test_args, dependencies : [libtaptr_dep, check_dep])
 test('visibility-check', test_visibility_check, env : test_env, timeout : 60)

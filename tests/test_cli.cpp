@@ -150,7 +150,7 @@ END_TEST
 // --refine give the same tracks, --no-refine the plain TAPTR output; without
 // the support points the same occlusion flags and, the alignment alone
 // (--no-recovery --no-hold --no-late-motion --no-reacquisition
-// --no-visibility-check), positions moved by at most the refinement's limit
+// --no-visibility-check --no-correction-feedback), positions moved by at most the refinement's limit
 // (5 px of the model input, which is clip-a's 128x128); with them the
 // model's output changes, visibilities included; recorded in the metadata;
 // not with the reference path, which is the model alone without any flag.
@@ -164,7 +164,7 @@ TAPTR_TEST(test_refine) {
   Run r = run(m + "--out '" + dir + "/refined.safetensors' --refine", dir);
   ck_assert_msg(r.status == 0, "--refine failed: %s", r.err.c_str());
   Run a = run(m + "--out '" + dir + "/aligned.safetensors' --no-recovery --no-hold --no-late-motion --no-reacquisition --no-visibility-check "
-                  "--support-points 0", dir);
+                  "--no-correction-feedback --support-points 0", dir);
   ck_assert_msg(a.status == 0, "--no-recovery --no-hold failed: %s", a.err.c_str());
   auto plain = read_safetensors(dir + "/plain.safetensors");
   auto by_default = read_safetensors(dir + "/default.safetensors");
@@ -180,6 +180,8 @@ TAPTR_TEST(test_refine) {
   ck_assert(aligned.metadata.at("taptr.visibility_check") == "0");
   ck_assert(refined.metadata.at("taptr.reacquisition") == "1");
   ck_assert(aligned.metadata.at("taptr.reacquisition") == "0");
+  ck_assert(refined.metadata.at("taptr.correction_feedback") == "1");
+  ck_assert(aligned.metadata.at("taptr.correction_feedback") == "0");
   ck_assert(torch::equal(plain.tensors.at("occluded"), aligned.tensors.at("occluded")));
   ck_assert_msg(torch::equal(by_default.tensors.at("tracks"), refined.tensors.at("tracks")),
                 "the default differs from --refine");
@@ -249,6 +251,7 @@ TAPTR_TEST(test_refine) {
   expect_failure(m + "--offline --no-late-motion", dir + "/x.safetensors", dir, "--no-refine and --offline leave out");
   expect_failure(m + "--no-refine --no-visibility-check", dir + "/x.safetensors", dir, "--no-refine and --offline leave out");
   expect_failure(m + "--offline --no-reacquisition", dir + "/x.safetensors", dir, "--no-refine and --offline leave out");
+  expect_failure(m + "--no-refine --no-correction-feedback", dir + "/x.safetensors", dir, "--no-refine and --offline leave out");
   expect_failure(m + "--support-points 5000", dir + "/x.safetensors", dir, "--support-points");
   expect_failure(m + "--refine --refine-at model", dir + "/x.safetensors", dir, "expected frame or input");
   expect_failure(m + "--refine-at model", dir + "/x.safetensors", dir, "expected frame or input");

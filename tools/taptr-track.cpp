@@ -75,6 +75,10 @@ const char* kUsage =
     "                      where its neighbours' motion puts it, more than 4 px from where the model\n"
     "                      has it and at least as like it as there, is not reported there;\n"
     "                      docs/online-tracker.md)\n"
+    "  --no-correction-feedback  the late-query motion's and the re-acquisition's positions correct\n"
+    "                      the output only: the model is not given them and tracks on from where it\n"
+    "                      had carried the point (default: it tracks on from the corrected position;\n"
+    "                      docs/online-tracker.md)\n"
     "  --no-visibility-check  the refinement without the visibility check by appearance (where the\n"
     "                      model's visibility is uncertain, a point whose query patch is seen where\n"
     "                      it is reported is not called visible, nor one with nothing like it there\n"
@@ -102,7 +106,8 @@ struct Args {
   bool refine = false;     // --refine given
   bool no_refine = false;  // --no-refine given
   std::string refine_at;
-  bool no_recovery = false, no_hold = false, no_late_motion = false, no_reacquisition = false, no_visibility_check = false;
+  bool no_recovery = false, no_hold = false, no_late_motion = false, no_reacquisition = false, no_visibility_check = false,
+       no_feedback = false;
   int64_t support_points = -1;  // -1: not given
   int64_t content_gap = taptr::kLiveContentPaddingGap;
 };
@@ -128,6 +133,7 @@ Args parse_args(int argc, char** argv) {
     else if (f == "--no-hold") a.no_hold = true;
     else if (f == "--no-late-motion") a.no_late_motion = true;
     else if (f == "--no-reacquisition") a.no_reacquisition = true;
+    else if (f == "--no-correction-feedback") a.no_feedback = true;
     else if (f == "--no-visibility-check") a.no_visibility_check = true;
     else if (f == "--support-points") a.support_points = taptr_cli::parse_int(f, value(), 0, taptr::OnlineTracker::kMaxPoints);
     else if (f == "--content-gap") a.content_gap = taptr_cli::parse_int(f, value(), 1, 1000000);
@@ -147,10 +153,10 @@ Args parse_args(int argc, char** argv) {
   if (!a.refine_at.empty() && a.refine_at != "frame" && a.refine_at != "input")
     throw taptr::Error("--refine-at \"" + a.refine_at + "\": expected frame or input");
   // The refinement is the online tracker's default; --offline is the model alone.
-  if ((a.no_recovery || a.no_hold || a.no_late_motion || a.no_reacquisition || a.no_visibility_check) &&
+  if ((a.no_recovery || a.no_hold || a.no_late_motion || a.no_reacquisition || a.no_visibility_check || a.no_feedback) &&
       (a.no_refine || a.offline))
-    throw taptr::Error("--no-recovery, --no-hold, --no-late-motion, --no-reacquisition and --no-visibility-check apply to the refinement, "
-                       "which --no-refine and --offline leave out");
+    throw taptr::Error("--no-recovery, --no-hold, --no-late-motion, --no-reacquisition, --no-correction-feedback and "
+                       "--no-visibility-check apply to the refinement, which --no-refine and --offline leave out");
   if (a.support_points >= 0 && (a.no_refine || a.offline))
     throw taptr::Error("--support-points applies with the refinement, which --no-refine and --offline leave out");
   a.refine = !a.no_refine && !a.offline;
@@ -188,6 +194,7 @@ int main(int argc, char** argv) {
     opts.subpixel_refinement_still_hold = !args.no_hold;
     opts.late_query_motion = !args.no_late_motion;
     opts.reacquisition = !args.no_reacquisition;
+    opts.correction_feedback = !args.no_feedback;
     opts.visibility_check = !args.no_visibility_check;
     opts.support_points = args.support_points;
 
@@ -212,6 +219,7 @@ int main(int argc, char** argv) {
       meta["taptr.subpixel_refinement_still_hold"] = args.no_hold ? "0" : "1";
       meta["taptr.late_query_motion"] = args.no_late_motion ? "0" : "1";
       meta["taptr.reacquisition"] = args.no_reacquisition ? "0" : "1";
+      meta["taptr.correction_feedback"] = args.no_feedback ? "0" : "1";
       meta["taptr.visibility_check"] = args.no_visibility_check ? "0" : "1";
       meta["taptr.support_points"] = std::to_string(args.support_points);
     }

@@ -162,6 +162,7 @@ struct Refinements {
   bool late_query_motion = true;
   bool visibility_check = true;
   bool reacquisition = true;
+  bool correction_feedback = true;
 };
 
 Tracks run_element(const std::vector<GstBuffer*>& frames, const GstVideoInfo& info, const PointSources& src,
@@ -174,6 +175,7 @@ Tracks run_element(const std::vector<GstBuffer*>& frames, const GstVideoInfo& in
   if (!parts.late_query_motion) g_object_set(e, "late-query-motion", FALSE, nullptr);
   if (!parts.visibility_check) g_object_set(e, "visibility-check", FALSE, nullptr);
   if (!parts.reacquisition) g_object_set(e, "reacquisition", FALSE, nullptr);
+  if (!parts.correction_feedback) g_object_set(e, "correction-feedback", FALSE, nullptr);
   GstHarness* h = gst_harness_new_with_element(e, "sink", "src");
   GstCaps* caps = gst_video_info_to_caps(&info);
   gst_harness_set_src_caps(h, caps);
@@ -226,6 +228,7 @@ Tracks run_library(int64_t T, int frame_w, int frame_h, const PointSources& src,
   o.late_query_motion = parts.late_query_motion;
   o.visibility_check = parts.visibility_check;
   o.reacquisition = parts.reacquisition;
+  o.correction_feedback = parts.correction_feedback;
   taptr::OnlineTracker tracker(model(), o);
   Tracks out;
   auto collect = [&](const std::vector<taptr::FrameResult>& results) {
@@ -445,17 +448,18 @@ namespace {
 // late-query-motion=false: the element equals the library without it, and
 // differs from the default on this clip (its late queries, from add-point
 // and the query file, are moved by the default). Both without the visibility
-// check, which judges the moved positions.
+// check, which judges the moved positions, and without the correction
+// feedback, through which the model's own visibilities change with them.
 void check_without_late_query_motion() {
   const torch::Tensor video = clip(kModel, kModel);
   const PointSources src = sources(kModel, kModel);
   const std::vector<GstBuffer*> frames = buffers(video, "RGB");
   const GstVideoInfo info = info_of("RGB", kModel, kModel);
-  const Tracks element = run_element(frames, info, src, {false, false});
-  const Tracks by_default = run_element(frames, info, src, {true, false});
+  const Tracks element = run_element(frames, info, src, {false, false, true, false});
+  const Tracks by_default = run_element(frames, info, src, {true, false, true, false});
   for (GstBuffer* b : frames) gst_buffer_unref(b);
   auto own = [&](int64_t t) { return std::make_pair(video[t].contiguous(), torch::Tensor()); };
-  const Tracks library = run_library(video.size(0), kModel, kModel, src, own, {false, false});
+  const Tracks library = run_library(video.size(0), kModel, kModel, src, own, {false, false, true, false});
   const Difference same = compare(element, library);
   print("RGB without late-query motion, library without it", same);
   fail_unless(same.max <= 0.01 && same.visibility <= 1e-4, "late-query-motion=false differs from the library without it");
@@ -504,6 +508,27 @@ void check_without_reacquisition() {
   const Difference d = compare(element, by_default);
   print("RGB without re-acquisition, the element's default", d);
   fail_unless(d.max > 0.1, "reacquisition=false changes nothing on this clip");
+}
+
+// correction-feedback=false: the element equals the library without it;
+// against the default, the model tracks some points on from elsewhere.
+void check_without_correction_feedback() {
+  const torch::Tensor video = clip(kModel, kModel);
+  const PointSources src = sources(kModel, kModel);
+  const std::vector<GstBuffer*> frames = buffers(video, "RGB");
+  const GstVideoInfo info = info_of("RGB", kModel, kModel);
+  const Refinements without{true, true, true, false};
+  const Tracks element = run_element(frames, info, src, without);
+  const Tracks by_default = run_element(frames, info, src);
+  for (GstBuffer* b : frames) gst_buffer_unref(b);
+  auto own = [&](int64_t t) { return std::make_pair(video[t].contiguous(), torch::Tensor()); };
+  const Tracks library = run_library(video.size(0), kModel, kModel, src, own, without);
+  const Difference same = compare(element, library);
+  print("RGB without correction feedback, library without it", same);
+  fail_unless(same.max <= 0.01 && same.visibility <= 1e-4, "correction-feedback=false differs from the library without it");
+  const Difference d = compare(element, by_default);
+  print("RGB without correction feedback, the element's default", d);
+  fail_unless(d.max > 0.1, "correction-feedback=false changes nothing on this clip");
 }
 
 }  // namespace
@@ -569,6 +594,9 @@ GST_END_TEST;
 GST_START_TEST(test_without_reacquisition) { check_without_reacquisition(); }
 GST_END_TEST;
 
+GST_START_TEST(test_without_correction_feedback) { check_without_correction_feedback(); }
+GST_END_TEST;
+
 static Suite* element_equals_library_suite(void) {
   Suite* s = suite_create("element-equals-library");
   TCase* tc = tcase_create("tracks");
@@ -582,6 +610,7 @@ static Suite* element_equals_library_suite(void) {
   tcase_add_test(tc, test_without_late_query_motion);
   tcase_add_test(tc, test_without_visibility_check);
   tcase_add_test(tc, test_without_reacquisition);
+  tcase_add_test(tc, test_without_correction_feedback);
   // A case of its own: it needs no model (CK_RUN_CASE=converter).
   TCase* conv = tcase_create("converter");
   tcase_set_timeout(conv, 300);

@@ -68,6 +68,7 @@ struct ClipOptions {
   bool subpixel_refinement_still_hold = true;  // its still hold (OnlineOptions)
   bool late_query_motion = true;  // with the refinement: neighbour motion for late queries (OnlineOptions)
   bool reacquisition = true;      // with the refinement: re-acquisition by the neighbours' motion (OnlineOptions)
+  bool correction_feedback = true;  // the two stages' corrections become the model's own (OnlineOptions)
   bool visibility_check = true;   // with the refinement: the visibility check by appearance (OnlineOptions)
   int64_t support_points = 0;  // online tracking: a grid that fills up to this many points (OnlineOptions)
 };

@@ -674,9 +674,11 @@ void OnlineTracker::emit(Frame& f, FrameResult r, std::vector<FrameResult>& out)
       if (frame_size_refinement_.options().max_shift != o.max_shift) frame_size_refinement_ = SubpixelRefinement(o);
       refine(frame_size_refinement_, f, large, r, &model_points);
     }
-    if (options_.late_query_motion) follow_neighbours(f, r, support);
+    std::vector<int64_t> corrected;  // ids of the points these two stages moved
+    if (options_.late_query_motion) follow_neighbours(f, r, support, corrected);
     const torch::Tensor& finest = f.gray_frame_size.defined() ? f.gray_frame_size : f.gray;
-    if (options_.reacquisition) reacquire(f, finest, r, support);
+    if (options_.reacquisition) reacquire(f, finest, r, support, corrected);
+    if (options_.correction_feedback && !corrected.empty()) feed_back(f, r, corrected);
     if (options_.visibility_check) check_visibility(f, finest, r);
     timings_.refinement_s += std::chrono::duration<double>(Clock::now() - t0).count();
   }
@@ -796,7 +798,7 @@ void OnlineTracker::check_visibility(const Frame& f, const torch::Tensor& gray, 
 // Re-acquisition of r's points in the pixels of `gray` (where the refinement
 // ended); support points are neighbours only.
 void OnlineTracker::reacquire(const Frame& f, const torch::Tensor& gray, FrameResult& r,
-                              const std::vector<PointResult>& support) {
+                              const std::vector<PointResult>& support, std::vector<int64_t>& corrected) {
   const StagePixels px = stage_pixels(f, gray);
   std::vector<ReacquisitionPoint> rp;
   std::vector<PointResult*> of;
@@ -806,12 +808,54 @@ void OnlineTracker::reacquire(const Frame& f, const torch::Tensor& gray, FrameRe
     if (rp[i].reacquired) {
       of[i]->x = rp[i].x / px.to_x;
       of[i]->y = rp[i].y / px.to_y;
+      corrected.push_back(rp[i].id);
     }
+}
+
+// The corrected positions become the model's own: the location of each
+// corrected point in the frames its next windows decode again and in the
+// copy-forward for the frames to come, and its content set back to its query
+// content there (the content it has gathered since is that of whatever it
+// was carried away with). The model then tracks on from where the point is.
+void OnlineTracker::feed_back(const Frame& f, const FrameResult& r, std::vector<int64_t> ids) {
+  std::sort(ids.begin(), ids.end());
+  ids.erase(std::unique(ids.begin(), ids.end()), ids.end());
+  std::unordered_map<int64_t, int64_t> column;
+  for (size_t n = 0; n < points_.size(); ++n) column[points_[n]->id] = static_cast<int64_t>(n);
+  const double w1 = static_cast<double>(f.width - 1), h1 = static_cast<double>(f.height - 1);
+  std::vector<int64_t> cols;
+  std::vector<float> xy;
+  std::vector<torch::Tensor> contents;
+  for (const PointResult& p : r.points) {  // in id order, as ids
+    if (!std::binary_search(ids.begin(), ids.end(), p.id) || !std::isfinite(p.x) || !std::isfinite(p.y)) continue;
+    auto c = column.find(p.id);
+    if (c == column.end()) continue;
+    cols.push_back(c->second);
+    xy.push_back(static_cast<float>(std::clamp(p.x / w1, 0.0, 1.0)));
+    xy.push_back(static_cast<float>(std::clamp(p.y / h1, 0.0, 1.0)));
+    contents.push_back(points_[c->second]->initial_content);
+  }
+  if (cols.empty()) return;
+  const int64_t K = static_cast<int64_t>(cols.size());
+  const auto dev = options_.device;
+  const auto idx = torch::tensor(cols, torch::kLong).to(dev);
+  const auto logits = inverse_sigmoid(torch::tensor(xy, torch::kFloat32).view({1, K, 2}).to(dev)).expand({D_, K, 2});
+  const auto content = torch::stack(contents, 0).to(dev);
+  using torch::indexing::Slice;
+  auto overwrite = [&](torch::Tensor& loc, torch::Tensor& c) {
+    loc.index_put_({Slice(), idx, Slice(0, 2)}, logits);
+    c.index_put_({idx}, content);
+  };
+  const int64_t first_needed = first_needed_frame();
+  for (auto& g : frames_)
+    if (g->index > f.index && g->index >= first_needed) overwrite(g->loc, g->content);
+  overwrite(carry_loc_, carry_content_);
 }
 
 // Late queries' neighbour motion on r's (refined) positions, at the model
 // input; support points are neighbours only.
-void OnlineTracker::follow_neighbours(const Frame& f, FrameResult& r, const std::vector<PointResult>& support) {
+void OnlineTracker::follow_neighbours(const Frame& f, FrameResult& r, const std::vector<PointResult>& support,
+                                     std::vector<int64_t>& corrected) {
   const StagePixels px = stage_pixels(f, f.gray);
   std::vector<MotionPoint> mp;
   std::vector<PointResult*> of;
@@ -821,6 +865,7 @@ void OnlineTracker::follow_neighbours(const Frame& f, FrameResult& r, const std:
     if (mp[i].replaced) {
       of[i]->x = mp[i].x / px.to_x;
       of[i]->y = mp[i].y / px.to_y;
+      corrected.push_back(mp[i].id);
     }
 }
 
@@ -848,6 +893,7 @@ ClipTracks track_clip_online(TaptrModel& model, const torch::Tensor& video, cons
   o.subpixel_refinement_still_hold = options.subpixel_refinement_still_hold;
   o.late_query_motion = options.late_query_motion;
   o.reacquisition = options.reacquisition;
+  o.correction_feedback = options.correction_feedback;
   o.visibility_check = options.visibility_check;
   o.support_points = options.support_points;
   if (options.input_height < 0 || options.input_width < 0) {

@@ -100,6 +100,12 @@ struct OnlineOptions {
   // more than a few pixels from where the model has it, and at least as
   // like it as there, is reported there.
   bool reacquisition = true;
+  // With the late-query motion or the re-acquisition: the positions they
+  // report become the model's own for the windows still to decode (location,
+  // and the point's content set back to its query content), so that it tracks
+  // on from there. Off, they correct the output only and the model goes on
+  // from where it had carried the point.
+  bool correction_feedback = true;
   // With the refinement: the visibility check by appearance
   // (taptr/tracking/visibility_check.h). Where the model's visibility is
   // uncertain, the point's query patch decides: seen where reported, it is
@@ -233,8 +239,11 @@ class OnlineTracker {
                               std::vector<StagePoint>& points, std::vector<PointResult*>& of) const;
   void refine(SubpixelRefinement& refinement, const Frame& f, const torch::Tensor& gray, FrameResult& r,
               const std::vector<PointResult>* limit_from = nullptr);
-  void follow_neighbours(const Frame& f, FrameResult& r, const std::vector<PointResult>& support);
-  void reacquire(const Frame& f, const torch::Tensor& gray, FrameResult& r, const std::vector<PointResult>& support);
+  void follow_neighbours(const Frame& f, FrameResult& r, const std::vector<PointResult>& support,
+                         std::vector<int64_t>& corrected);
+  void reacquire(const Frame& f, const torch::Tensor& gray, FrameResult& r, const std::vector<PointResult>& support,
+                 std::vector<int64_t>& corrected);
+  void feed_back(const Frame& f, const FrameResult& r, std::vector<int64_t> ids);
   void check_visibility(const Frame& f, const torch::Tensor& gray, FrameResult& r);
   void release_unneeded();
   Frame* held(int64_t index);
