@@ -161,11 +161,13 @@ std::pair<double, double> aj_of_two_refinements(taptr::TaptrModel& m, const std:
 }
 
 // The same, without and with the sub-pixel refinement (its positions: without
-// the visibility check, which changes flags).
+// the visibility check, which changes flags, and without the correction
+// feedback, through which the model's own flags change).
 std::pair<double, double> aj_without_and_with_refinement(taptr::TaptrModel& m,
                                                          const std::vector<taptr::SyntheticVideo>& clips,
                                                          taptr::ClipOptions options) {
   options.visibility_check = false;
+  options.correction_feedback = false;
   taptr::ClipOptions refined = options;
   options.subpixel_refinement = false;
   refined.subpixel_refinement = true;
@@ -289,6 +291,7 @@ TAPTR_TEST(test_refinement_sharpens_the_default_model) {
   taptr::ClipOptions input_only, frame_size;
   input_only.subpixel_refinement = frame_size.subpixel_refinement = true;
   input_only.visibility_check = frame_size.visibility_check = false;
+  input_only.correction_feedback = frame_size.correction_feedback = false;
   input_only.subpixel_refinement_at_frame_size = false;
   const auto [at_input, at_frame] = aj_of_two_refinements(m, large, input_only, frame_size);
   std::printf("default model on two 512x512 clips, refined at the input: AJ %.2f, then at the frame size %.2f\n",
