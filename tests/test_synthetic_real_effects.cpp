@@ -191,30 +191,62 @@ TAPTR_TEST_IN("core", test_jpeg_artefacts) {
 }
 END_TEST
 
-// Crossing clips: a still camera, and the nearest object crosses the view.
-TAPTR_TEST_IN("core", test_crossing_clips) {
+namespace {
+
+// Crossing clips of 16 frames with at most two objects.
+taptr::SyntheticVideoOptions crossing_options() {
   auto o = small_synthetic_options();
   o.frames = 16;
   o.crossing_clip_fraction = 1;
   o.min_objects = 0, o.max_objects = 2;
+  return o;
+}
+
+// How far points travel from the first frame to the last: the farthest
+// background point, and the nearest object's least travelled point
+// (infinite without objects).
+struct Travel {
+  double background = 0, nearest_object = INFINITY;
+};
+
+Travel travel(const taptr::SyntheticVideo& v) {
+  const int64_t objects = std::stoll(v.metadata.at("synthetic.objects")), T = v.tracks.size(1);
+  auto pl = v.point_layer.accessor<int64_t, 1>();
+  auto tr = v.tracks.accessor<float, 3>();
+  Travel t;
+  for (int64_t n = 0; n < v.tracks.size(0); ++n) {
+    const double d = std::hypot(tr[n][T - 1][0] - tr[n][0][0], tr[n][T - 1][1] - tr[n][0][1]);
+    if (pl[n] == 0) t.background = std::max(t.background, d);
+    if (objects > 0 && pl[n] == objects) t.nearest_object = std::min(t.nearest_object, d);
+  }
+  return t;
+}
+
+// Of 20 clips, how many have metadata `key` "1".
+int clips_with(const taptr::SyntheticVideoOptions& o, const char* key) {
+  int n = 0;
+  for (uint64_t seed = 1; seed <= 20; ++seed) n += taptr::generate_synthetic_video(o, seed).metadata.at(key) == "1";
+  return n;
+}
+
+}  // namespace
+
+// Crossing clips: a still camera, and the nearest object crosses the view.
+TAPTR_TEST_IN("core", test_crossing_clips) {
+  auto o = crossing_options();
   for (uint64_t seed = 1; seed <= 4; ++seed) {
     const auto v = taptr::generate_synthetic_video(o, seed);
     ck_assert_str_eq(v.metadata.at("synthetic.crossing").c_str(), "1");
     const int64_t objects = std::stoll(v.metadata.at("synthetic.objects"));
     ck_assert(objects >= 1 && objects <= 2);
-    auto pl = v.point_layer.accessor<int64_t, 1>();
-    auto tr = v.tracks.accessor<float, 3>();
-    for (int64_t n = 0; n < o.points; ++n) {
-      const double dx = tr[n][o.frames - 1][0] - tr[n][0][0], dy = tr[n][o.frames - 1][1] - tr[n][0][1];
-      if (pl[n] == 0) ck_assert_msg(std::hypot(dx, dy) < 1e-3, "seed %llu: the camera moved", (unsigned long long)seed);
-      if (pl[n] == objects)  // the nearest object travels a good part of the view
-        ck_assert_msg(std::hypot(dx, dy) > 0.25 * o.width, "seed %llu: a crossing object moved %g px", (unsigned long long)seed,
-                      std::hypot(dx, dy));
-    }
+    const Travel t = travel(v);
+    ck_assert_msg(t.background < 1e-3, "seed %llu: the camera moved", (unsigned long long)seed);
+    // The nearest object travels a good part of the view.
+    ck_assert_msg(t.nearest_object > 0.25 * o.width, "seed %llu: a crossing object moved %g px", (unsigned long long)seed,
+                  t.nearest_object);
   }
   o.crossing_clip_fraction = 0.5;
-  int crossing = 0;
-  for (uint64_t seed = 1; seed <= 20; ++seed) crossing += taptr::generate_synthetic_video(o, seed).metadata.at("synthetic.crossing") == "1";
+  const int crossing = clips_with(o, "synthetic.crossing");
   ck_assert_msg(crossing > 3 && crossing < 17, "%d of 20 clips crossing", crossing);
 }
 END_TEST
@@ -246,8 +278,7 @@ TAPTR_TEST_IN("core", test_ground_crossings) {
   }
   ck_assert_msg(ground_grad < 0.5 * usual_grad, "ground %g against usual %g grey levels per pixel", ground_grad / 6, usual_grad / 6);
   g.ground_crossing_fraction = 0.5;
-  int ground = 0;
-  for (uint64_t seed = 1; seed <= 20; ++seed) ground += taptr::generate_synthetic_video(g, seed).metadata.at("synthetic.ground") == "1";
+  const int ground = clips_with(g, "synthetic.ground");
   ck_assert_msg(ground > 3 && ground < 17, "%d of 20 clips over ground", ground);
   g.ground_crossing_fraction = 1.5;
   ck_assert(refused_naming(g, "ground_crossing_fraction"));
@@ -258,30 +289,19 @@ END_TEST
 // crossing objects still cross the view, and the option draws nothing
 // from the other clips.
 TAPTR_TEST_IN("core", test_moving_crossings) {
-  auto o = small_synthetic_options();
-  o.frames = 16;
-  o.crossing_clip_fraction = 1;
-  o.min_objects = 0, o.max_objects = 2;
+  const auto o = crossing_options();
   auto m = o;
   m.moving_crossing_fraction = 1;
   for (uint64_t seed = 1; seed <= 4; ++seed) {
     const auto v = taptr::generate_synthetic_video(m, seed);
     ck_assert_str_eq(v.metadata.at("synthetic.crossing").c_str(), "1");
     ck_assert_str_eq(v.metadata.at("synthetic.moving_crossing").c_str(), "1");
-    const int64_t objects = std::stoll(v.metadata.at("synthetic.objects"));
-    auto pl = v.point_layer.accessor<int64_t, 1>();
-    auto tr = v.tracks.accessor<float, 3>();
-    double background_moved = 0;
-    for (int64_t n = 0; n < m.points; ++n) {
-      const double d = std::hypot(tr[n][m.frames - 1][0] - tr[n][0][0], tr[n][m.frames - 1][1] - tr[n][0][1]);
-      if (pl[n] == 0) background_moved = std::max(background_moved, d);
-      if (pl[n] == objects && objects > 0)
-        ck_assert_msg(d > 0.25 * m.width, "seed %llu: a crossing object moved %g px", (unsigned long long)seed, d);
-    }
-    ck_assert_msg(background_moved > 1, "seed %llu: the background moved at most %g px", (unsigned long long)seed,
-                  background_moved);
-    const auto still = taptr::generate_synthetic_video(o, seed);
-    ck_assert(still.metadata.count("synthetic.moving_crossing") == 0);
+    const Travel t = travel(v);
+    ck_assert_msg(t.background > 1, "seed %llu: the background moved at most %g px", (unsigned long long)seed,
+                  t.background);
+    ck_assert_msg(t.nearest_object > 0.25 * m.width, "seed %llu: a crossing object moved %g px", (unsigned long long)seed,
+                  t.nearest_object);
+    ck_assert(taptr::generate_synthetic_video(o, seed).metadata.count("synthetic.moving_crossing") == 0);
   }
   // Clips that are not crossing clips are the same with and without the option.
   auto n = small_synthetic_options();
@@ -291,9 +311,7 @@ TAPTR_TEST_IN("core", test_moving_crossings) {
   for (uint64_t seed = 1; seed <= 3; ++seed)
     ck_assert(torch::equal(taptr::generate_synthetic_video(n, seed).video, taptr::generate_synthetic_video(nm, seed).video));
   m.moving_crossing_fraction = 0.5;
-  int moving = 0;
-  for (uint64_t seed = 1; seed <= 20; ++seed)
-    moving += taptr::generate_synthetic_video(m, seed).metadata.at("synthetic.moving_crossing") == "1";
+  const int moving = clips_with(m, "synthetic.moving_crossing");
   ck_assert_msg(moving > 3 && moving < 17, "%d of 20 crossing clips moving", moving);
   m.moving_crossing_fraction = -0.5;
   ck_assert(refused_naming(m, "moving_crossing_fraction"));

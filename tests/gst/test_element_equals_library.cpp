@@ -445,89 +445,57 @@ GST_END_TEST;
 
 namespace {
 
-// late-query-motion=false: the element equals the library without it, and
-// differs from the default on this clip (its late queries, from add-point
-// and the query file, are moved by the default). Both without the visibility
-// check, which judges the moved positions, and without the correction
-// feedback, through which the model's own visibilities change with them.
-void check_without_late_query_motion() {
+// A refinement part turned off on the element (`without`): the element must
+// equal the library with the same part off. Returns the element's difference
+// from `reference` (the default, unless given), for the caller to check what
+// the part changes on this clip.
+Difference check_without(const char* part, const Refinements& without, const Refinements& reference = {}) {
   const torch::Tensor video = clip(kModel, kModel);
   const PointSources src = sources(kModel, kModel);
   const std::vector<GstBuffer*> frames = buffers(video, "RGB");
   const GstVideoInfo info = info_of("RGB", kModel, kModel);
-  const Tracks element = run_element(frames, info, src, {false, false, true, false});
-  const Tracks by_default = run_element(frames, info, src, {true, false, true, false});
-  for (GstBuffer* b : frames) gst_buffer_unref(b);
-  auto own = [&](int64_t t) { return std::make_pair(video[t].contiguous(), torch::Tensor()); };
-  const Tracks library = run_library(video.size(0), kModel, kModel, src, own, {false, false, true, false});
-  const Difference same = compare(element, library);
-  print("RGB without late-query motion, library without it", same);
-  fail_unless(same.max <= 0.01 && same.visibility <= 1e-4, "late-query-motion=false differs from the library without it");
-  const Difference d = compare(element, by_default);
-  print("RGB without late-query motion, the element's default", d);
-  fail_unless(d.max > 0.1, "late-query-motion=false changes nothing on this clip's late queries");
-  fail_unless(d.visibility == 0, "the late-query motion changed a visibility");
-}
-
-// visibility-check=false: the element equals the library without it; against
-// the default, the same positions and other visibilities on this clip.
-void check_without_visibility_check() {
-  const torch::Tensor video = clip(kModel, kModel);
-  const PointSources src = sources(kModel, kModel);
-  const std::vector<GstBuffer*> frames = buffers(video, "RGB");
-  const GstVideoInfo info = info_of("RGB", kModel, kModel);
-  const Tracks element = run_element(frames, info, src, {true, false});
-  const Tracks by_default = run_element(frames, info, src);
-  for (GstBuffer* b : frames) gst_buffer_unref(b);
-  auto own = [&](int64_t t) { return std::make_pair(video[t].contiguous(), torch::Tensor()); };
-  const Tracks library = run_library(video.size(0), kModel, kModel, src, own, {true, false});
-  const Difference same = compare(element, library);
-  print("RGB without the visibility check, library without it", same);
-  fail_unless(same.max <= 0.01 && same.visibility <= 1e-4, "visibility-check=false differs from the library without it");
-  const Difference d = compare(element, by_default);
-  print("RGB without the visibility check, the element's default", d);
-  fail_unless(d.max == 0, "the visibility check moved a point");
-  fail_unless(d.visibility > 0.01, "visibility-check=false changes no visibility on this clip");
-}
-
-// reacquisition=false: the element equals the library without it; against the
-// default, some positions of this clip differ.
-void check_without_reacquisition() {
-  const torch::Tensor video = clip(kModel, kModel);
-  const PointSources src = sources(kModel, kModel);
-  const std::vector<GstBuffer*> frames = buffers(video, "RGB");
-  const GstVideoInfo info = info_of("RGB", kModel, kModel);
-  const Tracks element = run_element(frames, info, src, {true, true, false});
-  const Tracks by_default = run_element(frames, info, src);
-  for (GstBuffer* b : frames) gst_buffer_unref(b);
-  auto own = [&](int64_t t) { return std::make_pair(video[t].contiguous(), torch::Tensor()); };
-  const Tracks library = run_library(video.size(0), kModel, kModel, src, own, {true, true, false});
-  const Difference same = compare(element, library);
-  print("RGB without re-acquisition, library without it", same);
-  fail_unless(same.max <= 0.01 && same.visibility <= 1e-4, "reacquisition=false differs from the library without it");
-  const Difference d = compare(element, by_default);
-  print("RGB without re-acquisition, the element's default", d);
-  fail_unless(d.max > 0.1, "reacquisition=false changes nothing on this clip");
-}
-
-// correction-feedback=false: the element equals the library without it;
-// against the default, the model tracks some points on from elsewhere.
-void check_without_correction_feedback() {
-  const torch::Tensor video = clip(kModel, kModel);
-  const PointSources src = sources(kModel, kModel);
-  const std::vector<GstBuffer*> frames = buffers(video, "RGB");
-  const GstVideoInfo info = info_of("RGB", kModel, kModel);
-  const Refinements without{true, true, true, false};
   const Tracks element = run_element(frames, info, src, without);
-  const Tracks by_default = run_element(frames, info, src);
+  const Tracks by_reference = run_element(frames, info, src, reference);
   for (GstBuffer* b : frames) gst_buffer_unref(b);
   auto own = [&](int64_t t) { return std::make_pair(video[t].contiguous(), torch::Tensor()); };
   const Tracks library = run_library(video.size(0), kModel, kModel, src, own, without);
   const Difference same = compare(element, library);
-  print("RGB without correction feedback, library without it", same);
-  fail_unless(same.max <= 0.01 && same.visibility <= 1e-4, "correction-feedback=false differs from the library without it");
-  const Difference d = compare(element, by_default);
-  print("RGB without correction feedback, the element's default", d);
+  print((std::string("RGB without ") + part + ", library without it").c_str(), same);
+  fail_unless(same.max <= 0.01 && same.visibility <= 1e-4, "without %s: the element differs from the library without it",
+              part);
+  const Difference d = compare(element, by_reference);
+  print((std::string("RGB without ") + part + ", the element with it").c_str(), d);
+  return d;
+}
+
+// late-query-motion=false differs from the default on this clip (its late
+// queries, from add-point and the query file, are moved by the default) in
+// positions only. Both without the visibility check, which judges the moved
+// positions, and without the correction feedback, through which the model's
+// own visibilities change with them.
+void check_without_late_query_motion() {
+  const Difference d = check_without("late-query motion", {false, false, true, false}, {true, false, true, false});
+  fail_unless(d.max > 0.1, "late-query-motion=false changes nothing on this clip's late queries");
+  fail_unless(d.visibility == 0, "the late-query motion changed a visibility");
+}
+
+// visibility-check=false: the same positions as the default, other
+// visibilities on this clip.
+void check_without_visibility_check() {
+  const Difference d = check_without("the visibility check", {true, false});
+  fail_unless(d.max == 0, "the visibility check moved a point");
+  fail_unless(d.visibility > 0.01, "visibility-check=false changes no visibility on this clip");
+}
+
+// reacquisition=false: some positions of this clip differ from the default.
+void check_without_reacquisition() {
+  const Difference d = check_without("re-acquisition", {true, true, false});
+  fail_unless(d.max > 0.1, "reacquisition=false changes nothing on this clip");
+}
+
+// correction-feedback=false: the model tracks some points on from elsewhere.
+void check_without_correction_feedback() {
+  const Difference d = check_without("correction feedback", {true, true, true, false});
   fail_unless(d.max > 0.1, "correction-feedback=false changes nothing on this clip");
 }
 
